@@ -1,0 +1,52 @@
+# The two commands of the README.  Both do all set-up on a fresh Debian machine with
+# Python 3.11 and a C compiler: system libraries (apt, when root and missing), .venv,
+# the build of the Cython core, then the job.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+SCENE  ?= resources/scenes/default.toml
+OUT    ?= out/default.h5
+# System libraries by Debian package name.  The headless core needs none beyond libc
+# (h5py's wheel carries HDF5); the GUI's Qt/VTK libraries join this list with the GUI.
+APT_PACKAGES ?=
+
+.PHONY: run test setup build system-deps clean bench validate
+
+run: build
+	$(VENV)/bin/pancoat run $(SCENE) -o $(OUT)
+	@echo "output: $(abspath $(OUT))  (inspect with: $(VENV)/bin/pancoat info $(OUT))"
+
+test: build
+	$(PY) -m pytest -q
+
+bench: build
+	$(VENV)/bin/pancoat bench
+
+validate: build
+	$(VENV)/bin/pancoat validate collisions
+
+setup: $(VENV)/.installed
+
+system-deps:
+	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$missing; \
+	  else echo "pancoat: please install these Debian packages:$$missing (as root: apt-get install$$missing)"; exit 1; fi; \
+	fi
+
+# Build requirements are read from pyproject.toml (the one place their floors live),
+# then the package is installed editable without build isolation so that rebuilding
+# the core after an edit is an incremental `build_ext --inplace`.
+$(VENV)/.installed: pyproject.toml setup.py | system-deps
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q $$($(PY) -c "import tomllib;print(' '.join(repr(r) for r in tomllib.load(open('pyproject.toml','rb'))['build-system']['requires']))" | tr -d "'")
+	$(PIP) install -q --no-build-isolation -e ".[test]"
+	touch $@
+
+build: $(VENV)/.installed
+	$(PY) setup.py -q build_ext --inplace
+
+clean:
+	rm -rf build $(VENV) core/*.c core/*.so core/contact/*.c core/contact/*.so *.egg-info

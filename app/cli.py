@@ -1,0 +1,2 @@
+def main(argv=None):
+    raise SystemExit("pancoat: CLI not written yet")

@@ -1,0 +1,3 @@
+# placeholder until the engine lands
+def _placeholder():
+    return None

@@ -1,0 +1,3 @@
+# placeholder until the narrow-phase probes land
+def _placeholder():
+    return None

@@ -1,0 +1,47 @@
+# Shared plain-C types of the contact kernels.  Everything here is POD so kernels stay
+# `noexcept nogil` and the engine keeps one flat array of each.
+#
+# Frames: a body's orientation is passed as its body->world rotation matrix R, row-major
+# (R[3*i + j]), so  world = x + R @ body.  Tablet body frame: symmetry axis = body z.
+
+# Features of a tablet (physics.md §1-2).  A sphere is a single FEAT_SPHERE; walls are
+# FEAT_PLANE or FEAT_DRUM.
+cdef enum:
+    FEAT_TOP_CAP = 0      # cap sphere centred at (0,0,-Z), radius R2 (flat face if flat)
+    FEAT_BAND = 1         # band sphere centred at the body centre, radius R1
+    FEAT_BOTTOM_CAP = 2   # cap sphere centred at (0,0,+Z)
+    FEAT_TOP_RIM = 3      # circle radius L3/2 at z = +L1/2
+    FEAT_BOTTOM_RIM = 4   # circle radius L3/2 at z = -L1/2
+    FEAT_SPHERE = 5
+    FEAT_PLANE = 6
+    FEAT_DRUM = 7
+
+# Feature-pair classes counted per frame (HDF5 /contacts/counts columns).
+cdef enum:
+    PAIR_PATCH_PATCH = 0  # cap/band vs cap/band (or vs sphere/plane/drum)
+    PAIR_RIM_PATCH = 1    # a rim against a cap, band, sphere, plane or drum wall
+    PAIR_RIM_RIM = 2
+    N_PAIR_CLASSES = 3
+
+cdef struct TabletShape:
+    double R1            # band-sphere radius, sqrt((L3/2)^2 + (L1/2)^2)
+    double R2            # cap-sphere radius ((L3/2)^2 + h^2)/(2h); 0 when flat
+    double Z             # cap-sphere centre distance from the tablet centre (R2 - L2/2)
+    double rim_radius    # L3/2
+    double half_edge     # L1/2: the rims lie at z = +-half_edge
+    double half_center   # L2/2
+    double cos_beta      # cap region of directions: +-n_z >= cos_beta   (sin beta = L3/(2 R2))
+    double sin_alpha     # band region of directions: |n_z| <= sin_alpha (tan alpha = L1/L3)
+    double bounding_radius
+    int flat             # 1 for flat faces (L2 == L1): caps are the planes z = +-half_edge
+
+cdef struct Contact:
+    double depth         # overlap (> 0 in contact); for nearby separated pairs -gap
+    double normal[3]     # unit, world frame, pointing from body A into body B (or into the wall)
+    double point[3]      # contact point, world frame: midway between the two surface points
+    double radius_a      # local radius of curvature of A's touching feature (for liquid bridges);
+    double radius_b      #   0 means "sharp" (rim), a negative value a concave surface (drum wall),
+                         #   1e300 a plane
+    int feature_a        # FEAT_* of A
+    int feature_b        # FEAT_* of B
+    int pair_class       # PAIR_*
