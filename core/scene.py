@@ -1,0 +1,970 @@
+"""Scene files: TOML in, one validated, frozen :class:`Scene` out.
+
+A scene is read once, checked completely, and turned into a tree of frozen dataclasses;
+nothing downstream re-validates it.  Every error is a :class:`SceneError` whose text is
+one line naming the key path (``run.dt``, ``body[2].velocity``, ``drum.fill_fraction``),
+the value as written and what is allowed.
+
+Schema (SI units throughout)::
+
+    gravity = [0, 0, -9.81]     # optional, m/s^2
+    [run]        duration, dt, output_interval, seed, threads
+    [material]   density, poisson_ratio, friction, wall_friction, restitution,
+                 normal_model, loading_stiffness, youngs_modulus,
+                 tangential_stiffness, plastic_limit
+    [particles]  shape, diameter, center_thickness, edge_thickness, count   (required)
+    [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
+    [floor]      point, normal
+    [drum]       diameter, width, speed_rpm, fill_fraction
+
+The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
+their types, ranges and defaults; cross-key rules are the short ``checks`` functions
+of each table.  A new table is one :class:`Table`, one row of the root table and one
+dataclass.
+
+Conventions
+-----------
+- Tablet symmetry axis = body z: the identity orientation lies flat.
+- Orientation is given as ``{axis = [x, y, z], angle_deg = a}`` (rotation body -> world)
+  and stored as the unit quaternion (w, x, y, z).
+- Angular velocities are world-frame [rad/s].
+- The drum is centred at the origin with its axis along y and spans
+  -width/2 <= y <= width/2.  Positive ``speed_rpm`` turns it counter-clockwise seen
+  from +y, i.e. its angular velocity vector is +y.
+- With [drum] and no [[body]], ``particles.count`` or ``drum.fill_fraction`` asks for a
+  random fill inside the drum.  With [drum] and [[body]] both present the bodies are
+  placed as given inside the drum (no random fill).
+- A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
+- The tablet shape rules live in :func:`pancoat.core.shapes.validate_tablet` only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .shapes import ShapeError, SphereGeometry, TabletGeometry, validate_sphere, validate_tablet
+
+__all__ = [
+    "SceneError",
+    "Scene",
+    "RunSettings",
+    "Material",
+    "Particles",
+    "Body",
+    "Floor",
+    "Drum",
+    "load_scene",
+    "SCHEMA",
+    "DEFAULT_PACKING_FRACTION",
+]
+
+#: Solid fraction of a random loose bed, used to turn a drum fill fraction into a count.
+DEFAULT_PACKING_FRACTION = 0.6
+
+
+# ---------------------------------------------------------------------------- errors
+class SceneError(ValueError):
+    """An invalid scene.
+
+    Parameters
+    ----------
+    message : str
+        One line, starting with the key path, e.g.
+        ``material.restitution = 1.5: must be in (0, 1]``.
+    key : str, optional
+        The key path; parsed from the start of ``message`` when not given.
+
+    Notes
+    -----
+    ``str(err)`` is ``"scene error: " + message``.
+    """
+
+    def __init__(self, message: str, *, key: str | None = None):
+        message = " ".join(str(message).split("\n")).strip()
+        if message.startswith("scene error: "):
+            message = message[len("scene error: "):]
+        if key is None:
+            key = re.split(r" = |: ", message, maxsplit=1)[0]
+        self.key = key
+        self.message = message
+        super().__init__("scene error: " + message)
+
+
+def _err(path: str, value: Any, reason: str) -> SceneError:
+    """A SceneError for ``path = value: reason`` (``value=_ABSENT`` leaves the value out)."""
+    if value is _ABSENT:
+        return SceneError(f"{path}: {reason}", key=path)
+    return SceneError(f"{path} = {_toml_value(value)}: {reason}", key=path)
+
+
+class _Absent:
+    def __repr__(self):
+        return "<absent>"
+
+
+_ABSENT = _Absent()
+REQUIRED = object()  #: row default: the key must be given
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a float"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a table"
+    return "a date/time"
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+# ------------------------------------------------------------------------------ kinds
+class Kind:
+    """How one key's value is checked, converted and written back."""
+
+    allowed = "a value"
+
+    def parse(self, value: Any, path: str) -> Any:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def emit(self, value: Any) -> Any:
+        return value
+
+
+class Real(Kind):
+    """A finite number (an integer is accepted, a boolean is not), stored as float."""
+
+    def __init__(self, lo=None, hi=None, *, lo_open=False, hi_open=False):
+        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
+        if lo is not None and hi is not None:
+            self.range = f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        elif lo is not None:
+            self.range = f"{'>' if lo_open else '>='} {lo:g}"
+        elif hi is not None:
+            self.range = f"{'<' if hi_open else '<='} {hi:g}"
+        else:
+            self.range = ""
+        self.allowed = f"a number {self.range}".strip()
+
+    def parse(self, value, path):
+        if not _is_number(value):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        x = float(value)
+        if not math.isfinite(x):
+            raise _err(path, value, "must be a finite number")
+        lo, hi = self.lo, self.hi
+        if (lo is not None and (x < lo or (self.lo_open and x == lo))) or (
+            hi is not None and (x > hi or (self.hi_open and x == hi))
+        ):
+            raise _err(path, value, f"must be {self.range}")
+        return x
+
+
+class Integer(Kind):
+    """An integer (not a float, not a boolean) >= ``lo``."""
+
+    def __init__(self, lo=None):
+        self.lo = lo
+        self.allowed = "an integer" + (f" >= {lo}" if lo is not None else "")
+
+    def parse(self, value, path):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        if self.lo is not None and value < self.lo:
+            raise _err(path, value, f"must be >= {self.lo}")
+        return value
+
+
+class Boolean(Kind):
+    allowed = "true or false"
+
+    def parse(self, value, path):
+        if not isinstance(value, bool):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        return value
+
+
+class Choice(Kind):
+    """One of a few strings."""
+
+    def __init__(self, *options: str):
+        self.options = options
+        self.allowed = "one of " + ", ".join(f'"{o}"' for o in options)
+
+    def parse(self, value, path):
+        if not isinstance(value, str):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        if value not in self.options:
+            close = difflib.get_close_matches(value, self.options, n=1)
+            hint = f' (did you mean "{close[0]}"?)' if close else ""
+            raise _err(path, value, f"must be {self.allowed}{hint}")
+        return value
+
+
+class ChoiceOrReal(Kind):
+    """A named setting or a number, e.g. ``"auto"`` or a time step > 0."""
+
+    def __init__(self, choice: Choice, real: Real):
+        self.choice, self.real = choice, real
+        self.allowed = ", ".join(f'"{o}"' for o in choice.options) + f" or {real.allowed}"
+
+    def parse(self, value, path):
+        if isinstance(value, str):
+            if value not in self.choice.options:
+                close = difflib.get_close_matches(value, self.choice.options, n=1)
+                hint = f' (did you mean "{close[0]}"?)' if close else ""
+                raise _err(path, value, f"must be {self.allowed}{hint}")
+            return value
+        if not _is_number(value):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        return self.real.parse(value, path)
+
+
+class Vector3(Kind):
+    """A list of three finite numbers, stored as a tuple of floats.
+
+    ``nonzero`` refuses the zero vector; ``unit`` also normalises it (a vector already of
+    unit length to 1e-15 is kept bit for bit, so that a written scene reads back equal).
+    """
+
+    def __init__(self, *, nonzero=False, unit=False):
+        self.nonzero, self.unit = nonzero or unit, unit
+        self.allowed = "a list of 3 numbers" + (", not all zero" if self.nonzero else "")
+
+    def parse(self, value, path):
+        if not isinstance(value, list) or len(value) != 3 or not all(_is_number(v) for v in value):
+            got = _type_name(value) if not isinstance(value, list) else f"a list of {len(value)} items"
+            if isinstance(value, list) and len(value) == 3:
+                got = "a list with a non-number"
+            raise _err(path, value, f"must be {self.allowed} (got {got})")
+        v = tuple(float(x) for x in value)
+        if not all(math.isfinite(x) for x in v):
+            raise _err(path, value, "must be finite numbers")
+        n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+        if self.nonzero and n2 == 0.0:
+            raise _err(path, value, "must not be the zero vector")
+        if self.unit and abs(n2 - 1.0) > 1e-15:
+            n = math.sqrt(n2)
+            v = (v[0] / n, v[1] / n, v[2] / n)
+        return v
+
+    def emit(self, value):
+        return list(value)
+
+
+class SubTable(Kind):
+    """A nested table, e.g. ``[run]`` or ``orientation = {axis = ..., angle_deg = ...}``."""
+
+    def __init__(self, table: "Table"):
+        self.table = table
+        self.allowed = f"a table [{table.name}]" if not table.inline else "an inline table {" + ", ".join(r.key for r in table.rows) + "}"
+
+    def parse(self, value, path):
+        if not isinstance(value, dict):
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value)})")
+        return self.table.parse(value, path)
+
+    def emit(self, value):
+        return self.table.emit(value)
+
+
+class ArrayOfTables(Kind):
+    """``[[name]]`` entries, stored as a tuple; paths are ``name[i].key``."""
+
+    def __init__(self, table: "Table"):
+        self.table = table
+        self.allowed = f"an array of tables [[{table.name}]]"
+
+    def parse(self, value, path):
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise _err(path, _ABSENT, f"must be {self.allowed} (got {_type_name(value)})")
+        return tuple(self.table.parse(v, f"{path}[{i}]") for i, v in enumerate(value))
+
+    def emit(self, value):
+        return [self.table.emit(v) for v in value]
+
+
+class Same:
+    """A default copied from an earlier key of the same table (``wall_friction`` = ``friction``)."""
+
+    def __init__(self, key: str):
+        self.key = key
+
+    def __repr__(self):
+        return f"same as {self.key}"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One key of a table.
+
+    Parameters
+    ----------
+    key : str
+        The name in the file.
+    kind : Kind
+        Type, range and conversion.
+    default : object
+        ``REQUIRED``; ``None`` (optional, no value); a :class:`Same`; or the value.
+    doc : str
+        Meaning and unit.
+    attr : str or callable, optional
+        Where :meth:`Table.emit` reads the value from the built object (default: the
+        attribute named ``key``).
+    """
+
+    key: str
+    kind: Kind
+    default: Any = REQUIRED
+    doc: str = ""
+    attr: Any = None
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of the schema: its rows, its cross-key checks and what it builds.
+
+    ``checks`` are functions ``(values: dict, path: str) -> None`` that raise
+    :class:`SceneError`; ``build`` turns the checked values into the stored object.
+    """
+
+    name: str
+    rows: tuple
+    build: Callable[[dict], Any]
+    checks: tuple = ()
+    inline: bool = False
+
+    def parse(self, raw: dict, path: str):
+        rows = {r.key: r for r in self.rows}
+        prefix = f"{path}." if path else ""
+        for key in raw:
+            if key not in rows:
+                close = difflib.get_close_matches(key, list(rows), n=1)
+                hint = f"did you mean {close[0]}?" if close else "allowed: " + ", ".join(rows)
+                raise _err(prefix + key, _ABSENT, f"unknown key ({hint})")
+        values: dict = {}
+        for r in self.rows:
+            if r.key in raw:
+                values[r.key] = r.kind.parse(raw[r.key], prefix + r.key)
+            elif r.default is REQUIRED:
+                if isinstance(r.kind, SubTable):
+                    reason = f"missing required table [{r.key}]"
+                else:
+                    reason = f"required in {f'[{path}]' if path else 'the scene'} ({r.kind.allowed})"
+                raise _err(prefix + r.key, _ABSENT, reason)
+            elif isinstance(r.default, Same):
+                values[r.key] = values[r.default.key]
+            elif isinstance(r.kind, SubTable) and r.default == {}:
+                values[r.key] = r.kind.parse({}, prefix + r.key)
+            else:
+                values[r.key] = r.default
+        for check in self.checks:
+            check(values, path)
+        return self.build(values)
+
+    def emit(self, obj) -> dict:
+        out = {}
+        for r in self.rows:
+            if r.attr is None:
+                value = getattr(obj, r.key)
+            elif callable(r.attr):
+                value = r.attr(obj)
+            else:
+                value = getattr(obj, r.attr)
+            if value is None or (isinstance(r.kind, ArrayOfTables) and not value):
+                continue
+            out[r.key] = r.kind.emit(value)
+        return out
+
+
+# ----------------------------------------------------------------------- stored tree
+@dataclass(frozen=True)
+class RunSettings:
+    """``[run]``: how long and how finely to integrate.
+
+    Attributes
+    ----------
+    duration : float [s]
+    dt : float [s] or "auto"
+        "auto" lets the simulation pick a fraction of the contact time.
+    output_interval : float [s]
+    seed : int
+        Random seed of the drum fill.
+    threads : int
+    """
+
+    duration: float
+    dt: Any
+    output_interval: float
+    seed: int
+    threads: int
+
+
+@dataclass(frozen=True)
+class Material:
+    """``[material]``: one material for all particles and walls.
+
+    Attributes
+    ----------
+    density : float [kg/m^3]
+    poisson_ratio : float
+    friction : float
+        Particle-particle Coulomb coefficient.
+    wall_friction : float
+        Particle-wall coefficient (defaults to ``friction``).
+    restitution : float
+        e in (0, 1]; for Walton-Braun it sets k2 = k1 / e^2.
+    normal_model : {"walton-braun", "hertz"}
+    loading_stiffness : float [N/m]
+        k1 of Walton-Braun.
+    youngs_modulus : float [Pa] or None
+        Required for "hertz"; harmless (ignored) with Walton-Braun.
+    tangential_stiffness : "mindlin", "song-eq-4.12" or float [N/m]
+        How K0 is set; see :meth:`tangential_stiffness_value`.
+    plastic_limit : float [m]
+        delta_y of Eq. 4.12.
+    """
+
+    density: float
+    poisson_ratio: float
+    friction: float
+    wall_friction: float
+    restitution: float
+    normal_model: str
+    loading_stiffness: float
+    youngs_modulus: float | None
+    tangential_stiffness: Any
+    plastic_limit: float
+
+    @property
+    def unloading_stiffness(self) -> float:
+        """k2 = k1 / e^2 [N/m] (Walton-Braun, e = sqrt(k1/k2))."""
+        return self.loading_stiffness / self.restitution**2
+
+    def tangential_stiffness_value(self, normal_stiffness: float | None = None) -> float:
+        """Initial tangential stiffness K0 [N/m] for this setting.
+
+        Parameters
+        ----------
+        normal_stiffness : float [N/m], optional
+            The normal stiffness k1 to scale; defaults to ``loading_stiffness``.
+
+        Returns
+        -------
+        float
+            - "mindlin": K0 = k1 (1 - nu) / (1 - nu/2), the dimensionally sound linear
+              analogue of Mindlin (about 0.80 k1 for nu = 0.33).
+            - "song-eq-4.12": K0 = 1.5 k1 delta_y^0.5 (1 - nu) / (1 - nu/2), Eq. 4.12 as
+              printed in the dissertation.  It is dimensionally unsound (k1 [N/m] times
+              a square root of a length) and gives about 111 N/m for the defaults, under
+              1 % of k1; offered to reproduce the thesis.
+            - a number: that number.
+        """
+        k1 = self.loading_stiffness if normal_stiffness is None else float(normal_stiffness)
+        nu = self.poisson_ratio
+        mindlin_ratio = (1.0 - nu) / (1.0 - nu / 2.0)
+        if self.tangential_stiffness == "mindlin":
+            return k1 * mindlin_ratio
+        if self.tangential_stiffness == "song-eq-4.12":
+            return 1.5 * k1 * math.sqrt(self.plastic_limit) * mindlin_ratio
+        return float(self.tangential_stiffness)
+
+
+@dataclass(frozen=True)
+class Particles:
+    """``[particles]``: one particle species.
+
+    Attributes
+    ----------
+    shape : {"tablet", "sphere"}
+    diameter : float [m]
+    center_thickness, edge_thickness : float [m] or None
+        Tablet only.
+    count : int or None
+        As given; None when not given (see :attr:`Scene.particle_count`).
+    """
+
+    shape: str
+    diameter: float
+    center_thickness: float | None
+    edge_thickness: float | None
+    count: int | None
+
+    @property
+    def geometry(self) -> TabletGeometry | SphereGeometry:
+        """The shape with its mass properties."""
+        if self.shape == "tablet":
+            return TabletGeometry(self.edge_thickness, self.center_thickness, self.diameter)
+        return SphereGeometry(self.diameter)
+
+
+def _quaternion(axis, angle_deg) -> tuple:
+    n = math.sqrt(sum(a * a for a in axis))
+    half = math.radians(angle_deg) / 2.0
+    s = math.sin(half) / n
+    return (math.cos(half), axis[0] * s, axis[1] * s, axis[2] * s)
+
+
+@dataclass(frozen=True)
+class Orientation:
+    """``orientation = {axis, angle_deg}`` as written: rotation body -> world."""
+
+    axis: tuple
+    angle_deg: float
+
+
+@dataclass(frozen=True)
+class Body:
+    """One ``[[body]]`` entry.
+
+    Attributes
+    ----------
+    position, velocity : tuple of float [m], [m/s]
+    angular_velocity : tuple of float [rad/s]
+        World frame.
+    orientation : tuple of float
+        Unit quaternion (w, x, y, z), body -> world.
+    fixed : bool
+        A fixed body never moves.
+    """
+
+    position: tuple
+    velocity: tuple
+    angular_velocity: tuple
+    orientation: tuple
+    fixed: bool
+    axis_angle_as_written: Orientation | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def axis_angle(self) -> Orientation:
+        """The orientation as an axis and an angle [deg] (as written when known)."""
+        if self.axis_angle_as_written is not None:
+            return self.axis_angle_as_written
+        w, x, y, z = self.orientation
+        s = math.sqrt(x * x + y * y + z * z)
+        if s == 0.0:
+            return Orientation((0.0, 0.0, 1.0), 0.0)
+        return Orientation((x / s, y / s, z / s), math.degrees(2.0 * math.atan2(s, w)))
+
+
+@dataclass(frozen=True)
+class Floor:
+    """``[floor]``: a plane through ``point`` [m] with unit ``normal`` into the free side."""
+
+    point: tuple
+    normal: tuple
+
+
+@dataclass(frozen=True)
+class Drum:
+    """``[drum]``: a closed cylinder centred at the origin, axis along y.
+
+    Attributes
+    ----------
+    diameter, width : float [m]
+    speed_rpm : float
+        Positive turns counter-clockwise seen from +y (angular velocity +y).
+    fill_fraction : float or None
+        Bed volume / drum volume for a random fill.
+    """
+
+    diameter: float
+    width: float
+    speed_rpm: float
+    fill_fraction: float | None
+
+    @property
+    def radius(self) -> float:
+        """Inner radius [m]."""
+        return 0.5 * self.diameter
+
+    @property
+    def omega(self) -> float:
+        """Signed angular speed about +y [rad/s]."""
+        return self.speed_rpm * 2.0 * math.pi / 60.0
+
+    @property
+    def volume(self) -> float:
+        """Inner volume pi R^2 W [m^3]."""
+        return math.pi * self.radius**2 * self.width
+
+    def froude(self, g: float = 9.81) -> float:
+        """Froude number omega^2 R / g (centrifuging at >= 1)."""
+        return self.omega**2 * self.radius / g
+
+    def particle_count_for_fill(self, particle_volume: float,
+                                packing_fraction: float = DEFAULT_PACKING_FRACTION) -> int:
+        """Number of particles whose bed fills ``fill_fraction`` of the drum.
+
+        count = round(fill_fraction * drum volume * packing_fraction / particle_volume).
+        The bed (particles plus voids) is assumed to be a random loose packing of solid
+        fraction 0.6 unless another ``packing_fraction`` is given.
+        """
+        if self.fill_fraction is None:
+            raise ValueError("drum.fill_fraction is not set")
+        return int(round(self.fill_fraction * self.volume * packing_fraction / particle_volume))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene; build it with :func:`load_scene`.
+
+    Attributes
+    ----------
+    run : RunSettings
+    material : Material
+    particles : Particles
+    bodies : tuple of Body
+    floor : Floor or None
+    drum : Drum or None
+    gravity : tuple of float [m/s^2]
+    source_path : pathlib.Path or None
+        The file it came from (not part of equality).
+    """
+
+    run: RunSettings
+    material: Material
+    particles: Particles
+    bodies: tuple
+    floor: Floor | None
+    drum: Drum | None
+    gravity: tuple
+    source_path: Path | None = field(default=None, compare=False)
+
+    @property
+    def particle_count(self) -> int:
+        """How many particles the run has: the bodies, the count, the fill, or 0."""
+        if self.bodies:
+            return len(self.bodies)
+        if self.particles.count is not None:
+            return self.particles.count
+        if self.drum is not None and self.drum.fill_fraction is not None:
+            return self.drum.particle_count_for_fill(self.particles.geometry.volume)
+        return 0
+
+    def to_toml(self) -> str:
+        """The fully resolved scene (every default filled in) as TOML text.
+
+        ``load_scene(scene.to_toml()) == scene``.
+        """
+        header = "# pancoat scene, fully resolved (all defaults filled in; SI units)\n"
+        return header + _dump_toml(SCHEMA.emit(self))
+
+
+# --------------------------------------------------------------------------- checks
+def _check_run(v, path):
+    if v["output_interval"] > v["duration"]:
+        raise _err("run.output_interval", v["output_interval"],
+                   f"must be <= run.duration = {_toml_value(v['duration'])}")
+    if v["dt"] != "auto" and v["dt"] > v["output_interval"]:
+        raise _err("run.dt", v["dt"], f"must be <= run.output_interval = {_toml_value(v['output_interval'])}")
+
+
+def _check_material(v, path):
+    if v["normal_model"] == "hertz" and v["youngs_modulus"] is None:
+        raise _err("material.youngs_modulus", _ABSENT, 'required for material.normal_model = "hertz"')
+
+
+def _check_particles(v, path):
+    tablet_only = ("center_thickness", "edge_thickness")
+    if v["shape"] == "sphere":
+        for k in tablet_only:
+            if v[k] is not None:
+                raise _err(f"{path}.{k}", v[k], 'only for shape = "tablet" (a sphere has only a diameter)')
+        try:
+            validate_sphere(v["diameter"], prefix=f"{path}.")
+        except ShapeError as e:
+            raise SceneError(str(e), key=e.field) from None
+    else:
+        for k in tablet_only:
+            if v[k] is None:
+                raise _err(f"{path}.{k}", _ABSENT, 'required for shape = "tablet" (a number in metres)')
+        try:
+            validate_tablet(v["edge_thickness"], v["center_thickness"], v["diameter"], prefix=f"{path}.")
+        except ShapeError as e:
+            raise SceneError(str(e), key=e.field) from None
+
+
+def _check_scene(v, path):
+    """Rules across tables."""
+    mat, part, bodies, drum = v["material"], v["particles"], v["body"], v["drum"]
+    count = part.count
+    if mat.normal_model == "hertz" and part.shape == "tablet":
+        raise _err("material.normal_model", "hertz", 'hertz is for spheres (particles.shape = "tablet"); '
+                   'use "walton-braun"')
+    fill = drum.fill_fraction if drum is not None else None
+    if bodies and count is not None and count != len(bodies):
+        raise _err("particles.count", count, f"must equal the number of [[body]] entries ({len(bodies)}) "
+                   "or be left out")
+    if bodies and fill is not None:
+        raise _err("drum.fill_fraction", fill, "cannot be combined with [[body]] (bodies are placed as "
+                   "given; there is no random fill)")
+    if count is not None and fill is not None:
+        raise _err("particles.count", count, f"cannot be given together with drum.fill_fraction = "
+                   f"{_toml_value(fill)} (give one of them)")
+    if count and drum is None and not bodies:
+        raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
+                   "or explicit [[body]] entries")
+    if drum is not None:
+        rb = part.geometry.bounding_radius
+        if rb >= drum.radius:
+            raise _err("drum.diameter", drum.diameter, f"must be larger than the particle bounding "
+                       f"diameter {2 * rb:.6g}")
+        r_max, y_max = drum.radius - rb, drum.width / 2.0 - rb
+        for i, b in enumerate(bodies):
+            x, y, z = b.position
+            if math.hypot(x, z) > r_max or abs(y) > y_max:
+                raise _err(f"body[{i}].position", list(b.position),
+                           f"must lie inside the drum: distance from the axis (y) <= {r_max:.6g} "
+                           f"and |y| <= {y_max:.6g} (drum radius or half-width minus the "
+                           f"particle bounding radius {rb:.6g})")
+
+
+# --------------------------------------------------------------------------- schema
+RUN = Table("run", (
+    Row("duration", Real(0, lo_open=True), 1.0, "simulated time [s]"),
+    Row("dt", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto", 'time step [s] or "auto"'),
+    Row("output_interval", Real(0, lo_open=True), 0.01, "time between recorded frames [s]"),
+    Row("seed", Integer(0), 0, "random seed"),
+    Row("threads", Integer(1), 1, "worker threads"),
+), build=lambda v: RunSettings(**v), checks=(_check_run,))
+
+MATERIAL = Table("material", (
+    Row("density", Real(0, lo_open=True), 1100.0, "kg/m^3"),
+    Row("poisson_ratio", Real(0, 0.5, hi_open=True), 0.33, "nu"),
+    Row("friction", Real(0), 0.4, "particle-particle Coulomb coefficient"),
+    Row("wall_friction", Real(0), Same("friction"), "particle-wall Coulomb coefficient"),
+    Row("restitution", Real(0, 1, lo_open=True), 0.707, "e; Walton-Braun k2 = k1/e^2"),
+    Row("normal_model", Choice("walton-braun", "hertz"), "walton-braun", "normal force law"),
+    Row("loading_stiffness", Real(0, lo_open=True), 2.918e4, "k1 [N/m]"),
+    Row("youngs_modulus", Real(0, lo_open=True), None, "E [Pa]; required for hertz"),
+    Row("tangential_stiffness", ChoiceOrReal(Choice("mindlin", "song-eq-4.12"), Real(0, lo_open=True)),
+        "mindlin", "K0 setting or value [N/m]"),
+    Row("plastic_limit", Real(0, lo_open=True), 1e-5, "delta_y [m]"),
+), build=lambda v: Material(**v), checks=(_check_material,))
+
+PARTICLES = Table("particles", (
+    Row("shape", Choice("tablet", "sphere"), REQUIRED, "particle shape"),
+    Row("diameter", Real(), REQUIRED, "L3 or sphere diameter [m] (range checked by shapes)"),
+    Row("center_thickness", Real(), None, "L2 [m], tablet only"),
+    Row("edge_thickness", Real(), None, "L1 [m], tablet only"),
+    Row("count", Integer(0), None, "number of particles for a random drum fill"),
+), build=lambda v: Particles(**v), checks=(_check_particles,))
+
+ORIENTATION = Table("orientation", (
+    Row("axis", Vector3(nonzero=True), REQUIRED, "rotation axis (any length)"),
+    Row("angle_deg", Real(), REQUIRED, "rotation angle [deg]"),
+), build=lambda v: Orientation(**v), inline=True)
+
+
+def _build_body(v):
+    o = v.pop("orientation")
+    q = (1.0, 0.0, 0.0, 0.0) if o is None else _quaternion(o.axis, o.angle_deg)
+    return Body(orientation=q, axis_angle_as_written=o, **v)
+
+
+BODY = Table("body", (
+    Row("position", Vector3(), REQUIRED, "centre [m]"),
+    Row("velocity", Vector3(), (0.0, 0.0, 0.0), "m/s"),
+    Row("angular_velocity", Vector3(), (0.0, 0.0, 0.0), "world frame [rad/s]"),
+    Row("orientation", SubTable(ORIENTATION), None, "body -> world; default identity",
+        attr=lambda b: b.axis_angle),
+    Row("fixed", Boolean(), False, "never moves"),
+), build=_build_body)
+
+FLOOR = Table("floor", (
+    Row("point", Vector3(), REQUIRED, "a point of the plane [m]"),
+    Row("normal", Vector3(unit=True), REQUIRED, "normal into the free side (normalised)"),
+), build=lambda v: Floor(**v))
+
+DRUM = Table("drum", (
+    Row("diameter", Real(0, lo_open=True), REQUIRED, "inner diameter [m]"),
+    Row("width", Real(0, lo_open=True), REQUIRED, "inner width along y [m]"),
+    Row("speed_rpm", Real(), 0.0, "rev/min, positive = +y"),
+    Row("fill_fraction", Real(0, 1, lo_open=True, hi_open=True), None, "bed volume / drum volume"),
+), build=lambda v: Drum(**v))
+
+
+def _build_scene(v):
+    return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
+                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"])
+
+
+#: The root table: top-level keys and one row per table.
+SCHEMA = Table("", (
+    Row("gravity", Vector3(), (0.0, 0.0, -9.81), "m/s^2"),
+    Row("run", SubTable(RUN), {}),
+    Row("material", SubTable(MATERIAL), {}),
+    Row("particles", SubTable(PARTICLES), REQUIRED),
+    Row("body", ArrayOfTables(BODY), (), attr="bodies"),
+    Row("floor", SubTable(FLOOR), None),
+    Row("drum", SubTable(DRUM), None),
+), build=_build_scene, checks=(_check_scene,))
+
+
+# --------------------------------------------------------------------- TOML writing
+def _toml_value(value) -> str:
+    """One value as TOML text (also used to show values in messages)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        out = value.replace("\\", "\\\\").replace('"', '\\"')
+        out = out.replace("\n", "\\n").replace("\t", "\\t").replace("\r", "\\r")
+        out = "".join(c if ord(c) >= 0x20 and c != "\x7f" else f"\\u{ord(c):04x}" for c in out)
+        return f'"{out}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    return str(value)
+
+
+def _dump_toml(doc: dict) -> str:
+    """A small TOML writer: top-level values, then [tables], then [[arrays of tables]]."""
+    head, tables, arrays = [], [], []
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            tables.append(f"\n[{key}]")
+            tables += [f"{k} = {_toml_value(v)}" for k, v in value.items()]
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            for item in value:
+                arrays.append(f"\n[[{key}]]")
+                arrays += [f"{k} = {_toml_value(v)}" for k, v in item.items()]
+        else:
+            head.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(head + tables + arrays) + "\n"
+
+
+# ------------------------------------------------------------------------ loading
+_SEGMENT = re.compile(r"^([A-Za-z0-9_-]+)(?:\[(\d+)\])?$")
+
+
+def _parse_override_value(text: str):
+    if "\n" in text or "\r" in text:
+        return text
+    try:
+        doc = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        return text
+    if list(doc) != ["v"]:
+        return text
+    return doc["v"]
+
+
+def _apply_override(raw: dict, text: str) -> None:
+    """Apply one ``key.path=value`` to the raw TOML dict."""
+    name = f'override "{text}"'
+    if not isinstance(text, str) or "=" not in text:
+        raise SceneError(f"{name}: expected key.path=value", key=str(text))
+    path, _, value_text = text.partition("=")
+    path = path.strip()
+    segments = path.split(".") if path else []
+    if not segments or any(not _SEGMENT.match(s) for s in segments):
+        raise SceneError(f"{name}: {path!r} is not a key path like run.dt or body[0].position", key=path)
+    value = _parse_override_value(value_text.strip())
+    node = raw
+    walked = []
+    for i, seg in enumerate(segments):
+        key, index = _SEGMENT.match(seg).groups()
+        last = i == len(segments) - 1
+        walked.append(seg)
+        where = ".".join(walked)
+        if index is None:
+            if last:
+                node[key] = value
+                return
+            child = node.setdefault(key, {})
+            if not isinstance(child, dict):
+                raise SceneError(f"{name}: {where} is not a table", key=path)
+            node = child
+        else:
+            idx = int(index)
+            items = node.setdefault(key, [])
+            if not isinstance(items, list):
+                raise SceneError(f"{name}: {key} is not an array of tables", key=path)
+            if idx > len(items):
+                raise SceneError(f"{name}: {key}[{idx}] does not exist (there are {len(items)} "
+                                 f"[[{key}]] entries; the next new one is {key}[{len(items)}])", key=path)
+            if idx == len(items):
+                items.append({})
+            if last:
+                items[idx] = value
+                return
+            if not isinstance(items[idx], dict):
+                raise SceneError(f"{name}: {where} is not a table", key=path)
+            node = items[idx]
+
+
+def _read(source) -> tuple[str, str, Path | None]:
+    if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and "=" not in source):
+        path = Path(source)
+        try:
+            return path.read_text(encoding="utf-8"), str(path), path
+        except (OSError, UnicodeDecodeError) as e:
+            reason = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            raise SceneError(f"{path}: cannot read the scene file ({reason})", key=str(path)) from None
+    if isinstance(source, str):
+        return source, "<string>", None
+    raise TypeError(f"load_scene: source must be a path or TOML text, not {type(source).__name__}")
+
+
+def load_scene(source, overrides=()) -> Scene:
+    """Read, check and build a scene.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        A path, or TOML text (a str containing a newline or ``=`` is text).
+    overrides : sequence of str
+        ``"key.path=value"`` settings (the CLI's ``--set``), applied to the raw TOML
+        before validation.  The value is parsed as a TOML value (``run.dt=1e-6``,
+        ``gravity=[0,0,-9.81]``, ``particles.shape="sphere"``) and taken as a bare
+        string when it is not TOML (``particles.shape=sphere``).  Missing tables are
+        created; ``body[i].key`` addresses the i-th ``[[body]]`` and ``i`` equal to the
+        number of bodies appends one.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        For an unreadable file, a TOML syntax error (with the file name and line), a
+        malformed override, an unknown key, a wrong type, an out-of-range value or an
+        inconsistent combination.
+    """
+    text, name, path = _read(source)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{name}: TOML syntax error: {e}", key=name) from None
+    if isinstance(overrides, str):
+        overrides = (overrides,)
+    for item in overrides:
+        _apply_override(raw, item)
+    scene = SCHEMA.parse(raw, "")
+    return dataclasses.replace(scene, source_path=path)

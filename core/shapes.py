@@ -1,0 +1,358 @@
+"""Particle shapes and their exact mass properties.
+
+A standard round bi-convex tablet (Song 2006, Sec. 4.1; ``docs/physics.md`` §1) is the
+intersection of a *band* sphere of radius R1 centred at the tablet centre and two *cap*
+spheres of radius R2.  It is described by three lengths, all in metres:
+
+``edge_thickness`` (L1)
+    height of the cylindrical-looking band at the rim; 0 for a lens.
+``center_thickness`` (L2)
+    overall thickness on the axis; equal to L1 for a flat-faced tablet.
+``diameter`` (L3)
+    rim diameter.
+
+Derived quantities::
+
+    R1 = sqrt((L3/2)^2 + (L1/2)^2)           alpha = atan(L1/L3)
+    h  = (L2 - L1)/2                         R2 = ((L3/2)^2 + h^2) / (2 h)
+    Z  = R2 - L2/2                           sin(beta) = L3 / (2 R2)
+
+Body frame: the symmetry axis is body z.  The top cap surface belongs to the sphere
+centred at (0, 0, -Z), the bottom cap to the sphere at (0, 0, +Z); the rims are circles
+of radius L3/2 at z = +-L1/2.
+
+Mass properties are exact closed forms of the solid of revolution with radius r(z)::
+
+    V    = pi  * int r^2 dz
+    I_zz = rho * int pi r^4 / 2 dz
+    I_xx = I_yy = rho * int (pi r^4 / 4 + pi r^2 z^2) dz
+
+evaluated piecewise: the band |z| <= L1/2 with r^2 = R1^2 - z^2 and each cap with
+r^2 = R2^2 - (z +- Z)^2.  The caps are integrated in the depth t below the apex
+(r^2 = 2 R2 t - t^2, 0 <= t <= h), which needs only the product 2 R2 h = (L3/2)^2 + h^2
+and so stays exact for nearly flat faces and for the flat limit.  The dissertation's
+Eq. 4.9 for the transverse inertia is misprinted and is not used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = [
+    "ShapeError",
+    "TabletGeometry",
+    "SphereGeometry",
+    "validate_tablet",
+    "validate_sphere",
+    "equal_volume_sphere_diameter",
+]
+
+
+def _mm(value: float) -> str:
+    """Format a length in metres as millimetres for messages."""
+    return f"{value * 1e3:.6g} mm"
+
+
+class ShapeError(ValueError):
+    """An invalid particle shape.
+
+    Parameters
+    ----------
+    field : str
+        The offending field, with the caller's prefix (e.g. ``"particles.diameter"``).
+    value : float
+        Its value [m].
+    reason : str
+        What is allowed, in millimetres.
+
+    Notes
+    -----
+    ``str(err)`` is one line, e.g.
+    ``particles.edge_thickness = 6 mm must be less than particles.diameter = 5 mm``.
+    """
+
+    def __init__(self, field: str, value, reason: str):
+        self.field = field
+        self.value = value
+        self.reason = reason
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            shown = _mm(value)
+        else:
+            shown = repr(value)
+        super().__init__(f"{field} = {shown} {reason}")
+
+
+def _check_length(name: str, value, *, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ShapeError(name, value, "must be a number (a length in metres)")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ShapeError(name, value, "must be finite")
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ShapeError(name, value, "must be >= 0 mm" if allow_zero else "must be > 0 mm")
+    return value
+
+
+def validate_tablet(edge_thickness, center_thickness, diameter, *, prefix: str = "particles."):
+    """Check that three lengths describe a convex bi-convex tablet.
+
+    This is the one place the tablet shape rules live; the scene loader calls it.
+
+    Parameters
+    ----------
+    edge_thickness : float [m]
+        L1, >= 0 (0 gives a lens).
+    center_thickness : float [m]
+        L2, > 0 and >= L1.
+    diameter : float [m]
+        L3, > 0 and > L1.
+    prefix : str, optional
+        Prepended to the field names in error messages (``"particles."``).
+
+    Returns
+    -------
+    tuple of float
+        ``(edge_thickness, center_thickness, diameter)`` as floats.
+
+    Raises
+    ------
+    ShapeError
+        If a dimension is <= 0 (edge thickness 0 is allowed), if
+        ``edge_thickness > center_thickness``, ``edge_thickness >= diameter``, or if the
+        caps are so domed that the tablet is not convex.  The last case is
+        ``center_thickness > sqrt(diameter^2 + edge_thickness^2) = 2 R1``, equivalent to
+        R2 < L2/2 (Z < 0).  For caps no deeper than a hemisphere it is exactly R2 < R1
+        (beta > 90 deg - alpha); it also refuses caps deeper than a hemisphere, whose
+        rim would likewise be a re-entrant crease.
+    """
+    f_edge, f_center, f_diam = (prefix + n for n in ("edge_thickness", "center_thickness", "diameter"))
+    L1 = _check_length(f_edge, edge_thickness, allow_zero=True)
+    L2 = _check_length(f_center, center_thickness)
+    L3 = _check_length(f_diam, diameter)
+    if L1 > L2:
+        raise ShapeError(f_edge, L1, f"must be at most {f_center} = {_mm(L2)}")
+    if L1 >= L3:
+        raise ShapeError(f_edge, L1, f"must be less than {f_diam} = {_mm(L3)}")
+    max_center = math.hypot(L3, L1)  # 2 R1: then R2 = R1 = L2/2 and the tablet is a sphere
+    if L2 > max_center * (1.0 + 1e-12):
+        raise ShapeError(
+            f_center,
+            L2,
+            f"is too domed for {f_diam} = {_mm(L3)} and {f_edge} = {_mm(L1)}: must be at most "
+            f"sqrt(diameter^2 + edge_thickness^2) = {_mm(max_center)} (beyond it the cap radius "
+            f"is below the band radius and the rim is a re-entrant crease: not convex)",
+        )
+    return L1, L2, L3
+
+
+def validate_sphere(diameter, *, prefix: str = "particles."):
+    """Check a sphere diameter (> 0, finite) and return it as a float [m]."""
+    return _check_length(prefix + "diameter", diameter)
+
+
+@dataclass(frozen=True)
+class TabletGeometry:
+    """A standard round bi-convex tablet (band sphere cut by two cap spheres).
+
+    Parameters
+    ----------
+    edge_thickness : float [m]
+        L1 (0 for a lens).
+    center_thickness : float [m]
+        L2 (equal to L1 for flat faces).
+    diameter : float [m]
+        L3.
+
+    Notes
+    -----
+    Body frame: symmetry axis z; the identity orientation lies flat.  Validated on
+    construction with :func:`validate_tablet` (field names without prefix).
+    """
+
+    edge_thickness: float
+    center_thickness: float
+    diameter: float
+
+    def __post_init__(self):
+        L1, L2, L3 = validate_tablet(self.edge_thickness, self.center_thickness, self.diameter, prefix="")
+        object.__setattr__(self, "edge_thickness", L1)
+        object.__setattr__(self, "center_thickness", L2)
+        object.__setattr__(self, "diameter", L3)
+
+    # -- dimensions -----------------------------------------------------------------
+    @property
+    def is_flat(self) -> bool:
+        """True for flat faces (L2 == L1): the caps are the planes z = +-L1/2."""
+        return self.center_thickness == self.edge_thickness
+
+    @property
+    def rim_radius(self) -> float:
+        """L3/2 [m]."""
+        return 0.5 * self.diameter
+
+    @property
+    def cap_height(self) -> float:
+        """Dome height h = (L2 - L1)/2 [m]; 0 when flat."""
+        return 0.5 * (self.center_thickness - self.edge_thickness)
+
+    @property
+    def band_radius(self) -> float:
+        """R1 = sqrt((L3/2)^2 + (L1/2)^2) [m]."""
+        return math.hypot(0.5 * self.diameter, 0.5 * self.edge_thickness)
+
+    @property
+    def cap_radius(self) -> float:
+        """R2 = ((L3/2)^2 + h^2) / (2 h) [m]; ``math.inf`` when flat."""
+        h = self.cap_height
+        if self.is_flat:
+            return math.inf
+        return (self.rim_radius**2 + h * h) / (2.0 * h)
+
+    @property
+    def cap_offset(self) -> float:
+        """Z = R2 - L2/2 [m]: the top cap sphere is centred at (0,0,-Z), the bottom at (0,0,+Z).
+
+        ``math.inf`` when flat (the cap spheres are planes); always >= 0 for a valid tablet.
+        """
+        if self.is_flat:
+            return math.inf
+        return self.cap_radius - 0.5 * self.center_thickness
+
+    @property
+    def alpha(self) -> float:
+        """alpha = atan(L1/L3) [rad]: the band covers directions within alpha of the equator."""
+        return math.atan2(self.edge_thickness, self.diameter)
+
+    @property
+    def beta(self) -> float:
+        """beta = asin(L3 / (2 R2)) [rad]: each cap covers directions within beta of +-z; 0 when flat."""
+        r, h = self.rim_radius, self.cap_height
+        # sin(beta) = 2 r h / (r^2 + h^2), cos(beta) = (r^2 - h^2) / (r^2 + h^2): no R2 = inf.
+        return math.atan2(2.0 * r * h, r * r - h * h)
+
+    @property
+    def bounding_radius(self) -> float:
+        """max(R1, L2/2) [m], the radius of the smallest centred ball holding the tablet."""
+        return max(self.band_radius, 0.5 * self.center_thickness)
+
+    # -- exact mass properties ------------------------------------------------------
+    def _integrals(self):
+        """Return (int r^2 dz, int r^4 dz, int r^2 z^2 dz) over the whole tablet [m^3, m^5, m^5]."""
+        a = 0.5 * self.edge_thickness  # band half-height
+        R1sq = self.band_radius**2
+        # Band |z| <= a, r^2 = R1^2 - z^2 (even integrands: twice the [0, a] integral).
+        band2 = 2.0 * (R1sq * a - a**3 / 3.0)
+        band4 = 2.0 * (R1sq * R1sq * a - 2.0 * R1sq * a**3 / 3.0 + a**5 / 5.0)
+        band22 = 2.0 * (R1sq * a**3 / 3.0 - a**5 / 5.0)
+        # One cap, depth t below the apex z = c: z = c - t, r^2 = k t - t^2 with
+        # k = 2 R2 and k h = q = r_rim^2 + h^2 (finite even when R2 = inf).
+        h = self.cap_height
+        c = 0.5 * self.center_thickness
+        q = self.rim_radius**2 + h * h
+        cap2 = q * h / 2.0 - h**3 / 3.0
+        cap4 = q * q * h / 3.0 - q * h**3 / 2.0 + h**5 / 5.0
+        # int_0^h (k t - t^2)(c - t)^2 dt
+        cap22 = (
+            q * c * c * h / 2.0
+            - 2.0 * q * c * h * h / 3.0
+            + q * h**3 / 4.0
+            - c * c * h**3 / 3.0
+            + c * h**4 / 2.0
+            - h**5 / 5.0
+        )
+        return band2 + 2.0 * cap2, band4 + 2.0 * cap4, band22 + 2.0 * cap22
+
+    @property
+    def volume(self) -> float:
+        """Exact volume [m^3] (Eq. 4.6 of the dissertation, in a cancellation-free form)."""
+        return math.pi * self._integrals()[0]
+
+    def mass(self, density: float) -> float:
+        """Mass [kg] for a density [kg/m^3]."""
+        return density * self.volume
+
+    def inertia(self, density: float) -> tuple[float, float, float]:
+        """Principal moments of inertia about the centre, body frame.
+
+        Parameters
+        ----------
+        density : float [kg/m^3]
+
+        Returns
+        -------
+        tuple of float [kg m^2]
+            ``(I_xx, I_yy, I_zz)``; z is the symmetry axis so I_xx == I_yy.
+        """
+        _, j4, j22 = self._integrals()
+        i_z = density * math.pi * j4 / 2.0
+        i_x = density * math.pi * (j4 / 4.0 + j22)
+        return (i_x, i_x, i_z)
+
+    def kernel_params(self) -> dict:
+        """Values for the kernels' ``TabletShape`` struct (``core/contact/_types.pxd``).
+
+        Returns
+        -------
+        dict
+            Keys ``R1, R2, Z, rim_radius, half_edge, half_center, cos_beta, sin_alpha,
+            bounding_radius, flat``.  For flat faces R2 = Z = 0.0, cos_beta = 1.0, flat = 1.
+        """
+        flat = self.is_flat
+        r, h = self.rim_radius, self.cap_height
+        return {
+            "R1": self.band_radius,
+            "R2": 0.0 if flat else self.cap_radius,
+            "Z": 0.0 if flat else self.cap_offset,
+            "rim_radius": r,
+            "half_edge": 0.5 * self.edge_thickness,
+            "half_center": 0.5 * self.center_thickness,
+            "cos_beta": 1.0 if flat else (r * r - h * h) / (r * r + h * h),
+            "sin_alpha": 0.5 * self.edge_thickness / self.band_radius,
+            "bounding_radius": self.bounding_radius,
+            "flat": 1 if flat else 0,
+        }
+
+
+@dataclass(frozen=True)
+class SphereGeometry:
+    """A sphere.
+
+    Parameters
+    ----------
+    diameter : float [m]
+    """
+
+    diameter: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "diameter", validate_sphere(self.diameter, prefix=""))
+
+    @property
+    def radius(self) -> float:
+        """Radius [m]."""
+        return 0.5 * self.diameter
+
+    @property
+    def volume(self) -> float:
+        """Volume [m^3]."""
+        return math.pi * self.diameter**3 / 6.0
+
+    def mass(self, density: float) -> float:
+        """Mass [kg] for a density [kg/m^3]."""
+        return density * self.volume
+
+    def inertia(self, density: float) -> tuple[float, float, float]:
+        """``(I, I, I)`` with I = 2/5 m r^2 [kg m^2]."""
+        i = 0.4 * self.mass(density) * self.radius**2
+        return (i, i, i)
+
+    @property
+    def bounding_radius(self) -> float:
+        """The radius [m]."""
+        return self.radius
+
+
+def equal_volume_sphere_diameter(tablet: TabletGeometry) -> float:
+    """Diameter [m] of the sphere with the same volume as ``tablet``: (6 V / pi)^(1/3)."""
+    return (6.0 * tablet.volume / math.pi) ** (1.0 / 3.0)
