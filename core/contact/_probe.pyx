@@ -1,3 +1,385 @@
-# placeholder until the narrow-phase probes land
-def _placeholder():
-    return None
+# cython: language_level=3
+"""Python-callable probes of the narrow-phase kernels (vectorised over poses).
+
+Orientations are unit quaternions (w, x, y, z), body->world, shape (M, 4); positions
+(M, 3).  Every function returns a dict of numpy arrays named after the Contact fields
+(plus ``hit``).  Used by the tests and by the lead's Python code; the engine cimports
+the kernels from _tablet.pxd / _sphere.pxd directly.
+"""
+import math
+import time
+
+import numpy as np
+cimport numpy as cnp
+
+from libc.math cimport sqrt
+from pancoat.core.contact._types cimport *
+cimport pancoat.core.contact._tablet as tk
+cimport pancoat.core.contact._sphere as sk
+
+cnp.import_array()
+
+FEATURES = {"top_cap": FEAT_TOP_CAP, "band": FEAT_BAND, "bottom_cap": FEAT_BOTTOM_CAP,
+            "top_rim": FEAT_TOP_RIM, "bottom_rim": FEAT_BOTTOM_RIM,
+            "sphere": FEAT_SPHERE, "plane": FEAT_PLANE, "drum": FEAT_DRUM}
+PAIRS = {"patch_patch": PAIR_PATCH_PATCH, "rim_patch": PAIR_RIM_PATCH,
+         "rim_rim": PAIR_RIM_RIM}
+
+
+def tablet_shape(edge_thickness, center_thickness, diameter):
+    """TabletShape fields (SI in, SI out) for L1 = edge, L2 = centre thickness, L3 = diameter."""
+    L1 = float(edge_thickness)
+    L2 = float(center_thickness)
+    L3 = float(diameter)
+    if not (L1 >= 0.0 and L2 > 0.0 and L3 > 0.0 and L1 <= L2 and L1 < L3):
+        raise ValueError("invalid tablet dimensions (need 0 <= L1 <= L2, L1 < L3, L2, L3 > 0)")
+    r = 0.5 * L3
+    he = 0.5 * L1
+    R1 = math.sqrt(r * r + he * he)
+    h = 0.5 * (L2 - L1)
+    flat = h <= 1e-12 * L3
+    if flat:
+        R2, Z, cos_beta = 0.0, 0.0, 1.0
+    else:
+        R2 = (r * r + h * h) / (2.0 * h)
+        if R2 < R1 * (1.0 - 1e-12):
+            raise ValueError("non-convex tablet: cap radius R2 < band radius R1")
+        Z = R2 - 0.5 * L2
+        cos_beta = (R2 - h) / R2
+    sin_alpha = he / R1
+    return {"R1": R1, "R2": R2, "Z": Z, "rim_radius": r, "half_edge": he,
+            "half_center": 0.5 * L2, "cos_beta": cos_beta, "sin_alpha": sin_alpha,
+            "bounding_radius": max(R1, 0.5 * L2), "flat": int(flat)}
+
+
+cdef TabletShape _shape(object d) except *:
+    cdef TabletShape s
+    s.R1 = d["R1"]; s.R2 = d["R2"]; s.Z = d["Z"]; s.rim_radius = d["rim_radius"]
+    s.half_edge = d["half_edge"]; s.half_center = d["half_center"]
+    s.cos_beta = d["cos_beta"]; s.sin_alpha = d["sin_alpha"]
+    s.bounding_radius = d["bounding_radius"]; s.flat = d["flat"]
+    return s
+
+
+def quat_to_matrix(q):
+    """(M,4) unit quaternions (w,x,y,z) -> (M,9) row-major body->world matrices."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.empty((len(q), 9))
+    R[:, 0] = 1 - 2 * (y * y + z * z); R[:, 1] = 2 * (x * y - w * z); R[:, 2] = 2 * (x * z + w * y)
+    R[:, 3] = 2 * (x * y + w * z); R[:, 4] = 1 - 2 * (x * x + z * z); R[:, 5] = 2 * (y * z - w * x)
+    R[:, 6] = 2 * (x * z - w * y); R[:, 7] = 2 * (y * z + w * x); R[:, 8] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def _vec(a, M):
+    return np.array(np.broadcast_to(np.asarray(a, dtype=np.float64), (M, 3)), order="C")
+
+
+def _out(M):
+    return {"hit": np.zeros(M, bool), "depth": np.zeros(M), "normal": np.zeros((M, 3)),
+            "point": np.zeros((M, 3)), "radius_a": np.zeros(M), "radius_b": np.zeros(M),
+            "feature_a": np.zeros(M, np.int32), "feature_b": np.zeros(M, np.int32),
+            "pair_class": np.zeros(M, np.int32)}
+
+
+cdef void _store(dict o, Py_ssize_t i, Contact* c, bint hit,
+                 double[:] depth, double[:, :] normal, double[:, :] point,
+                 double[:] ra, double[:] rb, int[:] fa, int[:] fb, int[:] pc,
+                 cnp.uint8_t[:] hv) noexcept:
+    hv[i] = hit
+    depth[i] = c.depth
+    normal[i, 0] = c.normal[0]; normal[i, 1] = c.normal[1]; normal[i, 2] = c.normal[2]
+    point[i, 0] = c.point[0]; point[i, 1] = c.point[1]; point[i, 2] = c.point[2]
+    ra[i] = c.radius_a; rb[i] = c.radius_b
+    fa[i] = c.feature_a; fb[i] = c.feature_b; pc[i] = c.pair_class
+
+
+cdef class _Sink:
+    """Typed views on an output dict (avoids re-acquiring buffers per row)."""
+    cdef dict o
+    cdef double[:] depth
+    cdef double[:, :] normal
+    cdef double[:, :] point
+    cdef double[:] ra
+    cdef double[:] rb
+    cdef int[:] fa
+    cdef int[:] fb
+    cdef int[:] pc
+    cdef cnp.uint8_t[:] hv
+
+    def __init__(self, Py_ssize_t M):
+        self.o = _out(M)
+        self.depth = self.o["depth"]; self.normal = self.o["normal"]
+        self.point = self.o["point"]; self.ra = self.o["radius_a"]
+        self.rb = self.o["radius_b"]; self.fa = self.o["feature_a"]
+        self.fb = self.o["feature_b"]; self.pc = self.o["pair_class"]
+        self.hv = self.o["hit"].view(np.uint8)
+
+    cdef inline void put(self, Py_ssize_t i, Contact* c, bint hit) noexcept:
+        _store(self.o, i, c, hit, self.depth, self.normal, self.point, self.ra, self.rb,
+               self.fa, self.fb, self.pc, self.hv)
+
+
+cdef inline void _clear(Contact* c) noexcept nogil:
+    c.depth = 0.0
+    c.normal[0] = 0.0; c.normal[1] = 0.0; c.normal[2] = 0.0
+    c.point[0] = 0.0; c.point[1] = 0.0; c.point[2] = 0.0
+    c.radius_a = 0.0; c.radius_b = 0.0
+    c.feature_a = -1; c.feature_b = -1; c.pair_class = -1
+
+
+def tablet_tablet(shape, xa, qa, xb, qb, hint=None, double reject_gap=0.0):
+    """Tablet A vs tablet B for M poses.  hint: (M,3) warm-start normals (zeros = none);
+    the returned dict has "hint" = the hints written back by the kernel.  reject_gap > 0
+    uses tablet_tablet_ex (exact -gap for pairs closer than reject_gap; inf = always)."""
+    cdef TabletShape s = _shape(shape)
+    Ra = quat_to_matrix(qa); Rb = quat_to_matrix(qb)
+    cdef Py_ssize_t M = Ra.shape[0], i
+    cdef double[:, ::1] XA = _vec(xa, M)
+    cdef double[:, ::1] XB = _vec(xb, M)
+    cdef double[:, ::1] RA = Ra
+    cdef double[:, ::1] RB = Rb
+    H = np.zeros((M, 3)) if hint is None else np.array(_vec(hint, M))
+    cdef double[:, ::1] HV = H
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    cdef bint hit
+    for i in range(M):
+        _clear(&c)
+        if reject_gap > 0.0:
+            hit = tk.tablet_tablet_ex(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0],
+                                   &HV[i, 0], &c, reject_gap)
+        else:
+            hit = tk.tablet_tablet(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0],
+                                &HV[i, 0], &c)
+        out.put(i, &c, hit)
+    out.o["hint"] = H
+    return out.o
+
+
+def tablet_plane(shape, x, q, p0, nw):
+    """Tablet vs the plane through p0 with unit normal nw (into the free side)."""
+    cdef TabletShape s = _shape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] RR = R
+    cdef double[:, ::1] P0 = _vec(p0, M)
+    cdef double[:, ::1] NW = _vec(nw, M)
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, tk.tablet_plane(&s, &X[i, 0], &RR[i, 0], &P0[i, 0], &NW[i, 0], &c))
+    return out.o
+
+
+def tablet_drum(shape, x, q, double drum_radius, double reject_gap=0.0):
+    """Tablet inside the drum (cylinder about world y).  reject_gap: see tablet_drum_ex."""
+    cdef TabletShape s = _shape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] RR = R
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, tk.tablet_drum_ex(&s, &X[i, 0], &RR[i, 0], drum_radius, &c, reject_gap))
+    return out.o
+
+
+def tablet_support(shape, x, q, n):
+    """Farthest tablet point in world direction n: returns (points (M,3), features (M,))."""
+    cdef TabletShape s = _shape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] RR = R
+    cdef double[:, ::1] N = _vec(n, M)
+    P = np.zeros((M, 3))
+    F = np.zeros(M, np.int32)
+    cdef double[:, ::1] PV = P
+    cdef int[:] FV = F
+    cdef int f
+    for i in range(M):
+        tk.tablet_support(&s, &X[i, 0], &RR[i, 0], &N[i, 0], &PV[i, 0], &f)
+        FV[i] = f
+    return P, F
+
+
+def sphere_sphere(ra, xa, rb, xb):
+    XA0 = np.asarray(xa, dtype=np.float64).reshape(-1, 3)
+    cdef Py_ssize_t M = XA0.shape[0], i
+    cdef double[:, ::1] XA = _vec(XA0, M)
+    cdef double[:, ::1] XB = _vec(xb, M)
+    cdef double[::1] RAd = np.array(np.broadcast_to(np.asarray(ra, float), (M,)))
+    cdef double[::1] RBd = np.array(np.broadcast_to(np.asarray(rb, float), (M,)))
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, sk.sphere_sphere(RAd[i], &XA[i, 0], RBd[i], &XB[i, 0], &c))
+    return out.o
+
+
+def sphere_plane(r, x, p0, nw):
+    X0 = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    cdef Py_ssize_t M = X0.shape[0], i
+    cdef double[:, ::1] X = _vec(X0, M)
+    cdef double[:, ::1] P0 = _vec(p0, M)
+    cdef double[:, ::1] NW = _vec(nw, M)
+    cdef double[::1] Rd = np.array(np.broadcast_to(np.asarray(r, float), (M,)))
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, sk.sphere_plane(Rd[i], &X[i, 0], &P0[i, 0], &NW[i, 0], &c))
+    return out.o
+
+
+def sphere_drum(r, x, double drum_radius):
+    X0 = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+    cdef Py_ssize_t M = X0.shape[0], i
+    cdef double[:, ::1] X = _vec(X0, M)
+    cdef double[::1] Rd = np.array(np.broadcast_to(np.asarray(r, float), (M,)))
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, sk.sphere_drum(Rd[i], &X[i, 0], drum_radius, &c))
+    return out.o
+
+
+# ---------------------------------------------------------------- timing
+def _random_quats(rng, M):
+    q = rng.normal(size=(M, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def bench_tablet_tablet(shape=None, Py_ssize_t n=200000, int repeat=5, seed=1,
+                        double drum_radius=0.145):
+    """ns per call of the kernels on random poses, best of `repeat`:
+    touching pairs (random orientations, centre distance 0..0.1 mm inside first contact:
+    realistic DEM overlaps), deep (centre distance in [0.6, 1.0] x 2 R_bound, in contact),
+    separated pairs (in [1.0, 1.3] x 2 R_bound, not in contact) each with no hint, with the
+    hint from a previous call (good) and with a random hint (garbage); tablet_plane and
+    tablet_drum near their walls."""
+    if shape is None:
+        shape = tablet_shape(3.3e-3, 5.1e-3, 10.5e-3)
+    cdef TabletShape s = _shape(shape)
+    rng = np.random.default_rng(seed)
+    rb = s.bounding_radius
+    res = {}
+
+    def poses(lo, hi, want_hit):
+        xs, qa, qb = [], [], []
+        got = 0
+        while got < n:
+            m = 2 * n
+            dirs = rng.normal(size=(m, 3))
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            dist = rng.uniform(lo, hi, m) * 2 * rb
+            X = dirs * dist[:, None]
+            A = _random_quats(rng, m); B = _random_quats(rng, m)
+            h = tablet_tablet(shape, np.zeros((m, 3)), A, X, B)["hit"]
+            k = h if want_hit else ~h
+            xs.append(X[k]); qa.append(A[k]); qb.append(B[k]); got += int(k.sum())
+        return (np.ascontiguousarray(np.concatenate(xs)[:n]),
+                quat_to_matrix(np.concatenate(qa)[:n]), quat_to_matrix(np.concatenate(qb)[:n]))
+
+    def shallow_poses(dmax):
+        """Random orientations and directions, centre distance set by bisection so that
+        the exact signed distance is -(0..dmax) (i.e. realistic DEM overlaps)."""
+        dirs = rng.normal(size=(n, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        A = _random_quats(rng, n); B = _random_quats(rng, n)
+        lo = np.zeros(n); hi = np.full(n, 2.0 * rb * 1.001)
+        for it in range(50):
+            mid = 0.5 * (lo + hi)
+            h = tablet_tablet(shape, np.zeros((n, 3)), A, dirs * mid[:, None], B)["hit"]
+            lo = np.where(h, mid, lo); hi = np.where(h, hi, mid)
+        X = dirs * (lo - rng.uniform(0.0, dmax, n))[:, None]
+        return np.ascontiguousarray(X), quat_to_matrix(A), quat_to_matrix(B)
+
+    cdef double[:, ::1] XB
+    cdef double[:, ::1] RA
+    cdef double[:, ::1] RB
+    cdef double[:, ::1] HV
+    cdef double[:, ::1] H0
+    cdef double xa[3]
+    cdef Contact c
+    cdef Py_ssize_t i, k
+    cdef int count
+    xa[0] = 0.0; xa[1] = 0.0; xa[2] = 0.0
+    for label, lo, hi, want in (("touching", 0.0, 1e-4, True),
+                                ("deep", 0.6, 1.0, True), ("separated", 1.0, 1.3, False)):
+        if label == "touching":
+            Xn, Ran, Rbn = shallow_poses(hi)
+        else:
+            Xn, Ran, Rbn = poses(lo, hi, want)
+        XB = Xn; RA = Ran; RB = Rbn
+        # good hints: run once without hint, keep what the kernel wrote back
+        Hgood = np.zeros((n, 3))
+        HV = Hgood
+        for i in range(n):
+            tk.tablet_tablet(&s, xa, &RA[i, 0], &XB[i, 0], &RB[i, 0], &HV[i, 0], &c)
+        Hgarb = rng.normal(size=(n, 3))
+        for hname, Hsrc in (("no_hint", np.zeros((n, 3))), ("good_hint", Hgood),
+                            ("garbage_hint", Hgarb)):
+            best = 1e300
+            for k in range(repeat):
+                Hw = np.array(Hsrc)
+                HV = Hw
+                count = 0
+                t0 = time.perf_counter()
+                with nogil:
+                    for i in range(n):
+                        count += tk.tablet_tablet(&s, xa, &RA[i, 0], &XB[i, 0], &RB[i, 0],
+                                               &HV[i, 0], &c)
+                best = min(best, time.perf_counter() - t0)
+            res[f"{label}/{hname}"] = best / n * 1e9
+    # plane and drum near their walls
+    Q = quat_to_matrix(_random_quats(rng, n))
+    RA = Q
+    Xp = np.zeros((n, 3)); Xp[:, 2] = rng.uniform(0.0, rb, n)
+    XB = Xp
+    cdef double p0[3]
+    cdef double nw[3]
+    p0[0] = 0.0; p0[1] = 0.0; p0[2] = 0.0
+    nw[0] = 0.0; nw[1] = 0.0; nw[2] = 1.0
+    best = 1e300
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        with nogil:
+            for i in range(n):
+                count += tk.tablet_plane(&s, &XB[i, 0], &RA[i, 0], p0, nw, &c)
+        best = min(best, time.perf_counter() - t0)
+    res["plane"] = best / n * 1e9
+    Xd = np.zeros((n, 3))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    rad = drum_radius - rng.uniform(0.0, rb, n)
+    Xd[:, 0] = rad * np.cos(ang); Xd[:, 2] = rad * np.sin(ang); Xd[:, 1] = rng.uniform(-0.05, 0.05, n)
+    XB = Xd
+    cdef double Rd = drum_radius
+    best = 1e300
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        with nogil:
+            for i in range(n):
+                count += tk.tablet_drum(&s, &XB[i, 0], &RA[i, 0], Rd, &c)
+        best = min(best, time.perf_counter() - t0)
+    res["drum_near_wall"] = best / n * 1e9
+    Xd[:, 0] *= 0.5; Xd[:, 2] *= 0.5
+    best = 1e300
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        with nogil:
+            for i in range(n):
+                count += tk.tablet_drum(&s, &XB[i, 0], &RA[i, 0], Rd, &c)
+        best = min(best, time.perf_counter() - t0)
+    res["drum_far_from_wall"] = best / n * 1e9
+    return res
+

@@ -1,0 +1,875 @@
+# Exact narrow-phase kernels for bi-convex tablets (physics.md §1-2).
+#
+# Everything is `cdef inline ... noexcept nogil` in this .pxd so the engine inlines it.
+#
+# Conventions: orientation = body->world rotation matrix R, row-major (world = x + R body);
+# the tablet's symmetry axis is body z, i.e. the world axis a = (R[2], R[5], R[8]).
+#
+# Method (separating-axis / support-function view).  For unit n,
+#     f(n) = h_A(n) + h_B(-n) - n.(x_B - x_A)
+# is >= the signed distance (penetration depth > 0, -gap < 0) and its minimum over the
+# sphere IS the signed distance.  The support value of a tablet depends on n only through
+# c = n.a, so one f evaluation costs three dot products and at most two square roots.
+# f is C1 for curved tablets (support point unique and continuous), so the global minimum
+# is a stationary point of the smooth piece of one feature pair (A-feature, B-feature),
+# extended to the whole sphere.  We evaluate f (exactly) at every such stationary point:
+#   patch-patch (9):  n = unit(c_B - c_A) of the two sphere centres
+#   rim-patch (6+6):  nearest point P of the rim circle to the patch's sphere centre c,
+#                     n = unit(c - P) (A rim) or unit(P - c) (B rim); the branches with
+#                     f > patch radius (sphere centre projecting inside the rim, farthest
+#                     point) are added only if the best value so far exceeds R1
+#   rim-rim (4):      critical pairs of the distance between the two circles (sampled 1D
+#                     reduction + 2D Newton), n = +-t_A x t_B; skipped when a lower bound of
+#                     the circle-circle distance exceeds |P_A - P_B| at the best normal so
+#                     far (which bounds both the depth and, if separated, the gap)
+#   flat faces:       n = +-a, +-b (plus the centre line and the caller's hint).
+# Every evaluated f(n) is an upper bound of the true minimum, so no validity book-keeping
+# is needed; the result is the global minimum whatever the hint.
+from libc.math cimport sqrt, fabs
+from pancoat.core.contact._types cimport *
+
+
+# ---------------------------------------------------------------- small vector helpers
+cdef inline double _tb_dot(const double* u, const double* v) noexcept nogil:
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+cdef inline void _tb_cross(const double* u, const double* v, double* w) noexcept nogil:
+    w[0] = u[1] * v[2] - u[2] * v[1]
+    w[1] = u[2] * v[0] - u[0] * v[2]
+    w[2] = u[0] * v[1] - u[1] * v[0]
+
+
+cdef inline double _tb_unit(double* v) noexcept nogil:
+    """Normalise v in place; returns the old norm (v untouched when it is 0)."""
+    cdef double q = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    cdef double iq
+    if q > 0.0:
+        iq = 1.0 / q
+        v[0] *= iq
+        v[1] *= iq
+        v[2] *= iq
+    return q
+
+
+# ---------------------------------------------------------------- support function
+# A flat face is taken as "the support" only when |n.a| >= 1 - _FACE_TOL (its support
+# value differs from the rim formula by < 1.5e-6 * rim_radius there).
+cdef inline double _tb_face_tol() noexcept nogil:
+    return 1e-12
+
+
+cdef inline double _tb_h(const TabletShape* s, double c) noexcept nogil:
+    """Support value (relative to the centre) for a unit direction with n.axis = c.
+    Written as selects (no unpredictable branches): rim formula g in the rim region,
+    min(R1, R2 - Z|c|) in the band and cap regions (band: R1, cap: R2 - Z|c|)."""
+    cdef double ac = fabs(c)
+    cdef double q = 1.0 - c * c
+    cdef double cb = 2.0 if s.flat else s.cos_beta
+    cdef double g, m
+    q = q if q > 0.0 else 0.0
+    g = s.rim_radius * sqrt(q) + s.half_edge * ac
+    m = s.R2 - s.Z * ac
+    m = s.R1 if ac <= s.sin_alpha else m
+    return m if (ac <= s.sin_alpha or ac >= cb) else g
+
+
+cdef inline int _tb_feat(const TabletShape* s, double c) noexcept nogil:
+    """FEAT_* that carries the support point in a direction with n.axis = c."""
+    cdef double cb = s.cos_beta
+    if s.flat:
+        cb = 1.0 - _tb_face_tol()
+    if c >= cb:
+        return FEAT_TOP_CAP
+    if c <= -cb:
+        return FEAT_BOTTOM_CAP
+    if fabs(c) <= s.sin_alpha:
+        return FEAT_BAND
+    if c > 0.0:
+        return FEAT_TOP_RIM
+    return FEAT_BOTTOM_RIM
+
+
+cdef inline double _tb_feat_radius(const TabletShape* s, int f) noexcept nogil:
+    if f == FEAT_BAND:
+        return s.R1
+    if f == FEAT_TOP_CAP or f == FEAT_BOTTOM_CAP:
+        if s.flat:
+            return 1e300
+        return s.R2
+    return 0.0
+
+
+cdef inline void _tb_offset(const TabletShape* s, const double* a, const double* n,
+                            double c, int f, double* p) noexcept nogil:
+    """Support point minus centre (world) for unit n, c = n.a, feature f = _tb_feat(c).
+    For a flat face it returns the face centre (callers may move it on the face)."""
+    cdef double m[3]
+    cdef double q, sg
+    if f == FEAT_BAND:
+        p[0] = s.R1 * n[0]; p[1] = s.R1 * n[1]; p[2] = s.R1 * n[2]
+        return
+    if f == FEAT_TOP_CAP or f == FEAT_BOTTOM_CAP:
+        sg = 1.0 if f == FEAT_TOP_CAP else -1.0
+        if s.flat:
+            p[0] = sg * s.half_edge * a[0]
+            p[1] = sg * s.half_edge * a[1]
+            p[2] = sg * s.half_edge * a[2]
+        else:
+            p[0] = s.R2 * n[0] - sg * s.Z * a[0]
+            p[1] = s.R2 * n[1] - sg * s.Z * a[1]
+            p[2] = s.R2 * n[2] - sg * s.Z * a[2]
+        return
+    sg = 1.0 if f == FEAT_TOP_RIM else -1.0
+    m[0] = n[0] - c * a[0]
+    m[1] = n[1] - c * a[1]
+    m[2] = n[2] - c * a[2]
+    q = _tb_unit(m)
+    if q == 0.0:
+        m[0] = 0.0; m[1] = 0.0; m[2] = 0.0
+    p[0] = s.rim_radius * m[0] + sg * s.half_edge * a[0]
+    p[1] = s.rim_radius * m[1] + sg * s.half_edge * a[1]
+    p[2] = s.rim_radius * m[2] + sg * s.half_edge * a[2]
+
+
+cdef inline void _tb_clip_to_face(const TabletShape* s, const double* fc, const double* a,
+                                  const double* q, double* p) noexcept nogil:
+    """p = the point q projected onto the face plane (centre fc, normal a), clipped to
+    the face disc."""
+    cdef double v[3]
+    cdef double t, l
+    v[0] = q[0] - fc[0]; v[1] = q[1] - fc[1]; v[2] = q[2] - fc[2]
+    t = _tb_dot(v, a)
+    v[0] -= t * a[0]; v[1] -= t * a[1]; v[2] -= t * a[2]
+    l = sqrt(_tb_dot(v, v))
+    if l > s.rim_radius:
+        t = s.rim_radius / l
+        v[0] *= t; v[1] *= t; v[2] *= t
+    p[0] = fc[0] + v[0]; p[1] = fc[1] + v[1]; p[2] = fc[2] + v[2]
+
+
+cdef inline void tablet_support(const TabletShape* s, const double* x, const double* R,
+                                const double* n, double* p, int* feature) noexcept nogil:
+    """Farthest body point p (world) in the world direction n (need not be unit).
+    A flat face exactly facing n returns its centre."""
+    cdef double a[3]
+    cdef double u[3]
+    cdef double c
+    cdef int f
+    a[0] = R[2]; a[1] = R[5]; a[2] = R[8]
+    u[0] = n[0]; u[1] = n[1]; u[2] = n[2]
+    _tb_unit(u)
+    c = _tb_dot(u, a)
+    f = _tb_feat(s, c)
+    _tb_offset(s, a, u, c, f, p)
+    p[0] += x[0]; p[1] += x[1]; p[2] += x[2]
+    feature[0] = f
+
+
+cdef inline int _tb_pair_class(int fa, int fb) noexcept nogil:
+    cdef int k = 0
+    if fa == FEAT_TOP_RIM or fa == FEAT_BOTTOM_RIM:
+        k += 1
+    if fb == FEAT_TOP_RIM or fb == FEAT_BOTTOM_RIM:
+        k += 1
+    return k          # PAIR_PATCH_PATCH, PAIR_RIM_PATCH, PAIR_RIM_RIM
+
+
+# ---------------------------------------------------------------- tablet - tablet
+cdef struct _TT:
+    double a[3]        # axis of A
+    double b[3]        # axis of B
+    double d[3]        # x_B - x_A
+    double best        # smallest f found
+    double nb[3]       # its direction
+    double exit_below  # stop as soon as some f < exit_below (separation proven)
+    int nevals
+
+
+cdef inline bint _tt_eval_u(const TabletShape* s, _TT* t, double n0, double n1,
+                            double n2) noexcept nogil:
+    """Evaluate f at the unit direction (n0,n1,n2); keep the best.
+    Returns 1 when f < exit_below (caller stops)."""
+    cdef double f = (_tb_h(s, n0 * t.a[0] + n1 * t.a[1] + n2 * t.a[2])
+                     + _tb_h(s, -(n0 * t.b[0] + n1 * t.b[1] + n2 * t.b[2]))
+                     - (n0 * t.d[0] + n1 * t.d[1] + n2 * t.d[2]))
+    t.nevals += 1
+    if f < t.best:
+        t.best = f
+        t.nb[0] = n0; t.nb[1] = n1; t.nb[2] = n2
+    return f < t.exit_below
+
+
+cdef inline bint _tt_eval(const TabletShape* s, _TT* t, double n0, double n1,
+                          double n2) noexcept nogil:
+    """_tt_eval_u for a direction of any length > 0 (zero: ignored)."""
+    cdef double q = n0 * n0 + n1 * n1 + n2 * n2
+    if not (q > 1e-200):
+        return 0
+    q = 1.0 / sqrt(q)
+    return _tt_eval_u(s, t, n0 * q, n1 * q, n2 * q)
+
+
+cdef inline bint _tt_rim_patch(const TabletShape* s, _TT* t, const double* cr,
+                               const double* ax, const double* e1, const double* cp,
+                               double Rp, bint rim_is_a, bint deep) noexcept nogil:
+    """Stationary directions of (rim circle centre cr, axis ax) x (sphere cp, Rp).
+    rim_is_a: the rim belongs to A (n = unit(cp - P)), else to B (n = unit(P - cp)).
+    deep: also the branches whose f exceeds Rp (only needed when best > Rp)."""
+    cdef double w[3]
+    cdef double P[3]
+    cdef double wa, rho, sg
+    cdef double r = s.rim_radius
+    w[0] = cp[0] - cr[0]; w[1] = cp[1] - cr[1]; w[2] = cp[2] - cr[2]
+    wa = _tb_dot(w, ax)
+    w[0] -= wa * ax[0]; w[1] -= wa * ax[1]; w[2] -= wa * ax[2]
+    rho = _tb_unit(w)
+    # the piece (disc x ball) never goes below Rp - dist(cp, disc): prune
+    sg = rho - r if rho > r else 0.0
+    if Rp - sqrt(wa * wa + sg * sg) >= t.best:
+        return 0
+    if rho <= 1e-12 * r:        # centre on the rim axis: every rim point is stationary
+        w[0] = e1[0]; w[1] = e1[1]; w[2] = e1[2]
+    sg = 1.0 if rim_is_a else -1.0
+    if not deep:
+        if rho > r:
+            P[0] = cr[0] + r * w[0]; P[1] = cr[1] + r * w[1]; P[2] = cr[2] + r * w[2]
+            return _tt_eval(s, t, sg * (cp[0] - P[0]), sg * (cp[1] - P[1]),
+                            sg * (cp[2] - P[2]))
+        return 0
+    if rho <= r:
+        P[0] = cr[0] + r * w[0]; P[1] = cr[1] + r * w[1]; P[2] = cr[2] + r * w[2]
+        if _tt_eval(s, t, -sg * (cp[0] - P[0]), -sg * (cp[1] - P[1]),
+                    -sg * (cp[2] - P[2])):
+            return 1
+    P[0] = cr[0] - r * w[0]; P[1] = cr[1] - r * w[1]; P[2] = cr[2] - r * w[2]
+    return _tt_eval(s, t, -sg * (cp[0] - P[0]), -sg * (cp[1] - P[1]), -sg * (cp[2] - P[2]))
+
+
+cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
+                               const double* c2, const double* b, const double* f1,
+                               double* uA, double* uB, double* tA, double* tB) noexcept nogil:
+    """2D Newton on the critical-pair conditions (P_A-P_B).t_A = (P_A-P_B).t_B = 0 of two
+    circles of radius r, from uA (uB = nearest point of circle B to P_A).  In/out: unit
+    radial vectors uA, uB; out: tangents tA = a x uA, tB = b x uB."""
+    cdef double w[3]
+    cdef double D[3]
+    cdef double tmp[3]
+    cdef double wb, F1, F2, J11, J12, J21, J22, det, dth, dph, ctab, co, si, l
+    cdef int it
+    w[0] = c1[0] + r * uA[0] - c2[0]
+    w[1] = c1[1] + r * uA[1] - c2[1]
+    w[2] = c1[2] + r * uA[2] - c2[2]
+    wb = _tb_dot(w, b)
+    uB[0] = w[0] - wb * b[0]; uB[1] = w[1] - wb * b[1]; uB[2] = w[2] - wb * b[2]
+    if _tb_unit(uB) <= 1e-300:
+        uB[0] = f1[0]; uB[1] = f1[1]; uB[2] = f1[2]
+    _tb_cross(a, uA, tA)
+    _tb_cross(b, uB, tB)
+    for it in range(12):
+        D[0] = c1[0] + r * uA[0] - c2[0] - r * uB[0]
+        D[1] = c1[1] + r * uA[1] - c2[1] - r * uB[1]
+        D[2] = c1[2] + r * uA[2] - c2[2] - r * uB[2]
+        F1 = _tb_dot(D, tA)
+        F2 = _tb_dot(D, tB)
+        ctab = r * _tb_dot(tA, tB)
+        J11 = r - _tb_dot(D, uA)
+        J12 = -ctab
+        J21 = ctab
+        J22 = -r - _tb_dot(D, uB)
+        det = J11 * J22 - J12 * J21
+        if fabs(det) <= 1e-14 * r * r:
+            break
+        dth = (-F1 * J22 + J12 * F2) / det
+        dph = (-J11 * F2 + J21 * F1) / det
+        if dth > 0.5: dth = 0.5
+        elif dth < -0.5: dth = -0.5
+        if dph > 0.5: dph = 0.5
+        elif dph < -0.5: dph = -0.5
+        # rotate uA by dth about a (cos/sin by series; renormalised)
+        co = 1.0 - 0.5 * dth * dth * (1.0 - dth * dth / 12.0)
+        si = dth * (1.0 - dth * dth / 6.0 * (1.0 - dth * dth / 20.0))
+        tmp[0] = co * uA[0] + si * tA[0]
+        tmp[1] = co * uA[1] + si * tA[1]
+        tmp[2] = co * uA[2] + si * tA[2]
+        _tb_unit(tmp)
+        uA[0] = tmp[0]; uA[1] = tmp[1]; uA[2] = tmp[2]
+        _tb_cross(a, uA, tA)
+        co = 1.0 - 0.5 * dph * dph * (1.0 - dph * dph / 12.0)
+        si = dph * (1.0 - dph * dph / 6.0 * (1.0 - dph * dph / 20.0))
+        tmp[0] = co * uB[0] + si * tB[0]
+        tmp[1] = co * uB[1] + si * tB[1]
+        tmp[2] = co * uB[2] + si * tB[2]
+        _tb_unit(tmp)
+        uB[0] = tmp[0]; uB[1] = tmp[1]; uB[2] = tmp[2]
+        _tb_cross(b, uB, tB)
+        if fabs(dth) + fabs(dph) < 1e-10:
+            break
+
+
+cdef inline double _tt_circle_lb(double r, const double* c1, const double* a,
+                                 const double* c2, const double* b) noexcept nogil:
+    """Lower bound of the distance between two circles of radius r (centres c1, c2,
+    unit normals a, b): each circle lies on the sphere of radius r about its centre and
+    in its plane."""
+    cdef double w[3]
+    cdef double D2, wa, wb, q, lo, hi, lb, sab, ab, t
+    w[0] = c1[0] - c2[0]; w[1] = c1[1] - c2[1]; w[2] = c1[2] - c2[2]
+    D2 = _tb_dot(w, w)
+    wa = _tb_dot(w, a)
+    wb = _tb_dot(w, b)
+    ab = _tb_dot(a, b)
+    sab = 1.0 - ab * ab
+    sab = sqrt(sab) if sab > 0.0 else 0.0
+    lb = fabs(wb) - r * sab          # circle A vs plane of B
+    t = fabs(wa) - r * sab           # circle B vs plane of A
+    if t > lb:
+        lb = t
+    # circle A vs sphere(c2, r): |P_A - c2|^2 = D2 + r^2 + 2 r w.u,  |w.u| <= |w_perp_a|
+    q = D2 - wa * wa
+    q = sqrt(q) if q > 0.0 else 0.0
+    lo = sqrt(D2 + r * r - 2.0 * r * q) - r
+    hi = r - sqrt(D2 + r * r + 2.0 * r * q)
+    if lo > lb: lb = lo
+    if hi > lb: lb = hi
+    q = D2 - wb * wb
+    q = sqrt(q) if q > 0.0 else 0.0
+    lo = sqrt(D2 + r * r - 2.0 * r * q) - r
+    hi = r - sqrt(D2 + r * r + 2.0 * r * q)
+    if lo > lb: lb = lo
+    if hi > lb: lb = hi
+    return lb
+
+
+cdef struct _RR:
+    double r, WW, We1, We2, Wb, e1b, e2b, Wt1, Wt2, bt1, bt2
+
+
+cdef inline double _rr_dg(const _RR* q, double co, double si) noexcept nogil:
+    """(P_A - P_B).t_A at P_A(cos, sin), P_B = nearest point of circle B."""
+    cdef double ww = q.WW + co * q.We1 + si * q.We2
+    cdef double wb = q.Wb + co * q.e1b + si * q.e2b
+    cdef double p = ww - wb * wb
+    cdef double wt = -si * q.Wt1 + co * q.Wt2
+    if not (p > 0.0):
+        return 0.0
+    return wt - (q.r / sqrt(p)) * (wt - wb * (-si * q.bt1 + co * q.bt2))
+
+
+cdef inline double _rr_g(const _RR* q, double co, double si) noexcept nogil:
+    """dist(P_A(cos, sin), circle B)."""
+    cdef double ww = q.WW + co * q.We1 + si * q.We2
+    cdef double wb = q.Wb + co * q.e1b + si * q.e2b
+    cdef double p = ww - wb * wb
+    p = sqrt(p) if p > 0.0 else 0.0
+    p = ww - 2.0 * q.r * p + q.r * q.r
+    return sqrt(p) if p > 0.0 else 0.0
+
+
+cdef inline bint _tt_rim_rim(const TabletShape* s, _TT* t, const double* c1,
+                             const double* a, const double* e1, const double* e2,
+                             const double* c2, const double* b, const double* f1,
+                             double U) noexcept nogil:
+    """Critical pairs of the distance between rim circle (c1, a) of A and (c2, b) of B:
+    16 samples of the 1D reduction g(theta) = dist(P_A(theta), circle B)^2, 2D Newton
+    from the (at most two lowest) sampled local minima; candidates n = +-tA x tB."""
+    cdef double r = s.rim_radius
+    cdef double W[3]
+    cdef double g[16]
+    cdef double dg[16]
+    cdef double Wt1, Wt2, bt1, bt2, wt
+    cdef double cs[16]
+    cdef double sn[16]
+    cdef double uA[3]
+    cdef double uB[3]
+    cdef double tA[3]
+    cdef double tB[3]
+    cdef double nc[3]
+    cdef double WW, We1, We2, Wb, e1b, e2b, co, si, tmp, ww, wb, q, lc, D0, D1, D2
+    cdef int k, km, i, nst, it, side, kmin, npass
+    cdef _RR rq
+    cdef double l0, l1, f0, f1v, lam, fm, lcs
+    cdef double scs[9]
+    cdef double ssn[9]
+    cdef double sdg[9]
+    cdef double sg[9]
+    cdef int j, nj
+    cdef double CD = 0.9238795325112867    # cos(2 pi / 16)
+    cdef double SD = 0.3826834323650898
+    W[0] = c1[0] - c2[0]; W[1] = c1[1] - c2[1]; W[2] = c1[2] - c2[2]
+    Wt1 = _tb_dot(W, e1)
+    Wt2 = _tb_dot(W, e2)
+    bt1 = _tb_dot(b, e1)
+    bt2 = _tb_dot(b, e2)
+    WW = _tb_dot(W, W) + r * r
+    We1 = 2.0 * r * _tb_dot(W, e1)
+    We2 = 2.0 * r * _tb_dot(W, e2)
+    Wb = _tb_dot(W, b)
+    e1b = r * _tb_dot(e1, b)
+    e2b = r * _tb_dot(e2, b)
+    co = 1.0
+    si = 0.0
+    for k in range(16):
+        cs[k] = co
+        sn[k] = si
+        ww = WW + co * We1 + si * We2          # |P_A - c2|^2
+        wb = Wb + co * e1b + si * e2b          # (P_A - c2).b
+        q = ww - wb * wb
+        q = sqrt(q) if q > 0.0 else 0.0
+        # dg/dtheta ~ (P_A - P_B).t_A, P_B = nearest point of circle B:
+        # = W.t_A - (r/|w_perp|) (W.t_A - w.b b.t_A), all linear in (cos, sin)
+        wt = -si * Wt1 + co * Wt2
+        dg[k] = wt - (r / q) * (wt - wb * (-si * bt1 + co * bt2)) if q > 0.0 else 0.0
+        q = ww - 2.0 * r * q + r * r           # dist(P_A, circle B)^2
+        g[k] = sqrt(q) if q > 0.0 else 0.0
+        tmp = co * CD - si * SD
+        si = si * CD + co * SD
+        co = tmp
+    # dist(P_A(theta), circle B) is r-Lipschitz in theta, so on [theta_k, theta_k+1] it
+    # is >= (g_k + g_k+1 - r dtheta)/2; a critical pair that matters has |P_A-P_B| <= U
+    # Branch and bound over theta.  An interval [k, k+1] of the 16-sample grid is kept
+    # only if it can come within U (Lipschitz bound); a kept interval is re-sampled at 9
+    # points along its chord (sub-step <= 1.02 dtheta/8) and, again where the Lipschitz
+    # bound allows, every sign change of dg (a critical point of g = a near-near critical
+    # pair: minima for shallow overlaps and gaps, saddles of the distance for deep
+    # rim-rim overlaps) is located by Illinois regula falsi, and every local minimum of
+    # |dg| without a sign change (a near-double root) gets a Newton start; each result is
+    # polished by the 2D Newton and gives the candidates n = +-tA x tB.
+    rq.r = r; rq.WW = WW; rq.We1 = We1; rq.We2 = We2; rq.Wb = Wb; rq.e1b = e1b
+    rq.e2b = e2b; rq.Wt1 = Wt1; rq.Wt2 = Wt2; rq.bt1 = bt1; rq.bt2 = bt2
+    lc = 2.0 * U + r * 0.39269908169872414   # 2U + r dtheta
+    lcs = 2.0 * U + r * 0.39269908169872414 * 0.1275
+    npass = 0
+    kmin = 0
+    for k in range(16):
+        if g[k] < g[kmin]:
+            kmin = k
+    for i in range(17):
+        if i < 16:
+            k = i
+            km = (k + 1) & 15
+            if g[k] + g[km] > lc:
+                continue
+            npass += 1
+            for j in range(9):
+                lam = 0.125 * j
+                co = (1.0 - lam) * cs[k] + lam * cs[km]
+                si = (1.0 - lam) * sn[k] + lam * sn[km]
+                tmp = 1.0 / sqrt(co * co + si * si)
+                co *= tmp; si *= tmp
+                scs[j] = co; ssn[j] = si
+                sdg[j] = _rr_dg(&rq, co, si)
+                sg[j] = _rr_g(&rq, co, si)
+            nj = 8
+        else:
+            # nothing kept although the pair may come close (flat g of coaxial circles):
+            # one Newton run from the lowest sample
+            if npass > 0 or not (g[kmin] <= U + 0.5 * r * 0.39269908169872414):
+                break
+            k = kmin
+            km = k
+            scs[0] = cs[k]; ssn[0] = sn[k]
+            nj = 0
+        for j in range(nj + 1):
+            if nj == 0:
+                co = scs[0]; si = ssn[0]
+            elif j < nj:
+                if sg[j] + sg[j + 1] > lcs:
+                    continue
+                if not ((sdg[j] < 0.0) != (sdg[j + 1] < 0.0) or sdg[j] == 0.0):
+                    # no sign change: Newton start only at a local minimum of |dg|
+                    if j == 0 or fabs(sdg[j]) > fabs(sdg[j + 1]) or fabs(sdg[j]) > fabs(sdg[j - 1]):
+                        continue
+                    if (sdg[j] < 0.0) != (sdg[j - 1] < 0.0):
+                        continue
+                    co = scs[j]; si = ssn[j]
+                else:
+                    # Illinois on the chord parameter between sub-samples j and j+1
+                    l0 = 0.125 * j; l1 = l0 + 0.125; f0 = sdg[j]; f1v = sdg[j + 1]
+                    side = 0
+                    co = scs[j]; si = ssn[j]
+                    for it in range(40):
+                        if f0 == f1v:
+                            lam = 0.5 * (l0 + l1)
+                        else:
+                            lam = l0 - f0 * (l1 - l0) / (f1v - f0)
+                        if not (lam > l0 and lam < l1):
+                            lam = 0.5 * (l0 + l1)
+                        co = (1.0 - lam) * cs[k] + lam * cs[km]
+                        si = (1.0 - lam) * sn[k] + lam * sn[km]
+                        tmp = 1.0 / sqrt(co * co + si * si)
+                        co *= tmp; si *= tmp
+                        fm = _rr_dg(&rq, co, si)
+                        if (fm < 0.0) == (f0 < 0.0):
+                            l0 = lam; f0 = fm
+                            if side == -1:
+                                f1v *= 0.5
+                            side = -1
+                        else:
+                            l1 = lam; f1v = fm
+                            if side == 1:
+                                f0 *= 0.5
+                            side = 1
+                        if l1 - l0 < 1e-13 or fm == 0.0:
+                            break
+            else:
+                continue
+            uA[0] = co * e1[0] + si * e2[0]
+            uA[1] = co * e1[1] + si * e2[1]
+            uA[2] = co * e1[2] + si * e2[2]
+            _tt_rr_newton(r, c1, a, c2, b, f1, uA, uB, tA, tB)
+            _tb_cross(tA, tB, nc)
+            if _tb_unit(nc) < 1e-9:          # parallel tangents: chord between the points
+                nc[0] = c2[0] + r * uB[0] - c1[0] - r * uA[0]
+                nc[1] = c2[1] + r * uB[1] - c1[1] - r * uA[1]
+                nc[2] = c2[2] + r * uB[2] - c1[2] - r * uA[2]
+            if _tt_eval(s, t, nc[0], nc[1], nc[2]):
+                return 1
+            if _tt_eval(s, t, -nc[0], -nc[1], -nc[2]):
+                return 1
+    return 0
+
+
+cdef inline void _tt_points(const TabletShape* s, const double* xa, const double* a,
+                            const double* xb, const double* b, const double* n,
+                            double* PA, double* PB, int* fa, int* fb) noexcept nogil:
+    """Support points of A in n and of B in -n (world); a flat face's point is placed
+    under the other body's point (clipped to the face)."""
+    cdef double m[3]
+    cdef double fc[3]
+    cdef double fcb[3]
+    cdef double q[3]
+    cdef double ca = _tb_dot(n, a)
+    cdef double cb = -_tb_dot(n, b)
+    cdef double sg
+    cdef bint face_a, face_b
+    m[0] = -n[0]; m[1] = -n[1]; m[2] = -n[2]
+    fa[0] = _tb_feat(s, ca)
+    fb[0] = _tb_feat(s, cb)
+    _tb_offset(s, a, n, ca, fa[0], PA)
+    _tb_offset(s, b, m, cb, fb[0], PB)
+    PA[0] += xa[0]; PA[1] += xa[1]; PA[2] += xa[2]
+    PB[0] += xb[0]; PB[1] += xb[1]; PB[2] += xb[2]
+    if s.flat:
+        face_a = fa[0] == FEAT_TOP_CAP or fa[0] == FEAT_BOTTOM_CAP
+        face_b = fb[0] == FEAT_TOP_CAP or fb[0] == FEAT_BOTTOM_CAP
+        if face_a and face_b:
+            # parallel faces: centre of the two face centres, on each face, clipped
+            q[0] = 0.5 * (PA[0] + PB[0]); q[1] = 0.5 * (PA[1] + PB[1])
+            q[2] = 0.5 * (PA[2] + PB[2])
+            fc[0] = PA[0]; fc[1] = PA[1]; fc[2] = PA[2]
+            fcb[0] = PB[0]; fcb[1] = PB[1]; fcb[2] = PB[2]
+            _tb_clip_to_face(s, fc, a, q, PA)
+            _tb_clip_to_face(s, fcb, b, PA, PB)
+            _tb_clip_to_face(s, fc, a, PB, PA)
+        elif face_a:
+            fc[0] = PA[0]; fc[1] = PA[1]; fc[2] = PA[2]
+            _tb_clip_to_face(s, fc, a, PB, PA)
+        elif face_b:
+            fc[0] = PB[0]; fc[1] = PB[1]; fc[2] = PB[2]
+            _tb_clip_to_face(s, fc, b, PA, PB)
+
+
+cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
+                            const double* Ra, const double* xb, const double* Rb,
+                            const double* n_hint) noexcept nogil:
+    """Minimise f over the candidate set; returns 1 as soon as f < exit_below."""
+    cdef double PA[3]
+    cdef double PB[3]
+    cdef double ca[3]
+    cdef double cb[3]
+    cdef double ea1[3]
+    cdef double ea2[3]
+    cdef double eb1[3]
+    cdef double cpa[3]
+    cdef double cpb[3]
+    cdef double D[3]
+    cdef double sgi, sgj, Rpj, U, lb
+    cdef int i, j, fa, fb, nrim, npatch_lo, npatch_hi
+    cdef double r = s.rim_radius
+    cdef double he = s.half_edge
+    cdef bint deep
+    # 1. warm start and centre line: one or two evaluations reject separated pairs
+    if _tt_eval(s, t, n_hint[0], n_hint[1], n_hint[2]):
+        return 1
+    if _tt_eval(s, t, t.d[0], t.d[1], t.d[2]):
+        return 1
+    # 2. axes (flat faces; cheap upper bounds otherwise)
+    if _tt_eval(s, t, t.a[0], t.a[1], t.a[2]): return 1
+    if _tt_eval(s, t, -t.a[0], -t.a[1], -t.a[2]): return 1
+    if _tt_eval(s, t, t.b[0], t.b[1], t.b[2]): return 1
+    if _tt_eval(s, t, -t.b[0], -t.b[1], -t.b[2]): return 1
+    # 3. patch-patch: sphere centres relative to x_A.  index 0 top cap, 1 band, 2 bottom
+    npatch_lo = 1 if s.flat else 0
+    npatch_hi = 2 if s.flat else 3
+    for i in range(npatch_lo, npatch_hi):
+        sgi = <double>(i - 1) * s.Z          # top cap centre at -Z a, bottom at +Z a
+        for j in range(npatch_lo, npatch_hi):
+            sgj = <double>(j - 1) * s.Z
+            D[0] = t.d[0] + sgj * t.b[0] - sgi * t.a[0]
+            D[1] = t.d[1] + sgj * t.b[1] - sgi * t.a[1]
+            D[2] = t.d[2] + sgj * t.b[2] - sgi * t.a[2]
+            U = _tb_unit(D)
+            # the piece never goes below R_i + R_j - |c_B - c_A|: prune
+            if ((s.R1 if i == 1 else s.R2) + (s.R1 if j == 1 else s.R2) - U >= t.best
+                    or U == 0.0):
+                continue
+            if _tt_eval_u(s, t, D[0], D[1], D[2]):
+                return 1
+    # 4. rim-patch and patch-rim
+    ea1[0] = Ra[0]; ea1[1] = Ra[3]; ea1[2] = Ra[6]
+    ea2[0] = Ra[1]; ea2[1] = Ra[4]; ea2[2] = Ra[7]
+    eb1[0] = Rb[0]; eb1[1] = Rb[3]; eb1[2] = Rb[6]
+    nrim = 1 if he == 0.0 else 2
+    deep = 0
+    while True:
+        for i in range(nrim):
+            sgi = he if i == 0 else -he
+            ca[0] = sgi * t.a[0]; ca[1] = sgi * t.a[1]; ca[2] = sgi * t.a[2]
+            cb[0] = t.d[0] + sgi * t.b[0]; cb[1] = t.d[1] + sgi * t.b[1]
+            cb[2] = t.d[2] + sgi * t.b[2]
+            for j in range(npatch_lo, npatch_hi):
+                sgj = <double>(j - 1) * s.Z
+                Rpj = s.R1 if j == 1 else s.R2
+                if deep and not (t.best > Rpj):
+                    continue
+                # rim i of A against patch j of B
+                cpb[0] = t.d[0] + sgj * t.b[0]; cpb[1] = t.d[1] + sgj * t.b[1]
+                cpb[2] = t.d[2] + sgj * t.b[2]
+                if _tt_rim_patch(s, t, ca, t.a, ea1, cpb, Rpj, 1, deep):
+                    return 1
+                # patch j of A against rim i of B
+                cpa[0] = -sgj * t.a[0]; cpa[1] = -sgj * t.a[1]; cpa[2] = -sgj * t.a[2]
+                if _tt_rim_patch(s, t, cb, t.b, eb1, cpa, Rpj, 0, deep):
+                    return 1
+        if deep or not (t.best > s.R1):
+            break
+        deep = 1
+    # 5. rim-rim, gated by U = |P_A - P_B| at the best normal so far: U >= depth when
+    #    overlapping and U >= gap when separated, and a rim-rim stationary value is
+    #    +-|P_A - P_B| >= +-(circle-circle distance)
+    _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
+    D[0] = PA[0] - PB[0]; D[1] = PA[1] - PB[1]; D[2] = PA[2] - PB[2]
+    U = sqrt(_tb_dot(D, D)) * (1.0 + 1e-12) + 1e-15 * r
+    for i in range(nrim):
+        sgi = he if i == 0 else -he
+        ca[0] = sgi * t.a[0]; ca[1] = sgi * t.a[1]; ca[2] = sgi * t.a[2]
+        for j in range(nrim):
+            sgj = he if j == 0 else -he
+            cb[0] = t.d[0] + sgj * t.b[0]; cb[1] = t.d[1] + sgj * t.b[1]
+            cb[2] = t.d[2] + sgj * t.b[2]
+            lb = _tt_circle_lb(r, ca, t.a, cb, t.b)
+            if lb > U:
+                continue
+            if _tt_rim_rim(s, t, ca, t.a, ea1, ea2, cb, t.b, eb1, U):
+                return 1
+    return 0
+
+
+cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const double* Ra,
+                                  const double* xb, const double* Rb, double* n_hint,
+                                  Contact* c, double reject_gap) noexcept nogil:
+    """tablet_tablet with a tunable early exit: the search stops (returns 0, depth = that
+    f, an upper bound of the signed distance) as soon as a direction with
+    f < -reject_gap is found.  reject_gap = 0 is tablet_tablet; with reject_gap > 0 every
+    pair whose gap is below reject_gap gets its exact depth = -gap (liquid bridges) and a
+    full Contact (normal, points, features) even though it returns 0."""
+    cdef _TT t
+    cdef double PA[3]
+    cdef double PB[3]
+    cdef int fa, fb
+    t.a[0] = Ra[2]; t.a[1] = Ra[5]; t.a[2] = Ra[8]
+    t.b[0] = Rb[2]; t.b[1] = Rb[5]; t.b[2] = Rb[8]
+    t.d[0] = xb[0] - xa[0]; t.d[1] = xb[1] - xa[1]; t.d[2] = xb[2] - xa[2]
+    t.best = 1e300
+    t.nb[0] = 0.0; t.nb[1] = 0.0; t.nb[2] = 1.0
+    t.exit_below = -reject_gap
+    t.nevals = 0
+    if _tt_search(s, &t, xa, Ra, xb, Rb, n_hint):
+        n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
+        c.depth = t.best
+        c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
+        return 0
+    _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
+    n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
+    c.depth = t.best
+    c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
+    c.point[0] = 0.5 * (PA[0] + PB[0])
+    c.point[1] = 0.5 * (PA[1] + PB[1])
+    c.point[2] = 0.5 * (PA[2] + PB[2])
+    c.feature_a = fa
+    c.feature_b = fb
+    c.pair_class = _tb_pair_class(fa, fb)
+    c.radius_a = _tb_feat_radius(s, fa)
+    c.radius_b = _tb_feat_radius(s, fb)
+    return t.best > 0.0
+
+
+cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const double* Ra,
+                               const double* xb, const double* Rb, double* n_hint,
+                               Contact* c) noexcept nogil:
+    """Exact overlap test of two tablets of the same shape.  Returns 1 if depth > 0 and
+    fills *c; else 0 with c.depth = f at a separating direction (>= -gap) and c.normal =
+    that direction.  n_hint (3 doubles, zero = none) is read as a candidate normal and
+    overwritten with the found (or separating) direction."""
+    return tablet_tablet_ex(s, xa, Ra, xb, Rb, n_hint, c, 0.0)
+
+
+# ---------------------------------------------------------------- tablet - plane
+cdef inline bint tablet_plane(const TabletShape* s, const double* x, const double* R,
+                              const double* p0, const double* nw, Contact* c) noexcept nogil:
+    """Plane through p0, unit normal nw pointing into the free side.  normal = -nw."""
+    cdef double a[3]
+    cdef double n[3]
+    cdef double p[3]
+    cdef double ca, depth
+    cdef int f
+    a[0] = R[2]; a[1] = R[5]; a[2] = R[8]
+    n[0] = -nw[0]; n[1] = -nw[1]; n[2] = -nw[2]
+    ca = _tb_dot(n, a)
+    depth = (_tb_h(s, ca) - (nw[0] * (x[0] - p0[0]) + nw[1] * (x[1] - p0[1])
+                             + nw[2] * (x[2] - p0[2])))
+    c.depth = depth
+    if depth <= 0.0:
+        return 0
+    f = _tb_feat(s, ca)
+    _tb_offset(s, a, n, ca, f, p)     # flat face parallel to the plane: its centre
+    c.normal[0] = n[0]; c.normal[1] = n[1]; c.normal[2] = n[2]
+    c.point[0] = x[0] + p[0] + 0.5 * depth * nw[0]
+    c.point[1] = x[1] + p[1] + 0.5 * depth * nw[1]
+    c.point[2] = x[2] + p[2] + 0.5 * depth * nw[2]
+    c.feature_a = f
+    c.feature_b = FEAT_PLANE
+    c.pair_class = _tb_pair_class(f, FEAT_PLANE)
+    c.radius_a = _tb_feat_radius(s, f)
+    c.radius_b = 1e300
+    return 1
+
+
+# ---------------------------------------------------------------- tablet - drum
+cdef inline void _td_radial(const double* p, double* u) noexcept nogil:
+    """Unit vector of p perpendicular to the y axis (x axis if p is on it)."""
+    cdef double q = sqrt(p[0] * p[0] + p[2] * p[2])
+    if q > 1e-300:
+        u[0] = p[0] / q
+        u[1] = 0.0
+        u[2] = p[2] / q
+    else:
+        u[0] = 1.0; u[1] = 0.0; u[2] = 0.0
+
+
+cdef inline double _td_eval(const TabletShape* s, const double* x, const double* a,
+                            const double* u, double* best, double* pbest,
+                            int* fbest) noexcept nogil:
+    """Support point of the tablet in u; keep it if it is farther from the axis."""
+    cdef double p[3]
+    cdef double v[3]
+    cdef double ca = _tb_dot(u, a)
+    cdef double q, l
+    cdef int f = _tb_feat(s, ca)
+    _tb_offset(s, a, u, ca, f, p)
+    if s.flat and (f == FEAT_TOP_CAP or f == FEAT_BOTTOM_CAP):
+        # face exactly facing u: its farthest point from the axis is on its edge, along
+        # the in-face direction most perpendicular to y
+        v[0] = u[2]; v[1] = 0.0; v[2] = -u[0]
+        q = _tb_dot(v, a)
+        v[0] -= q * a[0]; v[1] -= q * a[1]; v[2] -= q * a[2]
+        l = _tb_unit(v)
+        if l > 0.0:
+            q = (x[0] + p[0]) * v[0] + (x[2] + p[2]) * v[2]
+            if q < 0.0:
+                l = -s.rim_radius
+            else:
+                l = s.rim_radius
+            p[0] += l * v[0]; p[1] += l * v[1]; p[2] += l * v[2]
+            f = FEAT_TOP_RIM if f == FEAT_TOP_CAP else FEAT_BOTTOM_RIM
+    p[0] += x[0]; p[1] += x[1]; p[2] += x[2]
+    q = sqrt(p[0] * p[0] + p[2] * p[2])
+    if q > best[0]:
+        best[0] = q
+        pbest[0] = p[0]; pbest[1] = p[1]; pbest[2] = p[2]
+        fbest[0] = f
+    return q
+
+
+cdef inline bint tablet_drum_ex(const TabletShape* s, const double* x, const double* R,
+                                double drum_radius, Contact* c,
+                                double reject_gap) noexcept nogil:
+    """tablet_drum whose early rejection (returns 0, depth = |P(x)| + bound - R_drum, an
+    upper bound) only happens when the bound proves a gap > reject_gap."""
+    cdef double a[3]
+    cdef double u[3]
+    cdef double cc[3]
+    cdef double m[3]
+    cdef double p[3]
+    cdef double pbest[3]
+    cdef double rx, best, sg, q, du
+    cdef int i, it, fbest
+    rx = sqrt(x[0] * x[0] + x[2] * x[2])
+    if rx + s.bounding_radius + reject_gap < drum_radius:
+        c.depth = rx + s.bounding_radius - drum_radius
+        return 0
+    a[0] = R[2]; a[1] = R[5]; a[2] = R[8]
+    best = -1.0
+    fbest = FEAT_BAND
+    pbest[0] = x[0]; pbest[1] = x[1]; pbest[2] = x[2]
+    # sphere patches: the farthest point of a sphere from the axis lies along the radial
+    # direction of its centre
+    for i in range(3):
+        if s.flat and i != 1:
+            continue
+        sg = <double>(i - 1) * s.Z
+        cc[0] = x[0] - sg * a[0]; cc[1] = x[1] - sg * a[1]; cc[2] = x[2] - sg * a[2]
+        _td_radial(cc, u)
+        _td_eval(s, x, a, u, &best, pbest, &fbest)
+    # rims: fixed point u <- radial(farthest rim point in u) (contraction ~ r / R_drum)
+    for i in range(1 if s.half_edge == 0.0 else 2):
+        sg = s.half_edge if i == 0 else -s.half_edge
+        cc[0] = x[0] + sg * a[0]; cc[1] = x[1] + sg * a[1]; cc[2] = x[2] + sg * a[2]
+        # upper bound over the circle: |P(cc + r m)|^2 <= |P(cc)|^2 + 2 r |P(cc)_perp a| + r^2
+        q = cc[0] * a[0] + cc[2] * a[2]
+        du = cc[0] * cc[0] + cc[2] * cc[2]
+        m[0] = du - q * q
+        m[0] = sqrt(m[0]) if m[0] > 0.0 else 0.0
+        if du + 2.0 * s.rim_radius * m[0] + s.rim_radius * s.rim_radius <= best * best:
+            continue
+        _td_radial(cc, u)
+        for it in range(12):
+            q = _tb_dot(u, a)
+            m[0] = u[0] - q * a[0]; m[1] = u[1] - q * a[1]; m[2] = u[2] - q * a[2]
+            if _tb_unit(m) < 1e-9:
+                # rim plane perpendicular to u: take the in-plane direction most
+                # perpendicular to y
+                m[0] = u[2]; m[1] = 0.0; m[2] = -u[0]
+                q = _tb_dot(m, a)
+                m[0] -= q * a[0]; m[1] -= q * a[1]; m[2] -= q * a[2]
+                _tb_unit(m)
+            p[0] = cc[0] + s.rim_radius * m[0]
+            p[1] = cc[1] + s.rim_radius * m[1]
+            p[2] = cc[2] + s.rim_radius * m[2]
+            du = u[0]
+            q = u[2]
+            _td_radial(p, u)
+            du = fabs(u[0] - du) + fabs(u[2] - q)
+            if du < 1e-12:
+                break
+        _td_eval(s, x, a, u, &best, pbest, &fbest)
+    _td_radial(pbest, u)
+    c.depth = best - drum_radius
+    c.normal[0] = u[0]; c.normal[1] = 0.0; c.normal[2] = u[2]
+    c.point[0] = pbest[0] - 0.5 * c.depth * u[0]
+    c.point[1] = pbest[1]
+    c.point[2] = pbest[2] - 0.5 * c.depth * u[2]
+    c.feature_a = fbest
+    c.feature_b = FEAT_DRUM
+    c.pair_class = _tb_pair_class(fbest, FEAT_DRUM)
+    c.radius_a = _tb_feat_radius(s, fbest)
+    c.radius_b = -drum_radius
+    return c.depth > 0.0
+
+
+cdef inline bint tablet_drum(const TabletShape* s, const double* x, const double* R,
+                             double drum_radius, Contact* c) noexcept nogil:
+    """Inside of the cylinder of radius drum_radius about the world y axis.  Exact: the
+    contact point is the body point farthest from the axis; normal = outward radial."""
+    return tablet_drum_ex(s, x, R, drum_radius, c, 0.0)
