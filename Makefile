@@ -28,8 +28,13 @@ validate: build
 
 setup: $(VENV)/.installed
 
+# Debian's own python3 ships venv/ensurepip and the C headers as separate packages;
+# a Python built elsewhere (pyenv, python.org) has both and needs neither.
 system-deps:
 	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	$(PYTHON) -c "import ensurepip" 2>/dev/null || missing="$$missing python3-venv"; \
+	$(PYTHON) -c "import sysconfig,os,sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()['include'],'Python.h')))" || missing="$$missing python3-dev"; \
+	command -v cc >/dev/null 2>&1 || missing="$$missing gcc"; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$missing; \
 	  else echo "pancoat: please install these Debian packages:$$missing (as root: apt-get install$$missing)"; exit 1; fi; \

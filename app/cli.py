@@ -1,2 +1,195 @@
-def main(argv=None):
-    raise SystemExit("pancoat: CLI not written yet")
+"""The ``pancoat`` command.  Wiring only: the work is in pancoat.core.
+
+Exit status (an interface): 0 done; 2 bad input (scene, options); 3 numerical failure
+detected at run time (frames before it are kept); 130 interrupted (Ctrl-C, SIGTERM;
+the file stays readable with complete = false).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+
+EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 2, 3, 130
+
+
+def _fmt_eta(s: float) -> str:
+    if s != s or s == float("inf"):
+        return "--:--"
+    s = int(s + 0.5)
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
+
+
+class ProgressBar:
+    """One self-rewriting line on stderr: simulated time, steps/s, ETA."""
+
+    def __init__(self, quiet: bool, stream=sys.stderr):
+        self.quiet, self.stream, self.last = quiet, stream, 0.0
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, p, force=False):
+        if self.quiet:
+            return
+        now = time.monotonic()
+        if not force and now - self.last < (0.25 if self.tty else 5.0):
+            return
+        self.last = now
+        width = 24
+        done = int(width * p.fraction)
+        bar = "#" * done + "-" * (width - done)
+        line = (f"t = {p.time:8.4f} / {p.duration:g} s [{bar}] {100 * p.fraction:5.1f}%  "
+                f"{p.steps_per_second:9.0f} steps/s  ETA {_fmt_eta(p.eta_seconds)}")
+        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
+        self.stream.flush()
+
+    def finish(self):
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _load(args):
+    from pancoat.core.scene import load_scene
+    return load_scene(args.scene, overrides=args.set or ())
+
+
+def cmd_run(args) -> int:
+    from pancoat import __version__
+    from pancoat.core.io import RunWriter
+    from pancoat.core.runner import run_chunks
+    from pancoat.core.scene import SceneError
+    from pancoat.core.simulation import NumericalFailure, Simulation
+    try:
+        scene = _load(args)
+        sim = Simulation(scene)
+    except SceneError as e:
+        print(str(e), file=sys.stderr)
+        return EXIT_INPUT
+    if args.explain:
+        print(sim.explain())
+        if args.output is None:
+            return EXIT_OK
+    if args.output is None:
+        print("pancoat run: -o OUT.h5 is required (or --explain alone)", file=sys.stderr)
+        return EXIT_INPUT
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    os.makedirs(out_dir, exist_ok=True)
+    if not args.quiet:
+        print(f"pancoat: {sim.n} {scene.particles.shape}s, {sim.timestep.reason}", file=sys.stderr)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    bar = ProgressBar(args.quiet)
+    writer = RunWriter(args.output, sim, __version__)
+    status = EXIT_OK
+    try:
+        for p in run_chunks(sim, writer):
+            bar.update(p)
+        bar.finish()
+        writer.close(complete=True)
+        if not args.quiet:
+            print(f"pancoat: wrote {args.output} ({writer.frames} frames, {sim.step} steps, "
+                  f"{writer_wall(args.output):.1f} s wall)", file=sys.stderr)
+    except NumericalFailure as e:
+        bar.finish()
+        writer.close(complete=False, failure=str(e))
+        print(f"pancoat: numerical failure: {e}\n"
+              f"pancoat: the {writer.frames} frames before it are kept in {args.output}", file=sys.stderr)
+        status = EXIT_NUMERICAL
+    except KeyboardInterrupt:
+        bar.finish()
+        writer.close(complete=False)
+        print(f"pancoat: interrupted at t = {sim.time:.4g} s; {writer.frames} frames kept in "
+              f"{args.output} (complete = false)", file=sys.stderr)
+        status = EXIT_INTERRUPTED
+    return status
+
+
+def writer_wall(path) -> float:
+    import h5py
+    with h5py.File(path, "r") as f:
+        return float(f.attrs["wall_seconds"])
+
+
+def cmd_info(args) -> int:
+    import h5py
+    try:
+        f = h5py.File(args.file, "r")
+    except OSError as e:
+        print(f"pancoat info: cannot read {args.file}: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    with f:
+        a = f.attrs
+        fr = f["frames"]
+        n = fr["position"].shape[1]
+        print(f"{args.file}: pancoat {a['pancoat_version']}, {n} {f['particles'].attrs['shape']}s, "
+              f"{fr['time'].shape[0]} frames to t = {fr['time'][-1] if fr['time'].shape[0] else 0:.4g} s")
+        print(f"  dt = {a['dt']:.4g} s, {a['steps']} steps, {a['wall_seconds']:.2f} s wall, "
+              f"complete = {bool(a['complete'])}")
+        if "failure" in a:
+            print(f"  failure: {a['failure']}")
+        if fr["time"].shape[0]:
+            cols = [c.decode() if isinstance(c, bytes) else str(c) for c in f["contacts"].attrs["pairs"]]
+            last = f["contacts/counts"][-1]
+            print("  contacts in the last frame: " + ", ".join(f"{c} {v}" for c, v in zip(cols, last)))
+    return EXIT_OK
+
+
+def cmd_validate(args) -> int:
+    from pancoat import validate
+    return validate.main(args)
+
+
+def cmd_bench(args) -> int:
+    from pancoat import bench
+    return bench.main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pancoat", description="DEM of tablets in a rotating pan coater")
+    from pancoat import __version__
+    ap.add_argument("--version", action="version", version=f"pancoat {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scene headless, writing HDF5")
+    r.add_argument("scene", help="scene file (TOML)")
+    r.add_argument("-o", "--output", help="output file (.h5)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --set run.dt=1e-6 (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--explain", action="store_true", help="print the stages and state this scene uses")
+    r.set_defaults(func=cmd_run)
+    i = sub.add_parser("info", help="summarise an output file")
+    i.add_argument("file")
+    i.set_defaults(func=cmd_info)
+    v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
+    v.add_argument("case", choices=["collisions"])
+    v.add_argument("--json", action="store_true")
+    v.set_defaults(func=cmd_validate)
+    b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")
+    b.add_argument("--steps", type=int, default=2000, help="timed steps per case")
+    b.add_argument("--threads", default="1,2", help="thread counts to time")
+    b.add_argument("--settle", type=float, default=0.3, help="untimed settling time [s]")
+    b.add_argument("--spin", type=float, default=0.3, help="untimed rotation before timing [s]")
+    b.add_argument("--count", type=int, default=1500)
+    b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    b.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("pancoat: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

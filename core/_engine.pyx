@@ -1,3 +1,653 @@
-# placeholder until the engine lands
-def _placeholder():
-    return None
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+"""The hot loop: broad phase, narrow phase, force laws and the integrator, GIL-free.
+
+Step order (written down once; `Simulation.run` calls `Engine.advance` in chunks):
+  1. neighbour list: rebuilt from a cell list when a particle has moved more than half
+     the skin since the last build (Verlet list; pair history carried across rebuilds);
+  2. particle-particle contacts over the list (kernel chosen by the shape pair);
+  3. particle-wall contacts (floor plane, drum cylinder and its two end walls);
+  4. integration: leapfrog translation (Eq. 2.3-2.4), body-frame Euler equations with
+     the predictor-corrector of Eq. 2.8-2.16, quaternion update by the body-frame
+     rotation of angle |w| dt (Eq. 2.50-2.52, increment on the right), renormalised;
+  5. the drum turns; the run-time guard (non-finite state, runaway overlap, runaway
+     speed) is folded into the loops above, so it costs a compare per particle.
+State is structure-of-arrays numpy memory owned by the Python `Simulation`.
+"""
+from libc.math cimport sqrt, fabs, cos, sin, floor
+from libc.stdlib cimport malloc, free, calloc
+from libc.string cimport memset
+from cython.parallel cimport prange, threadid
+
+import numpy as np
+
+from pancoat.core.contact._types cimport *
+from pancoat.core.contact._tablet cimport tablet_tablet, tablet_plane, tablet_drum
+from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
+from pancoat.core._laws cimport *
+
+cdef enum:
+    SHAPE_SPHERE = 0
+    SHAPE_TABLET = 1
+
+cdef enum:
+    WALL_PLANE = 0
+    WALL_DRUM = 1
+
+# Status codes of advance(); the Python layer turns them into messages.
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_OVERLAP = 2
+STATUS_SPEED = 3
+cdef enum:
+    ST_OK = 0
+    ST_NONFINITE = 1
+    ST_OVERLAP = 2
+    ST_SPEED = 3
+    ST_GROW = 4        # neighbour list full: Python grows it and calls again
+
+# /contacts/counts columns, in this order.
+COUNT_COLUMNS = ("particle-particle patch-patch", "particle-particle rim-patch",
+                 "particle-particle rim-rim", "particle-wall patch", "particle-wall rim")
+cdef enum:
+    NCOUNT = 5
+    MAXWALLS = 4
+
+
+cdef inline void quat_to_rot(const double* q, double* R) noexcept nogil:
+    cdef double w = q[0], x = q[1], y = q[2], z = q[3]
+    R[0] = 1.0 - 2.0 * (y * y + z * z); R[1] = 2.0 * (x * y - w * z); R[2] = 2.0 * (x * z + w * y)
+    R[3] = 2.0 * (x * y + w * z); R[4] = 1.0 - 2.0 * (x * x + z * z); R[5] = 2.0 * (y * z - w * x)
+    R[6] = 2.0 * (x * z - w * y); R[7] = 2.0 * (y * z + w * x); R[8] = 1.0 - 2.0 * (x * x + y * y)
+
+
+cdef class Engine:
+    # --- sizes and settings
+    cdef public int n, shape_kind, nthreads, nwalls
+    cdef public double dt, skin, omega, drum_angle, drum_radius, sphere_radius
+    cdef public double depth_limit, speed_limit2
+    cdef public long long step
+    cdef public int rebuilds
+    cdef TabletShape tshape
+    cdef double gravity[3]
+    cdef double bound_radius
+    cdef NormalLaw normal_law
+    cdef TangentLaw pair_tangent, wall_tangent
+    # --- walls
+    cdef int wall_kind[MAXWALLS]
+    cdef int wall_moves[MAXWALLS]
+    cdef double wall_point[MAXWALLS][3]
+    cdef double wall_normal[MAXWALLS][3]
+    # --- particle state (SoA, owned by Python)
+    cdef double[:, ::1] pos, vel, omb, omw, domega, quat, rot, inertia, ft, pos_built
+    cdef double[::1] mass, inv_mass
+    cdef unsigned char[::1] fixed
+    cdef double[:, :, ::1] ft_extra          # per-thread force/torque for threads >= 1
+    # --- neighbour list and pair history (sized to the pair count)
+    cdef public int npairs, capacity
+    cdef int[::1] pair_i, pair_j, old_i, old_j
+    cdef double[::1] h_dmax, h_tstar, o_dmax, o_tstar
+    cdef double[:, ::1] h_T, h_hint, o_T, o_hint
+    cdef signed char[::1] h_dir, o_dir
+    # --- wall history, (N, nwalls)
+    cdef double[:, ::1] w_dmax, w_tstar
+    cdef double[:, :, ::1] w_T
+    cdef signed char[:, ::1] w_dir
+    # --- per-thread reductions
+    cdef long long[:, ::1] counts_t
+    cdef double[::1] maxdepth_t, maxdisp_t
+    cdef int[::1] bad_t
+    cdef public int fail_status, fail_particle
+    cdef public double fail_value
+    cdef int need_rebuild
+
+    def __init__(self, dict p):
+        """Engine from a plain dict of arrays and numbers built by `Simulation`."""
+        cdef int k, w
+        self.n = p["n"]
+        self.shape_kind = SHAPE_TABLET if p["shape"] == "tablet" else SHAPE_SPHERE
+        self.nthreads = max(1, int(p["threads"]))
+        self.dt = p["dt"]
+        self.skin = p["skin"]
+        self.bound_radius = p["bounding_radius"]
+        self.sphere_radius = p.get("sphere_radius", 0.0)
+        if self.shape_kind == SHAPE_TABLET:
+            t = p["tablet"]
+            self.tshape.R1 = t["R1"]; self.tshape.R2 = t["R2"]; self.tshape.Z = t["Z"]
+            self.tshape.rim_radius = t["rim_radius"]; self.tshape.half_edge = t["half_edge"]
+            self.tshape.half_center = t["half_center"]; self.tshape.cos_beta = t["cos_beta"]
+            self.tshape.sin_alpha = t["sin_alpha"]; self.tshape.bounding_radius = t["bounding_radius"]
+            self.tshape.flat = t["flat"]
+        for k in range(3):
+            self.gravity[k] = p["gravity"][k]
+        nl = p["normal"]
+        self.normal_law.model = NORMAL_HERTZ if nl["model"] == "hertz" else NORMAL_WALTON_BRAUN
+        self.normal_law.k1 = nl.get("k1", 0.0)
+        self.normal_law.k2 = nl.get("k2", 0.0)
+        self.normal_law.e_star = nl.get("e_star", 0.0)
+        self.normal_law.beta = nl.get("beta", 0.0)
+        self._set_tangent(0, p["pair_tangent"])
+        self._set_tangent(1, p["wall_tangent"])
+        self.omega = p.get("omega", 0.0)
+        self.drum_angle = 0.0
+        self.drum_radius = p.get("drum_radius", 0.0)
+        walls = p["walls"]
+        self.nwalls = len(walls)
+        if self.nwalls > MAXWALLS:
+            raise ValueError("too many walls")
+        for w in range(self.nwalls):
+            kind, point, normal, moves = walls[w]
+            self.wall_kind[w] = WALL_DRUM if kind == "drum" else WALL_PLANE
+            self.wall_moves[w] = 1 if moves else 0
+            for k in range(3):
+                self.wall_point[w][k] = point[k]
+                self.wall_normal[w][k] = normal[k]
+        self.depth_limit = p["depth_limit"]
+        self.speed_limit2 = p["speed_limit"] ** 2
+        s = p["state"]
+        self.pos = s["position"]; self.vel = s["velocity"]; self.omb = s["omega_body"]
+        self.omw = s["omega_world"]; self.domega = s["domega"]; self.quat = s["orientation"]
+        self.rot = s["rotation"]; self.inertia = s["inertia"]; self.ft = s["force_torque"]
+        self.mass = s["mass"]; self.inv_mass = s["inv_mass"]; self.fixed = s["fixed"]
+        self.pos_built = np.zeros((self.n, 3))
+        self.set_threads(self.nthreads)
+        nw = max(self.nwalls, 1)
+        self.w_dmax = np.zeros((max(self.n, 1), nw)); self.w_tstar = np.zeros((max(self.n, 1), nw))
+        self.w_T = np.zeros((max(self.n, 1), nw, 3)); self.w_dir = np.zeros((max(self.n, 1), nw), dtype=np.int8)
+        self._allocate_pairs(max(16, 8 * self.n))
+        self.step = 0
+        self.rebuilds = 0
+        self.need_rebuild = 1
+        for k in range(self.n):
+            quat_to_rot(&self.quat[k, 0], &self.rot[k, 0])
+        self._omega_world_all()
+
+    def set_threads(self, int nthreads):
+        """Per-thread buffers for `nthreads` OpenMP threads (results are deterministic
+        for a given thread count: each thread sums its own forces, reduced in order)."""
+        self.nthreads = max(1, nthreads)
+        self.ft_extra = np.zeros((max(self.nthreads - 1, 1), max(self.n, 1), 6))
+        self.counts_t = np.zeros((self.nthreads, NCOUNT), dtype=np.int64)
+        self.maxdepth_t = np.zeros(self.nthreads)
+        self.maxdisp_t = np.zeros(self.nthreads)
+        self.bad_t = np.full(self.nthreads, -1, dtype=np.int32)
+
+    cdef void _set_tangent(self, int which, dict d):
+        cdef TangentLaw* law = &self.pair_tangent if which == 0 else &self.wall_tangent
+        law.model = TANGENT_WALTON if d["model"] == "walton" else TANGENT_NONE
+        law.mu = d["mu"]
+        law.K0 = d.get("K0", 0.0)
+        law.k0_factor = d.get("k0_factor", 0.0)
+
+    def _allocate_pairs(self, int capacity):
+        """(Re)allocate the pair list and its history, keeping what is there."""
+        cdef int m = self.npairs if self.capacity > 0 else 0
+        new = dict(i=np.zeros(capacity, np.int32), j=np.zeros(capacity, np.int32),
+                   dmax=np.zeros(capacity), tstar=np.zeros(capacity), T=np.zeros((capacity, 3)),
+                   hint=np.zeros((capacity, 3)), dir=np.zeros(capacity, np.int8))
+        if m > 0:
+            new["i"][:m] = self.pair_i[:m]; new["j"][:m] = self.pair_j[:m]
+            new["dmax"][:m] = self.h_dmax[:m]; new["tstar"][:m] = self.h_tstar[:m]
+            new["T"][:m] = self.h_T[:m]; new["hint"][:m] = self.h_hint[:m]; new["dir"][:m] = self.h_dir[:m]
+        self.pair_i = new["i"]; self.pair_j = new["j"]; self.h_dmax = new["dmax"]
+        self.h_tstar = new["tstar"]; self.h_T = new["T"]; self.h_hint = new["hint"]; self.h_dir = new["dir"]
+        self.old_i = np.zeros(capacity, np.int32); self.old_j = np.zeros(capacity, np.int32)
+        self.o_dmax = np.zeros(capacity); self.o_tstar = np.zeros(capacity)
+        self.o_T = np.zeros((capacity, 3)); self.o_hint = np.zeros((capacity, 3))
+        self.o_dir = np.zeros(capacity, np.int8)
+        self.capacity = capacity
+        self.npairs = m
+
+    # ------------------------------------------------------------------ broad phase
+    cdef int _rebuild(self) noexcept nogil:
+        """Cell list -> sorted Verlet pair list; history carried over by a merge on (i, j)."""
+        cdef int n = self.n, i, j, k, a, b, c, cx, cy, cz, nx, ny, nz, ncell, cell, m, start, q, t
+        cdef int old_n, p, ii, jj
+        cdef double lo[3]
+        cdef double hi[3]
+        cdef double cs, cut, dx, dy, dz
+        cdef int* head
+        cdef int* nxt
+        cdef int* cidx
+        if n < 2:
+            self.npairs = 0
+            return 0
+        for k in range(3):
+            lo[k] = self.pos[0, k]; hi[k] = self.pos[0, k]
+        for i in range(n):
+            for k in range(3):
+                if self.pos[i, k] < lo[k]: lo[k] = self.pos[i, k]
+                if self.pos[i, k] > hi[k]: hi[k] = self.pos[i, k]
+        cut = 2.0 * self.bound_radius + self.skin
+        cs = cut
+        nx = <int>((hi[0] - lo[0]) / cs) + 1
+        ny = <int>((hi[1] - lo[1]) / cs) + 1
+        nz = <int>((hi[2] - lo[2]) / cs) + 1
+        # a scattered scene must not make a huge grid: coarsen until cells <= 8 N
+        while <double>nx * ny * nz > 8.0 * n + 64:
+            cs *= 1.5
+            nx = <int>((hi[0] - lo[0]) / cs) + 1
+            ny = <int>((hi[1] - lo[1]) / cs) + 1
+            nz = <int>((hi[2] - lo[2]) / cs) + 1
+        ncell = nx * ny * nz
+        head = <int*>malloc(ncell * sizeof(int))
+        nxt = <int*>malloc(n * sizeof(int))
+        cidx = <int*>malloc(n * sizeof(int))
+        for c in range(ncell):
+            head[c] = -1
+        # insert in descending order so each cell's chain is ascending in index
+        for i in range(n - 1, -1, -1):
+            cx = <int>((self.pos[i, 0] - lo[0]) / cs)
+            cy = <int>((self.pos[i, 1] - lo[1]) / cs)
+            cz = <int>((self.pos[i, 2] - lo[2]) / cs)
+            cell = (cz * ny + cy) * nx + cx
+            cidx[i] = cell
+            nxt[i] = head[cell]
+            head[cell] = i
+        # keep the old list for the history merge
+        old_n = self.npairs
+        for p in range(old_n):
+            self.old_i[p] = self.pair_i[p]; self.old_j[p] = self.pair_j[p]
+            self.o_dmax[p] = self.h_dmax[p]; self.o_tstar[p] = self.h_tstar[p]
+            self.o_dir[p] = self.h_dir[p]
+            for k in range(3):
+                self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
+        m = 0
+        q = 0
+        for i in range(n):
+            cell = cidx[i]
+            cx = cell % nx; cy = (cell // nx) % ny; cz = cell // (nx * ny)
+            start = m
+            for c in range(-1, 2):
+                if cz + c < 0 or cz + c >= nz: continue
+                for b in range(-1, 2):
+                    if cy + b < 0 or cy + b >= ny: continue
+                    for a in range(-1, 2):
+                        if cx + a < 0 or cx + a >= nx: continue
+                        j = head[((cz + c) * ny + cy + b) * nx + cx + a]
+                        while j != -1:
+                            if j > i and not (self.fixed[i] and self.fixed[j]):
+                                dx = self.pos[j, 0] - self.pos[i, 0]
+                                dy = self.pos[j, 1] - self.pos[i, 1]
+                                dz = self.pos[j, 2] - self.pos[i, 2]
+                                if dx * dx + dy * dy + dz * dz < cut * cut:
+                                    if m >= self.capacity:
+                                        free(head); free(nxt); free(cidx)
+                                        self.npairs = 0
+                                        # restore the old list so history is not lost
+                                        for p in range(old_n):
+                                            self.pair_i[p] = self.old_i[p]; self.pair_j[p] = self.old_j[p]
+                                            self.h_dmax[p] = self.o_dmax[p]; self.h_tstar[p] = self.o_tstar[p]
+                                            self.h_dir[p] = self.o_dir[p]
+                                            for k in range(3):
+                                                self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
+                                        self.npairs = old_n
+                                        return ST_GROW
+                                    self.pair_i[m] = i
+                                    self.pair_j[m] = j
+                                    m += 1
+                            j = nxt[j]
+            # sort this particle's partners (short runs: insertion sort)
+            for a in range(start + 1, m):
+                jj = self.pair_j[a]
+                b = a - 1
+                while b >= start and self.pair_j[b] > jj:
+                    self.pair_j[b + 1] = self.pair_j[b]
+                    b -= 1
+                self.pair_j[b + 1] = jj
+            # merge history: the old list is sorted by (i, j) too
+            for a in range(start, m):
+                jj = self.pair_j[a]
+                while q < old_n and (self.old_i[q] < i or (self.old_i[q] == i and self.old_j[q] < jj)):
+                    q += 1
+                if q < old_n and self.old_i[q] == i and self.old_j[q] == jj:
+                    self.h_dmax[a] = self.o_dmax[q]; self.h_tstar[a] = self.o_tstar[q]
+                    self.h_dir[a] = self.o_dir[q]
+                    for k in range(3):
+                        self.h_T[a, k] = self.o_T[q, k]; self.h_hint[a, k] = self.o_hint[q, k]
+                else:
+                    self.h_dmax[a] = 0.0; self.h_tstar[a] = 0.0; self.h_dir[a] = 0
+                    for k in range(3):
+                        self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
+        self.npairs = m
+        for i in range(n):
+            for k in range(3):
+                self.pos_built[i, k] = self.pos[i, k]
+        free(head); free(nxt); free(cidx)
+        self.rebuilds += 1
+        return ST_OK
+
+    # ------------------------------------------------------------------ contacts
+    cdef inline void _accumulate(self, int tid, int i, const double* f, const double* p) noexcept nogil:
+        """Force f acting at world point p on particle i, into thread tid's buffer."""
+        cdef double rx = p[0] - self.pos[i, 0], ry = p[1] - self.pos[i, 1], rz = p[2] - self.pos[i, 2]
+        cdef double* o
+        if tid == 0:
+            o = &self.ft[i, 0]
+        else:
+            o = &self.ft_extra[tid - 1, i, 0]
+        o[0] += f[0]; o[1] += f[1]; o[2] += f[2]
+        o[3] += ry * f[2] - rz * f[1]
+        o[4] += rz * f[0] - rx * f[2]
+        o[5] += rx * f[1] - ry * f[0]
+
+    cdef inline void _surface_velocity(self, int i, const double* p, double* v) noexcept nogil:
+        cdef double rx = p[0] - self.pos[i, 0], ry = p[1] - self.pos[i, 1], rz = p[2] - self.pos[i, 2]
+        cdef double wx = self.omw[i, 0], wy = self.omw[i, 1], wz = self.omw[i, 2]
+        v[0] = self.vel[i, 0] + wy * rz - wz * ry
+        v[1] = self.vel[i, 1] + wz * rx - wx * rz
+        v[2] = self.vel[i, 2] + wx * ry - wy * rx
+
+    cdef inline double _normal_force(self, const Contact* c, double v_approach, double r_star,
+                                     double m_star, double* dmax, double* k_normal) noexcept nogil:
+        if self.normal_law.model == NORMAL_WALTON_BRAUN:
+            k_normal[0] = self.normal_law.k1
+            return walton_braun_force(c.depth, dmax, &self.normal_law)
+        return hertz_force(c.depth, v_approach, r_star, m_star, &self.normal_law, k_normal)
+
+    cdef void _pair(self, int k, int tid) noexcept nogil:
+        cdef int i = self.pair_i[k], j = self.pair_j[k], touching
+        cdef Contact c
+        cdef double va[3]
+        cdef double vb[3]
+        cdef double vrel[3]
+        cdef double f[3]
+        cdef double dx, dy, dz, rr, fn, kn, vn, m_star, r_star
+        dx = self.pos[j, 0] - self.pos[i, 0]
+        dy = self.pos[j, 1] - self.pos[i, 1]
+        dz = self.pos[j, 2] - self.pos[i, 2]
+        rr = 2.0 * self.bound_radius
+        touching = 0
+        if dx * dx + dy * dy + dz * dz < rr * rr:
+            if self.shape_kind == SHAPE_TABLET:
+                touching = tablet_tablet(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                         &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0], &c)
+            else:
+                touching = sphere_sphere(self.sphere_radius, &self.pos[i, 0],
+                                         self.sphere_radius, &self.pos[j, 0], &c)
+        if not touching:
+            if self.h_dmax[k] != 0.0:
+                self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
+                self.h_T[k, 0] = 0.0; self.h_T[k, 1] = 0.0; self.h_T[k, 2] = 0.0
+            return
+        if c.depth > self.maxdepth_t[tid]:
+            self.maxdepth_t[tid] = c.depth
+        self.counts_t[tid, c.pair_class] += 1
+        self._surface_velocity(i, c.point, va)
+        self._surface_velocity(j, c.point, vb)
+        vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
+        vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+        m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
+        r_star = 0.5 * self.sphere_radius
+        fn = self._normal_force(&c, vn, r_star, m_star, &self.h_dmax[k], &kn)
+        walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
+                          &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
+        # on A: -fn n + T ; on B the opposite
+        f[0] = -fn * c.normal[0] + self.h_T[k, 0]
+        f[1] = -fn * c.normal[1] + self.h_T[k, 1]
+        f[2] = -fn * c.normal[2] + self.h_T[k, 2]
+        self._accumulate(tid, i, f, c.point)
+        f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
+        self._accumulate(tid, j, f, c.point)
+
+    cdef void _walls(self, int i, int tid) noexcept nogil:
+        cdef int w, touching
+        cdef Contact c
+        cdef double vp[3]
+        cdef double vw[3]
+        cdef double vrel[3]
+        cdef double f[3]
+        cdef double fn, kn, vn, r_star, radial2
+        if self.fixed[i]:
+            return
+        for w in range(self.nwalls):
+            touching = 0
+            if self.wall_kind[w] == WALL_PLANE:
+                # cheap reject on the bounding sphere
+                if (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
+                   (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
+                   (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2] < self.bound_radius:
+                    if self.shape_kind == SHAPE_TABLET:
+                        touching = tablet_plane(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                                self.wall_point[w], self.wall_normal[w], &c)
+                    else:
+                        touching = sphere_plane(self.sphere_radius, &self.pos[i, 0],
+                                                self.wall_point[w], self.wall_normal[w], &c)
+                r_star = self.sphere_radius
+            else:
+                radial2 = self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2]
+                if radial2 > (self.drum_radius - self.bound_radius) * (self.drum_radius - self.bound_radius):
+                    if self.shape_kind == SHAPE_TABLET:
+                        touching = tablet_drum(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                               self.drum_radius, &c)
+                    else:
+                        touching = sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, &c)
+                # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
+                r_star = 1.0 / (1.0 / self.sphere_radius - 1.0 / self.drum_radius) if self.sphere_radius > 0 else 0.0
+            if not touching:
+                if self.w_dmax[i, w] != 0.0:
+                    self.w_dmax[i, w] = 0.0; self.w_tstar[i, w] = 0.0; self.w_dir[i, w] = 0
+                    self.w_T[i, w, 0] = 0.0; self.w_T[i, w, 1] = 0.0; self.w_T[i, w, 2] = 0.0
+                continue
+            if c.depth > self.maxdepth_t[tid]:
+                self.maxdepth_t[tid] = c.depth
+            self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
+            self._surface_velocity(i, c.point, vp)
+            if self.wall_moves[w]:
+                # drum and end walls turn about +y: v = omega e_y x p
+                vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
+            else:
+                vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
+            vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
+            vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+            fn = self._normal_force(&c, vn, r_star, self.mass[i], &self.w_dmax[i, w], &kn)
+            walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
+                              &self.w_T[i, w, 0], &self.w_tstar[i, w], &self.w_dir[i, w])
+            f[0] = -fn * c.normal[0] + self.w_T[i, w, 0]
+            f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
+            f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
+            self._accumulate(tid, i, f, c.point)
+
+    # ------------------------------------------------------------------ integration
+    cdef void _integrate(self, int i, int tid) noexcept nogil:
+        cdef double dt = self.dt, im, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
+        cdef double Ix, Iy, Iz, th, s, cw, qw, qx, qy, qz, ew, ex, ey, ez, nq, v2, dd, dx, dy, dz
+        cdef double* R = &self.rot[i, 0]
+        cdef double* o = &self.ft[i, 0]
+        cdef int t
+        for t in range(self.nthreads - 1):
+            o[0] += self.ft_extra[t, i, 0]; o[1] += self.ft_extra[t, i, 1]; o[2] += self.ft_extra[t, i, 2]
+            o[3] += self.ft_extra[t, i, 3]; o[4] += self.ft_extra[t, i, 4]; o[5] += self.ft_extra[t, i, 5]
+            self.ft_extra[t, i, 0] = 0.0; self.ft_extra[t, i, 1] = 0.0; self.ft_extra[t, i, 2] = 0.0
+            self.ft_extra[t, i, 3] = 0.0; self.ft_extra[t, i, 4] = 0.0; self.ft_extra[t, i, 5] = 0.0
+        if self.fixed[i]:
+            return
+        im = self.inv_mass[i]
+        # Eq. 2.3-2.4
+        self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
+        self.vel[i, 1] += (self.gravity[1] + o[1] * im) * dt
+        self.vel[i, 2] += (self.gravity[2] + o[2] * im) * dt
+        self.pos[i, 0] += self.vel[i, 0] * dt
+        self.pos[i, 1] += self.vel[i, 1] * dt
+        self.pos[i, 2] += self.vel[i, 2] * dt
+        # torque into the body frame: tau_b = R^T tau
+        tbx = R[0] * o[3] + R[3] * o[4] + R[6] * o[5]
+        tby = R[1] * o[3] + R[4] * o[4] + R[7] * o[5]
+        tbz = R[2] * o[3] + R[5] * o[4] + R[8] * o[5]
+        Ix = self.inertia[i, 0]; Iy = self.inertia[i, 1]; Iz = self.inertia[i, 2]
+        # Eq. 2.8: extrapolate with the last increment; Eq. 2.9-2.11: predict
+        wx = self.omb[i, 0] + 0.5 * self.domega[i, 0]
+        wy = self.omb[i, 1] + 0.5 * self.domega[i, 1]
+        wz = self.omb[i, 2] + 0.5 * self.domega[i, 2]
+        dwx = (tbx / Ix + (Iy - Iz) / Ix * wy * wz) * dt
+        dwy = (tby / Iy + (Iz - Ix) / Iy * wz * wx) * dt
+        dwz = (tbz / Iz + (Ix - Iy) / Iz * wx * wy) * dt
+        # Eq. 2.12: correct the mid-step estimate; Eq. 2.13-2.15: corrected increments
+        wx = self.omb[i, 0] + 0.5 * dwx
+        wy = self.omb[i, 1] + 0.5 * dwy
+        wz = self.omb[i, 2] + 0.5 * dwz
+        dwx = (tbx / Ix + (Iy - Iz) / Ix * wy * wz) * dt
+        dwy = (tby / Iy + (Iz - Ix) / Iy * wz * wx) * dt
+        dwz = (tbz / Iz + (Ix - Iy) / Iz * wx * wy) * dt
+        # Eq. 2.16
+        wx = self.omb[i, 0] + dwx; wy = self.omb[i, 1] + dwy; wz = self.omb[i, 2] + dwz
+        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz
+        self.domega[i, 0] = dwx; self.domega[i, 1] = dwy; self.domega[i, 2] = dwz
+        # Eq. 2.50-2.52: q <- q * (cos(th/2), sin(th/2) w/|w|), the body-frame increment on the right
+        th = sqrt(wx * wx + wy * wy + wz * wz) * dt
+        if th > 0.0:
+            if th < 1e-2:
+                # series of cos(th/2) and sin(th/2)/th, exact to round-off below 1e-2 rad
+                # (next terms ~th^6/46080) and far cheaper than sin and cos every step
+                s = th * th
+                cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
+                s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
+            else:
+                cw = cos(0.5 * th)
+                s = sin(0.5 * th) / (th / dt)
+            ex = wx * s; ey = wy * s; ez = wz * s; ew = cw
+            qw = self.quat[i, 0]; qx = self.quat[i, 1]; qy = self.quat[i, 2]; qz = self.quat[i, 3]
+            self.quat[i, 0] = qw * ew - qx * ex - qy * ey - qz * ez
+            self.quat[i, 1] = qw * ex + qx * ew + qy * ez - qz * ey
+            self.quat[i, 2] = qw * ey - qx * ez + qy * ew + qz * ex
+            self.quat[i, 3] = qw * ez + qx * ey - qy * ex + qz * ew
+            nq = 1.0 / sqrt(self.quat[i, 0] * self.quat[i, 0] + self.quat[i, 1] * self.quat[i, 1]
+                            + self.quat[i, 2] * self.quat[i, 2] + self.quat[i, 3] * self.quat[i, 3])
+            self.quat[i, 0] *= nq; self.quat[i, 1] *= nq; self.quat[i, 2] *= nq; self.quat[i, 3] *= nq
+            quat_to_rot(&self.quat[i, 0], R)
+        self.omw[i, 0] = R[0] * wx + R[1] * wy + R[2] * wz
+        self.omw[i, 1] = R[3] * wx + R[4] * wy + R[5] * wz
+        self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz
+        # guard: NaN fails every comparison, so "not (v2 <= limit)" catches it too
+        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
+            + th * th / (dt * dt) * self.bound_radius * self.bound_radius
+        if not (v2 <= self.speed_limit2):
+            if self.bad_t[tid] < 0:
+                self.bad_t[tid] = i
+        dx = self.pos[i, 0] - self.pos_built[i, 0]
+        dy = self.pos[i, 1] - self.pos_built[i, 1]
+        dz = self.pos[i, 2] - self.pos_built[i, 2]
+        dd = dx * dx + dy * dy + dz * dz
+        if dd > self.maxdisp_t[tid]:
+            self.maxdisp_t[tid] = dd
+
+    cdef void _omega_world_all(self):
+        cdef int i
+        cdef double* R
+        for i in range(self.n):
+            R = &self.rot[i, 0]
+            self.omw[i, 0] = R[0] * self.omb[i, 0] + R[1] * self.omb[i, 1] + R[2] * self.omb[i, 2]
+            self.omw[i, 1] = R[3] * self.omb[i, 0] + R[4] * self.omb[i, 1] + R[5] * self.omb[i, 2]
+            self.omw[i, 2] = R[6] * self.omb[i, 0] + R[7] * self.omb[i, 1] + R[8] * self.omb[i, 2]
+
+    # ------------------------------------------------------------------ the loop
+    cdef int _advance(self, long long nsteps, long long* done) noexcept nogil:
+        cdef long long s
+        cdef int k, i, t, st, nth = self.nthreads, n = self.n, bad, kp, ip
+        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx
+        done[0] = 0
+        for s in range(nsteps):
+            if self.need_rebuild:
+                st = self._rebuild()
+                if st != ST_OK:
+                    return st
+                self.need_rebuild = 0
+            for t in range(nth):
+                for k in range(NCOUNT):
+                    self.counts_t[t, k] = 0
+                self.maxdepth_t[t] = 0.0
+                self.maxdisp_t[t] = 0.0
+            for i in range(n):
+                self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
+                self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
+            for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+                self._pair(kp, threadid())
+            for ip in prange(n, num_threads=nth, schedule="static"):
+                self._walls(ip, threadid())
+            md = 0.0
+            for t in range(nth):
+                if self.maxdepth_t[t] > md:
+                    md = self.maxdepth_t[t]
+            if not (md <= self.depth_limit):
+                self.fail_status = ST_OVERLAP
+                self.fail_value = md
+                return ST_OVERLAP
+            for ip in prange(n, num_threads=nth, schedule="static"):
+                self._integrate(ip, threadid())
+            self.step += 1
+            done[0] += 1
+            self.drum_angle += self.omega * self.dt
+            bad = -1
+            mx = 0.0
+            for t in range(nth):
+                if self.bad_t[t] >= 0 and bad < 0:
+                    bad = self.bad_t[t]
+                if self.maxdisp_t[t] > mx:
+                    mx = self.maxdisp_t[t]
+            if bad >= 0:
+                self.fail_particle = bad
+                self.fail_status = ST_NONFINITE
+                for k in range(3):
+                    if not (self.pos[bad, k] == self.pos[bad, k]) or not (self.vel[bad, k] == self.vel[bad, k]):
+                        return ST_NONFINITE
+                self.fail_status = ST_SPEED
+                return ST_SPEED
+            if mx > half_skin2:
+                self.need_rebuild = 1
+        return ST_OK
+
+    def advance(self, long long nsteps):
+        """Run nsteps with the GIL released; returns (status, steps_done)."""
+        cdef long long done = 0, total = 0
+        cdef int st
+        while True:
+            with nogil:
+                st = self._advance(nsteps - total, &done)
+            total += done
+            if st == ST_GROW:
+                self._allocate_pairs(2 * self.capacity)
+                continue
+            return st, total
+
+    # ------------------------------------------------------------------ read-outs
+    def counts(self):
+        """Active contacts of the last step per COUNT_COLUMNS entry."""
+        return np.asarray(self.counts_t).sum(axis=0)
+
+    def max_depth(self):
+        return float(np.max(np.asarray(self.maxdepth_t)))
+
+    def energy(self):
+        """(kinetic, potential) [J]: translational + rotational, and -m g.x."""
+        cdef int i
+        cdef double ke = 0.0, pe = 0.0
+        for i in range(self.n):
+            if self.fixed[i]:
+                continue
+            ke += 0.5 * self.mass[i] * (self.vel[i, 0] ** 2 + self.vel[i, 1] ** 2 + self.vel[i, 2] ** 2)
+            ke += 0.5 * (self.inertia[i, 0] * self.omb[i, 0] ** 2 + self.inertia[i, 1] * self.omb[i, 1] ** 2
+                         + self.inertia[i, 2] * self.omb[i, 2] ** 2)
+            pe -= self.mass[i] * (self.gravity[0] * self.pos[i, 0] + self.gravity[1] * self.pos[i, 1]
+                                  + self.gravity[2] * self.pos[i, 2])
+        return ke, pe
+
+    def pair_count(self):
+        return self.npairs
+
+    def neighbour_pairs(self):
+        """Rebuild the neighbour list now and return it as (i, j) arrays, i < j (for tests
+        against the brute-force O(N^2) oracle)."""
+        cdef int st
+        while True:
+            with nogil:
+                st = self._rebuild()
+            if st == ST_GROW:
+                self._allocate_pairs(2 * self.capacity)
+                continue
+            break
+        self.need_rebuild = 0
+        return (np.asarray(self.pair_i[:self.npairs]).copy(), np.asarray(self.pair_j[:self.npairs]).copy())
+
+    @property
+    def cutoff(self):
+        """Centre distance below which a pair is listed [m]: 2 bounding radii + skin."""
+        return 2.0 * self.bound_radius + self.skin

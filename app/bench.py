@@ -1,0 +1,101 @@
+"""``pancoat bench``: particle-steps per second on the peer-benchmark drum.
+
+1500 tablets (L1 3.2, L2 5.1, L3 8 mm, rho 1200) and 1500 equal-volume spheres
+(7.56 mm) in the 29 cm x 10.5 cm drum at 6 rpm, both with the full physics (rotation,
+Walton-Braun normal, Walton tangential history, moving walls).  Untimed: settle with
+the drum at rest, then turn it; timed: a fixed number of steps at dt = 5e-6 s, on each
+thread count asked for.  Prints particle-steps/s and the tablet/sphere cost ratio.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from pancoat.core.scene import load_scene
+from pancoat.core.simulation import Simulation
+
+DT = 5e-6
+
+
+def drum_scene(shape: str, count: int) -> str:
+    part = ('shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032'
+            if shape == "tablet" else 'shape = "sphere"\ndiameter = 0.00756')
+    return f"""
+gravity = [0, 0, -9.81]
+[run]
+duration = 100.0
+dt = {DT!r}
+output_interval = 1.0
+[material]
+density = 1200.0
+poisson_ratio = 0.33
+friction = 0.4
+wall_friction = 0.4
+restitution = 0.707
+loading_stiffness = 2.918e4
+[particles]
+{part}
+count = {count}
+[drum]
+diameter = 0.29
+width = 0.105
+speed_rpm = 6.0
+"""
+
+
+def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr) -> Simulation:
+    sim = Simulation(load_scene(drum_scene(shape, count)))
+    omega = sim.engine.omega
+    t0 = time.perf_counter()
+    sim.engine.omega = 0.0
+    sim.run(int(round(settle / DT)))
+    sim.engine.omega = omega
+    sim.run(int(round(spin / DT)))
+    print(f"  {shape}s: prepared ({settle:g} s settle + {spin:g} s rotation) in "
+          f"{time.perf_counter() - t0:.1f} s wall", file=log)
+    return sim
+
+
+def time_steps(sim: Simulation, steps: int, threads: int) -> dict:
+    sim.engine.set_threads(threads)
+    sim.run(50)                             # warm caches and the thread pool
+    r0 = sim.engine.rebuilds
+    t0 = time.perf_counter()
+    sim.run(steps)
+    wall = time.perf_counter() - t0
+    return dict(threads=threads, steps=steps, wall_seconds=wall,
+                particle_steps_per_second=sim.n * steps / wall,
+                neighbour_rebuilds=int(sim.engine.rebuilds - r0),
+                contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
+
+
+def main(args) -> int:
+    threads = [int(t) for t in str(args.threads).split(",") if t]
+    print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
+          f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}", file=sys.stderr)
+    results = {}
+    for shape in ("sphere", "tablet"):
+        sim = prepare(shape, args.count, args.settle, args.spin)
+        results[shape] = [time_steps(sim, args.steps, t) for t in threads]
+    print(f"\n{'case':<8} {'threads':>7} {'wall s':>8} {'particle-steps/s':>17} {'contacts (pp / wall)':>22}"
+          f" {'pairs':>6} {'rebuilds':>8}")
+    for shape in ("sphere", "tablet"):
+        for r in results[shape]:
+            c = r["contacts"]
+            pp = sum(c[:-2]) if shape == "tablet" else c[0]
+            pw = sum(c[-2:]) if shape == "tablet" else c[1]
+            print(f"{shape:<8} {r['threads']:>7} {r['wall_seconds']:8.2f} {r['particle_steps_per_second']:17.3e}"
+                  f" {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")
+    print()
+    for a, b in zip(results["tablet"], results["sphere"]):
+        ratio = b["particle_steps_per_second"] / a["particle_steps_per_second"]
+        print(f"tablet/sphere cost ratio on {a['threads']} thread(s): {ratio:.2f}  "
+              f"(dissertation: ~60; target <= 2)")
+    print("peer figures on this machine (../shared/peer-bench, dt 2e-6, 1 core): LIGGGHTS spheres 6.5e6, "
+          "Yade spheres 1.4e6, Yade 10-sphere clumps 8.5e4 particle-steps/s")
+    if getattr(args, "json", None):
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0

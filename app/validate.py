@@ -1,0 +1,142 @@
+"""``pancoat validate collisions``: Table 4.3 of the dissertation, side by side.
+
+A tablet falls onto an identical tablet fixed horizontally (Table 4.1 conditions); the
+offset X between the two centre lines is 0, R1/4, R1/2, 3R1/4, R1.  Case A: same
+orientation; case B: the moving tablet tilted 11.25 deg about the x axis.  Reported:
+the moving tablet's angular velocity about x after the rebound (rad/s; negative =
+clockwise about +x), for both K0 settings, beside the dissertation's 3-sphere column.
+
+Reading of Fig. 4.19 used here (the text leaves it open): the offset is along y, so
+that the rebound spins the tablet about the x axis, the tilt axis of case B; the tablet
+falls 10 cm before it first touches (it starts just above contact with the speed of a
+10 cm drop: a first pass finds the contact height, the second pass corrects the speed).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from pancoat.core.scene import load_scene
+from pancoat.core.simulation import Simulation
+
+# Table 4.1
+L1, L2, L3 = 3.3e-3, 5.1e-3, 10.5e-3
+DROP = 0.10
+G = 9.81
+#: Table 4.3, "tablet using 3-sphere model" column [rad/s]
+THESIS = {"A": [0.0, -1.1, -17.6, -43.3, -72.1], "B": [7.3, -5.5, -3.7, -10.3, -30.4]}
+OFFSETS = [0.0, 0.25, 0.5, 0.75, 1.0]          # x R1
+TILT = {"A": 0.0, "B": 11.25}
+K0_SETTINGS = ["mindlin", "song-eq-4.12"]
+
+
+def scene_text(offset: float, tilt_deg: float, z0: float, v0: float, k0: str, dt=1e-6,
+               duration=4e-3) -> str:
+    return f"""
+gravity = [0, 0, -9.81]
+[run]
+duration = {duration!r}
+dt = {dt!r}
+output_interval = {duration!r}
+[material]
+density = 1100.0
+poisson_ratio = 0.33
+restitution = 0.707
+loading_stiffness = 2.918e4
+friction = 0.4
+plastic_limit = 1e-5
+tangential_stiffness = "{k0}"
+[particles]
+shape = "tablet"
+diameter = {L3!r}
+center_thickness = {L2!r}
+edge_thickness = {L1!r}
+[[body]]
+position = [0.0, 0.0, 0.0]
+fixed = true
+[[body]]
+position = [0.0, {offset!r}, {z0!r}]
+velocity = [0.0, 0.0, {-v0!r}]
+orientation = {{ axis = [1.0, 0.0, 0.0], angle_deg = {tilt_deg!r} }}
+"""
+
+
+def _touching(sim) -> bool:
+    return int(np.sum(sim.counts())) > 0
+
+
+def rebound(offset_r1: float, case: str, k0: str, dt: float = 1e-6) -> dict:
+    """One drop; returns the spin about x after the rebound and the rebound speed."""
+    r1 = math.sqrt((L3 / 2) ** 2 + (L1 / 2) ** 2)
+    x = offset_r1 * r1
+    z0 = L2 / 2 + r1 + 2e-4          # the moving tablet's lowest point is within R1 of its centre
+    v_contact = math.sqrt(2 * G * DROP)
+    # pass 1: where does it touch?
+    sim = Simulation(load_scene(scene_text(x, TILT[case], z0, v_contact, k0, dt)))
+    while not _touching(sim) and sim.step < 200000:
+        sim.run(1)
+    z_touch = float(sim.state["position"][1, 2])
+    # pass 2: start with the speed that makes the fall to z_touch a 10 cm drop
+    v0 = math.sqrt(max(v_contact ** 2 - 2 * G * (z0 - z_touch), 0.0))
+    sim = Simulation(load_scene(scene_text(x, TILT[case], z0, v0, k0, dt)))
+    t0 = time.perf_counter()
+    touched = False
+    while sim.step < 400000:
+        sim.run(1)
+        now = _touching(sim)
+        if now:
+            touched = True
+        elif touched:
+            break
+    wall = time.perf_counter() - t0
+    w = sim.state["omega_world"][1]
+    v = sim.state["velocity"][1]
+    return dict(case=case, offset=offset_r1, k0=k0, spin_x=float(w[0]), spin=float(np.linalg.norm(w)),
+                rebound_vz=float(v[2]), wall_seconds=wall, contact_steps=sim.step)
+
+
+def run_all(dt=1e-6):
+    rows = []
+    for k0 in K0_SETTINGS:
+        for case in ("A", "B"):
+            for k, off in enumerate(OFFSETS):
+                r = rebound(off, case, k0, dt)
+                r["thesis"] = THESIS[case][k]
+                rows.append(r)
+    return rows
+
+
+def _rel(ours, theirs):
+    if theirs == 0:
+        return "   n/a"
+    return f"{100 * (ours - theirs) / abs(theirs):+6.0f}%"
+
+
+def main(args) -> int:
+    t0 = time.perf_counter()
+    rows = run_all()
+    wall = time.perf_counter() - t0
+    if getattr(args, "json", False):
+        json.dump(dict(rows=rows, wall_seconds=wall), sys.stdout, indent=1)
+        print()
+        return 0
+    print("Table 4.3: spin about x after a 10 cm drop onto a fixed tablet (rad/s; - = clockwise)")
+    print("420 mg tablet (3.3/5.1/10.5 mm), Table 4.1 conditions, dt = 1e-6 s")
+    for case in ("A", "B"):
+        print(f"\ncase {case} ({'same orientation' if case == 'A' else 'moving tablet tilted 11.25 deg about x'})")
+        print(f"  {'X':>6}  {'thesis':>8}  " + "  ".join(f"{k:>14} {'diff':>6}" for k in K0_SETTINGS)
+              + "   wall s/drop")
+        for k, off in enumerate(OFFSETS):
+            line = f"  {off:>4.2f}R1  {THESIS[case][k]:8.1f}  "
+            ws = []
+            for k0 in K0_SETTINGS:
+                r = next(r for r in rows if r["case"] == case and r["offset"] == off and r["k0"] == k0)
+                line += f"{r['spin_x']:14.1f} {_rel(r['spin_x'], r['thesis'])}  "
+                ws.append(r["wall_seconds"])
+            print(line + f"  {np.mean(ws):8.3f}")
+    print(f"\ntotal wall time {wall:.1f} s")
+    return 0

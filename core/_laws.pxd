@@ -1,0 +1,136 @@
+# Contact force laws, one place for each model (physics.md §3).  Pure functions of the
+# contact geometry and the per-contact history passed by pointer; the engine composes
+# them per contact (normal first: the tangential law needs its force).
+from libc.math cimport sqrt, fabs, cbrt
+
+cdef enum:
+    NORMAL_WALTON_BRAUN = 0
+    NORMAL_HERTZ = 1
+
+cdef enum:
+    TANGENT_NONE = 0
+    TANGENT_WALTON = 1
+
+
+cdef struct NormalLaw:
+    int model
+    double k1            # loading stiffness [N/m] (Walton-Braun)
+    double k2            # unloading stiffness k1/e^2 (Eq. 2.33)
+    double e_star        # Hertz effective modulus E/(2(1-nu^2)) for like materials [Pa]
+    double beta          # Hertz damping ratio ln(e)/sqrt(ln^2 e + pi^2)
+
+
+cdef struct TangentLaw:
+    int model
+    double mu            # friction coefficient for this interaction kind (pair or wall)
+    double K0            # fixed initial tangential stiffness [N/m], when k0_factor == 0
+    double k0_factor     # K0 = k0_factor * (normal tangent stiffness): Mindlin's (1-nu)/(1-nu/2)
+
+
+cdef inline double walton_braun_force(double delta, double* delta_max,
+                                      const NormalLaw* law) noexcept nogil:
+    """Partially latching spring, Eq. 2.32 / 4.11.
+
+    Loading along k1*delta while delta exceeds the largest overlap so far; otherwise on
+    the unloading line k2*(delta - delta0), delta0 = delta_max (1 - k1/k2), which a
+    reload climbs until it meets k1*delta again.  Never negative.
+    """
+    cdef double f
+    if delta >= delta_max[0]:
+        delta_max[0] = delta
+        return law.k1 * delta
+    f = law.k2 * (delta - delta_max[0] * (1.0 - law.k1 / law.k2))
+    return f if f > 0.0 else 0.0
+
+
+cdef inline double hertz_force(double delta, double v_approach, double r_star, double m_star,
+                               const NormalLaw* law, double* k_tangent) noexcept nogil:
+    """Hertz F = K delta^1.5 (Eq. 2.31), K = 4/3 E* sqrt(R*), with the viscoelastic damping
+    that gives a velocity-independent restitution e (Tsuji-type, as in LIGGGHTS'
+    hertz model): F_d = -2 sqrt(5/6) beta sqrt(S_n m*) v_n, S_n = 2 E* sqrt(R* delta).
+    v_approach > 0 when the bodies close.  k_tangent receives dF/d(delta) = S_n.
+    """
+    cdef double a = sqrt(r_star * delta)
+    cdef double s_n = 2.0 * law.e_star * a
+    cdef double f = (4.0 / 3.0) * law.e_star * a * delta \
+        - 2.0 * 0.9128709291752769 * law.beta * sqrt(s_n * m_star) * v_approach
+    k_tangent[0] = s_n
+    return f if f > 0.0 else 0.0
+
+
+cdef inline void walton_tangential(const double* n, const double* v_rel, double dt, double f_n,
+                                   double k_normal, const TangentLaw* law,
+                                   double* T, double* T_star, signed char* slip_dir) noexcept nogil:
+    """Walton's incremental slip, Eq. 2.34-2.41, updating T (world vector) in place.
+
+    v_rel is the velocity of B's surface relative to A's at the contact point, so T is
+    the tangential force on A (and -T on B).  T* and slip_dir are kept relative to the
+    current force direction t = T/|T|; when T changes sign through zero they flip with
+    it, which keeps Eq. 2.34 continuous.
+    """
+    cdef double t0x, t0y, t0z, tn, tmag, t0mag, s, tx, ty, tz
+    cdef double dsx, dsy, dsz, vn, dpar, dperpx, dperpy, dperpz, kt, base, k0, limit
+    cdef double mu_fn = law.mu * f_n
+    if f_n <= 0.0 or law.model == TANGENT_NONE:
+        T[0] = 0.0; T[1] = 0.0; T[2] = 0.0
+        T_star[0] = 0.0; slip_dir[0] = 0
+        return
+    k0 = law.K0 if law.k0_factor == 0.0 else law.k0_factor * k_normal
+    # Eq. 2.37-2.38: turn the old force into the new tangent plane, keep its magnitude.
+    tmag = sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
+    tn = T[0] * n[0] + T[1] * n[1] + T[2] * n[2]
+    t0x = T[0] - n[0] * tn; t0y = T[1] - n[1] * tn; t0z = T[2] - n[2] * tn
+    t0mag = sqrt(t0x * t0x + t0y * t0y + t0z * t0z)
+    # Eq. 2.39: slip increment, tangential part of the relative surface velocity.
+    vn = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2]
+    dsx = (v_rel[0] - n[0] * vn) * dt
+    dsy = (v_rel[1] - n[1] * vn) * dt
+    dsz = (v_rel[2] - n[2] * vn) * dt
+    if t0mag > 1e-300 and tmag > 0.0:
+        s = 1.0 / t0mag
+        tx = t0x * s; ty = t0y * s; tz = t0z * s
+    else:
+        tmag = 0.0
+        s = sqrt(dsx * dsx + dsy * dsy + dsz * dsz)
+        if s == 0.0:
+            T[0] = 0.0; T[1] = 0.0; T[2] = 0.0
+            return
+        tx = dsx / s; ty = dsy / s; tz = dsz / s
+        T_star[0] = 0.0; slip_dir[0] = 0
+    # Eq. 2.40: split the slip along and across the force.
+    dpar = dsx * tx + dsy * ty + dsz * tz
+    dperpx = dsx - dpar * tx; dperpy = dsy - dpar * ty; dperpz = dsz - dpar * tz
+    if tmag > mu_fn:
+        tmag = mu_fn     # the normal force dropped under the sliding limit
+    # T* is the force at the last reversal of the slip (Eq. 2.34 text).
+    if dpar > 0.0:
+        if slip_dir[0] < 0:
+            T_star[0] = tmag
+        slip_dir[0] = 1
+        base = 1.0 - (tmag - T_star[0]) / (mu_fn - T_star[0]) if mu_fn > T_star[0] else 0.0
+    elif dpar < 0.0:
+        if slip_dir[0] > 0:
+            T_star[0] = tmag
+        slip_dir[0] = -1
+        base = 1.0 - (T_star[0] - tmag) / (mu_fn + T_star[0]) if mu_fn + T_star[0] > 0.0 else 0.0
+    else:
+        base = 1.0
+    if base < 0.0:
+        base = 0.0
+    elif base > 1.0:
+        base = 1.0
+    kt = k0 * cbrt(base)   # lambda = 1/3 (Mindlin)
+    # Eq. 2.41: parallel part through K_T, perpendicular part through K0.
+    s = tmag + kt * dpar
+    if s < 0.0:
+        # the force passed through zero: the frame of T flips, T* and the slip sense with it
+        T_star[0] = -T_star[0]
+        slip_dir[0] = -slip_dir[0]
+    T[0] = s * tx + k0 * dperpx
+    T[1] = s * ty + k0 * dperpy
+    T[2] = s * tz + k0 * dperpz
+    # Eq. 2.36: Amontons' cap.
+    tmag = sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
+    if tmag > mu_fn:
+        limit = mu_fn / tmag
+        T[0] *= limit; T[1] *= limit; T[2] *= limit

@@ -1,0 +1,134 @@
+"""HDF5 output.  The layout is an interface other tools read; extend it, never rename.
+
+root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_seconds, complete
+/particles   mass (N), inertia (N,3) body frame, fixed (N); attrs shape + its dimensions [m]
+/frames      time (F), position (F,N,3), orientation (F,N,4) w,x,y,z body->world,
+             velocity (F,N,3), angular_velocity (F,N,3) world frame, drum_angle (F)
+/contacts    counts (F,K), attr pairs = the K column names
+/energy      time, kinetic, potential
+Datasets are chunked one frame per chunk, shuffled and gzip-compressed, and resizable
+along F.  The file is flushed after every frame, so a run stopped by Ctrl-C, SIGTERM or
+a numerical failure leaves a readable file with ``complete = False``.
+Velocities are leapfrog half-step values v(t - dt/2).
+"""
+from __future__ import annotations
+
+import time as _time
+
+import h5py
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+
+def _framed(group, name, n, width, dtype="f8"):
+    shape = (0, n, width) if width else (0, n)
+    chunks = (1, max(n, 1), width) if width else (1, max(n, 1))
+    return group.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:], dtype=dtype,
+                                chunks=chunks, compression="gzip", compression_opts=4, shuffle=True)
+
+
+def _series(group, name, dtype="f8"):
+    return group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(256,))
+
+
+class RunWriter:
+    """Writes one run.  Use as a context manager; ``close(complete=True)`` at the end."""
+
+    def __init__(self, path, sim, version: str):
+        self.path = str(path)
+        self.sim = sim
+        self.f = f = h5py.File(self.path, "w")
+        self.t0 = _time.perf_counter()
+        scene = sim.scene
+        f.attrs["pancoat_version"] = version
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["scene"] = scene.to_toml()
+        f.attrs["dt"] = sim.dt
+        f.attrs["dt_reason"] = sim.timestep.reason
+        f.attrs["steps"] = 0
+        f.attrs["wall_seconds"] = 0.0
+        f.attrs["complete"] = False
+        n = sim.n
+        p = f.create_group("particles")
+        p.create_dataset("mass", data=sim.state["mass"])
+        p.create_dataset("inertia", data=sim.state["inertia"])
+        p.create_dataset("fixed", data=sim.state["fixed"].astype(bool))
+        geom = scene.particles.geometry
+        p.attrs["shape"] = scene.particles.shape
+        if scene.particles.shape == "tablet":
+            p.attrs["diameter"] = geom.diameter
+            p.attrs["center_thickness"] = geom.center_thickness
+            p.attrs["edge_thickness"] = geom.edge_thickness
+        else:
+            p.attrs["diameter"] = geom.diameter
+        fr = f.create_group("frames")
+        self.time = _series(fr, "time")
+        self.position = _framed(fr, "position", n, 3)
+        self.orientation = _framed(fr, "orientation", n, 4)
+        self.velocity = _framed(fr, "velocity", n, 3)
+        self.angular_velocity = _framed(fr, "angular_velocity", n, 3)
+        self.drum_angle = _series(fr, "drum_angle")
+        c = f.create_group("contacts")
+        k = len(sim.count_columns)
+        self.counts = c.create_dataset("counts", shape=(0, k), maxshape=(None, k), dtype="i8",
+                                       chunks=(256, max(k, 1)))
+        c.attrs["pairs"] = np.array(sim.count_columns, dtype=h5py.string_dtype())
+        e = f.create_group("energy")
+        self.e_time = _series(e, "time")
+        self.kinetic = _series(e, "kinetic")
+        self.potential = _series(e, "potential")
+        self.frames = 0
+
+    def write(self, frame: dict) -> None:
+        i = self.frames
+        for ds in (self.time, self.drum_angle, self.e_time, self.kinetic, self.potential):
+            ds.resize((i + 1,))
+        for ds in (self.position, self.orientation, self.velocity, self.angular_velocity):
+            ds.resize((i + 1,) + ds.shape[1:])
+        self.counts.resize((i + 1, self.counts.shape[1]))
+        self.time[i] = frame["time"]
+        self.position[i] = frame["position"]
+        self.orientation[i] = frame["orientation"]
+        self.velocity[i] = frame["velocity"]
+        self.angular_velocity[i] = frame["angular_velocity"]
+        self.drum_angle[i] = frame["drum_angle"]
+        self.counts[i] = frame["counts"]
+        self.e_time[i] = frame["time"]
+        self.kinetic[i] = frame["kinetic"]
+        self.potential[i] = frame["potential"]
+        self.frames = i + 1
+        self._stamp()
+        self.f.flush()
+
+    def _stamp(self) -> None:
+        self.f.attrs["steps"] = self.sim.step
+        self.f.attrs["wall_seconds"] = _time.perf_counter() - self.t0
+
+    def close(self, complete: bool, failure: str | None = None) -> None:
+        if self.f is None:
+            return
+        self._stamp()
+        self.f.attrs["complete"] = bool(complete)
+        if failure:
+            self.f.attrs["failure"] = failure
+        self.f.close()
+        self.f = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(complete=False)
+        return False
+
+
+def read_run(path) -> dict:
+    """The whole file as numpy arrays and attrs (small runs, tests, analysis)."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        out["attrs"] = dict(f.attrs)
+        for g in ("particles", "frames", "contacts", "energy"):
+            out[g] = {k: f[g][k][()] for k in f[g]}
+            out[g + "_attrs"] = dict(f[g].attrs)
+    return out

@@ -1,0 +1,360 @@
+"""Simulation: a Scene turned into state arrays, a plan of stages and the compiled engine.
+
+``Simulation(scene).run(steps)`` advances the engine with the GIL released.  The
+stages are decided here, once, from the scene (no liquid code for a dry scene, no
+tablet geometry for spheres, no drum kernels without a drum), and ``explain()``
+prints them.  Numerical trouble detected by the engine's guard raises
+:class:`NumericalFailure` with what went wrong and what to change; the state is left
+at the last completed step.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SPEED
+from .scene import Scene, SceneError
+
+#: dt = "auto" takes this fraction of the shortest linear-spring contact time.
+AUTO_DT_FRACTION_OF_CONTACT = 1.0 / 50.0
+#: ... and, for Hertz spheres, this fraction of the Rayleigh time.
+AUTO_DT_FRACTION_OF_RAYLEIGH = 0.1
+#: the run stops when an overlap exceeds this fraction of the particle size.
+OVERLAP_LIMIT = 0.10
+
+
+class NumericalFailure(RuntimeError):
+    """The run-time guard tripped: non-finite state, runaway overlap or speed."""
+
+    def __init__(self, what: str, advice: str, time: float):
+        super().__init__(f"{what} at t = {time:.6g} s. {advice}")
+        self.what, self.advice, self.time = what, advice, time
+
+
+@dataclass(frozen=True)
+class TimeStep:
+    dt: float                    # [s]
+    auto: bool
+    contact_time: float          # shortest contact duration of the interactions present [s]
+    reason: str                  # one line: how dt was chosen
+
+
+def contact_time(scene: Scene) -> tuple[float, str]:
+    """Shortest contact duration among the interactions the scene has [s].
+
+    Walton-Braun: loading half-period plus unloading half-period,
+    (pi/2) sqrt(m_eff/k1) (1 + e) with e = sqrt(k1/k2) (physics.md §5); m_eff = m/2 for
+    two free particles, m against a wall.  Hertz: the Rayleigh time
+    pi r sqrt(rho/G) / (0.1631 nu + 0.8766).
+    """
+    mat, geom = scene.material, scene.particles.geometry
+    m = geom.mass(mat.density)
+    n_free = _body_count(scene)
+    m_eff = m / 2.0 if n_free >= 2 else m
+    if mat.normal_model == "hertz":
+        g_mod = mat.youngs_modulus / (2.0 * (1.0 + mat.poisson_ratio))
+        r = geom.radius
+        t_r = math.pi * r * math.sqrt(mat.density / g_mod) / (0.1631 * mat.poisson_ratio + 0.8766)
+        return t_r, f"Rayleigh time {t_r:.3g} s (Hertz, r = {r * 1e3:.3g} mm)"
+    t_c = 0.5 * math.pi * math.sqrt(m_eff / mat.loading_stiffness) * (1.0 + mat.restitution)
+    kind = "particle-particle" if n_free >= 2 else "particle-wall"
+    return t_c, f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg)"
+
+
+def choose_dt(scene: Scene) -> TimeStep:
+    t_c, why = contact_time(scene)
+    if scene.run.dt == "auto":
+        frac = AUTO_DT_FRACTION_OF_RAYLEIGH if scene.material.normal_model == "hertz" else AUTO_DT_FRACTION_OF_CONTACT
+        # shrink it just enough that the output interval is a whole number of steps, so
+        # frames fall on exact times
+        per_frame = math.ceil(scene.run.output_interval / (t_c * frac) - 1e-9)
+        dt = scene.run.output_interval / per_frame
+        return TimeStep(dt, True, t_c, f"dt = auto = {dt:.3g} s <= {why} x {frac:g}")
+    dt = float(scene.run.dt)
+    return TimeStep(dt, False, t_c, f"dt = {dt:.3g} s as set ({t_c / dt:.1f} steps per contact; {why})")
+
+
+def _body_count(scene: Scene) -> int:
+    if scene.bodies:
+        return sum(1 for b in scene.bodies if not b.fixed) + (1 if any(b.fixed for b in scene.bodies) else 0)
+    return particle_count(scene)
+
+
+def particle_count(scene: Scene) -> int:
+    if scene.bodies:
+        return len(scene.bodies)
+    p = scene.particles
+    if p.count is not None:
+        return int(p.count)
+    if scene.drum is not None and scene.drum.fill_fraction is not None:
+        return scene.drum.particle_count_for_fill(p.geometry.volume)
+    return 0
+
+
+def _random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Uniform random unit quaternions (Shoemake)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    return np.stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
+                     b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)], axis=1)
+
+
+def drum_fill_positions(scene: Scene, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Non-overlapping start positions: a jittered cubic lattice in the lower drum.
+
+    Sites are spaced by the bounding diameter (so no two bodies can touch in any
+    orientation), filled from the bottom up; the bed then settles under gravity.
+    """
+    drum, rb = scene.drum, scene.particles.geometry.bounding_radius
+    a = 2.0 * rb * 1.04
+    r_in = drum.radius - 1.02 * rb
+    y_half = drum.width / 2.0 - 1.02 * rb
+    xs = np.arange(-r_in, r_in + 1e-12, a)
+    ys = np.arange(-y_half, y_half + 1e-12, a) if y_half > 0 else np.array([0.0])
+    ys = ys - ys.mean()
+    zs = np.arange(-r_in, r_in + 1e-12, a)
+    X, Y, Zc = np.meshgrid(xs, ys, zs, indexing="ij")
+    sites = np.stack([X.ravel(), Y.ravel(), Zc.ravel()], axis=1)
+    sites = sites[sites[:, 0] ** 2 + sites[:, 2] ** 2 <= r_in ** 2]
+    if n > len(sites):
+        raise SceneError(f"particles.count = {n}: at most {len(sites)} particles fit in this drum "
+                         f"when placed apart (bounding diameter {2 * rb * 1e3:.3g} mm); lower the count "
+                         f"or the fill_fraction, or enlarge the drum")
+    order = np.lexsort((sites[:, 1], np.abs(sites[:, 0]), sites[:, 2]))
+    chosen = sites[order[:n]]
+    jitter = (rng.random((n, 3)) - 0.5) * 0.02 * a
+    return chosen + jitter
+
+
+class Simulation:
+    """One scene, built for running.
+
+    Parameters
+    ----------
+    scene : Scene
+        A validated scene from :func:`pancoat.core.scene.load_scene`.
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.timestep = choose_dt(scene)
+        self.dt = self.timestep.dt
+        mat, part = scene.material, scene.particles
+        geom = part.geometry
+        self.n = n = particle_count(scene)
+        rng = np.random.default_rng(scene.run.seed)
+        self.state = state = self._initial_state(n, rng)
+        self.is_tablet = part.shape == "tablet"
+        rb = geom.bounding_radius
+        self.size = (min(geom.center_thickness, geom.diameter) if self.is_tablet else geom.diameter)
+        walls = []
+        if scene.floor is not None:
+            walls.append(("plane", tuple(scene.floor.point), tuple(scene.floor.normal), False))
+        drum = scene.drum
+        if drum is not None:
+            walls.append(("drum", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), True))
+            walls.append(("plane", (0.0, -drum.width / 2, 0.0), (0.0, 1.0, 0.0), True))
+            walls.append(("plane", (0.0, drum.width / 2, 0.0), (0.0, -1.0, 0.0), True))
+        self.walls = walls
+        g = np.asarray(scene.gravity, float)
+        self.omega = drum.omega if drum is not None else 0.0
+        # A bound no real run approaches: free fall across the scene, the drum's rim
+        # speed and the fastest start, each far exceeded only when energy comes from
+        # nowhere (an unstable step).
+        v0 = float(np.max(np.linalg.norm(state["velocity"], axis=1))) if n else 0.0
+        w0 = float(np.max(np.linalg.norm(state["omega_world"], axis=1))) * rb if n else 0.0
+        extent = self._scene_extent()
+        v_fall = math.sqrt(2.0 * float(np.linalg.norm(g)) * extent)
+        v_drum = abs(self.omega) * (drum.radius if drum is not None else 0.0)
+        self.speed_limit = 10.0 * (v_fall + v_drum + v0 + w0) + 1.0
+        normal = {"model": mat.normal_model}
+        if mat.normal_model == "walton-braun":
+            normal.update(k1=mat.loading_stiffness, k2=mat.unloading_stiffness)
+        else:
+            e = mat.restitution
+            normal.update(e_star=mat.youngs_modulus / (2.0 * (1.0 - mat.poisson_ratio ** 2)),
+                          beta=(math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi ** 2)) if e < 1 else 0.0)
+        self.skin = 0.25 * rb
+
+        def tangent(mu):
+            if mu == 0:
+                return {"model": "none", "mu": 0.0}
+            if mat.tangential_stiffness == "mindlin":
+                nu = mat.poisson_ratio
+                return {"model": "walton", "mu": mu, "k0_factor": (1 - nu) / (1 - nu / 2)}
+            return {"model": "walton", "mu": mu, "K0": mat.tangential_stiffness_value(mat.loading_stiffness)}
+
+        params = dict(n=n, shape=part.shape, threads=scene.run.threads, dt=self.dt, skin=self.skin,
+                      bounding_radius=rb, gravity=tuple(g), normal=normal,
+                      pair_tangent=tangent(mat.friction), wall_tangent=tangent(mat.wall_friction),
+                      omega=self.omega, drum_radius=drum.radius if drum is not None else 0.0,
+                      walls=walls, depth_limit=OVERLAP_LIMIT * self.size,
+                      speed_limit=self.speed_limit, state=state)
+        if self.is_tablet:
+            params["tablet"] = geom.kernel_params()
+        else:
+            params["sphere_radius"] = geom.radius
+        self.engine = Engine(params)
+        self.count_columns = (COUNT_COLUMNS if self.is_tablet
+                              else (COUNT_COLUMNS[0], COUNT_COLUMNS[3]))
+        self._count_index = [0, 1, 2, 3, 4] if self.is_tablet else [0, 3]
+        self.initial_energy = sum(self.energy())
+        # Without a moving wall nothing feeds the system: kinetic + potential energy can
+        # only fall (contacts store or dissipate).  Allow a margin for the energy held in
+        # springs and integration error, scaled by the scene's own energies.
+        self.energy_source = drum is not None and self.omega != 0.0
+        m_total = float(np.sum(state["mass"][state["fixed"] == 0])) if n else 0.0
+        ke0 = self.energy()[0]
+        self.energy_margin = 0.05 * (ke0 + m_total * float(np.linalg.norm(g)) * self.size) + 1e-12
+
+    # ---------------------------------------------------------------- set-up
+    def _scene_extent(self) -> float:
+        s = self.scene
+        if s.drum is not None:
+            return s.drum.diameter
+        if self.n == 0:
+            return 1.0
+        pos = self.state["position"]
+        lo = pos.min(axis=0)
+        hi = pos.max(axis=0)
+        if s.floor is not None:
+            h = float(np.max((pos - np.asarray(s.floor.point)) @ np.asarray(s.floor.normal)))
+            return max(h, float(np.max(hi - lo)), s.particles.geometry.bounding_radius)
+        return max(float(np.max(hi - lo)), 1.0)
+
+    def _initial_state(self, n: int, rng: np.random.Generator) -> dict:
+        scene, mat = self.scene, self.scene.material
+        geom = scene.particles.geometry
+        m = geom.mass(mat.density)
+        inertia = np.asarray(geom.inertia(mat.density), float)
+        st = dict(position=np.zeros((n, 3)), velocity=np.zeros((n, 3)), omega_body=np.zeros((n, 3)),
+                  omega_world=np.zeros((n, 3)), domega=np.zeros((n, 3)),
+                  orientation=np.zeros((n, 4)), rotation=np.zeros((n, 9)),
+                  inertia=np.tile(inertia, (n, 1)), force_torque=np.zeros((n, 6)),
+                  mass=np.full(n, m), inv_mass=np.full(n, 1.0 / m), fixed=np.zeros(n, np.uint8))
+        st["orientation"][:, 0] = 1.0
+        if scene.bodies:
+            for k, b in enumerate(scene.bodies):
+                st["position"][k] = b.position
+                st["velocity"][k] = b.velocity
+                st["orientation"][k] = b.orientation
+                st["fixed"][k] = 1 if b.fixed else 0
+                w = np.asarray(b.angular_velocity, float)
+                st["omega_body"][k] = _rotation(b.orientation).T @ w
+        elif n > 0:
+            st["position"][:] = drum_fill_positions(scene, n, rng)
+            if scene.particles.shape == "tablet":
+                st["orientation"][:] = _random_quaternions(rng, n)
+        fixed = st["fixed"].astype(bool)
+        st["inv_mass"][fixed] = 0.0
+        st["velocity"][fixed] = 0.0
+        st["omega_body"][fixed] = 0.0
+        # leapfrog starts at v(-dt/2): step gravity back half a step so free flight is exact
+        g = np.asarray(scene.gravity, float)
+        st["velocity"][~fixed] -= 0.5 * self.dt * g
+        return st
+
+    # ---------------------------------------------------------------- running
+    @property
+    def step(self) -> int:
+        return int(self.engine.step)
+
+    @property
+    def time(self) -> float:
+        return self.engine.step * self.dt
+
+    def run(self, steps: int) -> None:
+        """Advance ``steps`` steps (GIL released inside); raise NumericalFailure on trouble."""
+        status, _ = self.engine.advance(int(steps))
+        if status == 0:
+            if not self.energy_source and self.n:
+                e = sum(self.energy())
+                if e - self.initial_energy > self.energy_margin:
+                    raise NumericalFailure(
+                        f"energy grew from {self.initial_energy:.4g} J to {e:.4g} J with no source "
+                        f"in the scene", f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) "
+                        f"or use dt = \"auto\".", self.time)
+            return
+        t = self.time
+        if status == STATUS_OVERLAP:
+            depth = self.engine.fail_value
+            raise NumericalFailure(
+                f"overlap {depth * 1e3:.3g} mm exceeds {OVERLAP_LIMIT:.0%} of the particle size "
+                f"({self.size * 1e3:.3g} mm)",
+                f"The time step is too large for the contact stiffness or the speeds: "
+                f"lower run.dt (now {self.dt:.3g} s; contact time {self.timestep.contact_time:.3g} s) "
+                f"or use dt = \"auto\".", t)
+        i = self.engine.fail_particle
+        if status == STATUS_NONFINITE:
+            raise NumericalFailure(f"particle {i} has a non-finite position or velocity",
+                                   f"Lower run.dt (now {self.dt:.3g} s) or use dt = \"auto\".", t)
+        raise NumericalFailure(
+            f"particle {i} moves faster than {self.speed_limit:.3g} m/s, which no energy source "
+            f"in this scene can explain",
+            f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) or use dt = \"auto\".", t)
+
+    def energy(self) -> tuple[float, float]:
+        return self.engine.energy()
+
+    def counts(self) -> np.ndarray:
+        return np.asarray(self.engine.counts())[self._count_index]
+
+    def frame(self) -> dict:
+        """A copy of the current state for writers and viewers (world frame)."""
+        s = self.state
+        ke, pe = self.energy()
+        return dict(time=self.time, position=s["position"].copy(), orientation=s["orientation"].copy(),
+                    velocity=s["velocity"].copy(), angular_velocity=s["omega_world"].copy(),
+                    drum_angle=float(self.engine.drum_angle), counts=self.counts(),
+                    kinetic=ke, potential=pe)
+
+    # ---------------------------------------------------------------- reporting
+    def explain(self) -> str:
+        """The stages and state arrays this scene uses, and what it leaves out."""
+        s, mat = self.scene, self.scene.material
+        geom = s.particles.geometry
+        lines = [f"scene: {self.n} {s.particles.shape}s, {self.timestep.reason}"]
+        lines.append("stages, in step order:")
+        lines.append(f"  1 neighbour list   cell list + Verlet skin {self.skin * 1e3:.3g} mm "
+                     f"(rebuilt when a particle has moved {self.skin * 5e2:.3g} mm)")
+        kern = "tablet_tablet (exact bi-convex: 3 sphere patches, 2 rims)" if self.is_tablet else "sphere_sphere"
+        tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
+                if isinstance(mat.tangential_stiffness, str) else f"{mat.tangential_stiffness:g} N/m")
+                if mat.friction > 0 else "none (friction = 0)")
+        lines.append(f"  2 particle-particle {kern}; normal {mat.normal_model}; tangential {tang}")
+        shape = "tablet" if self.is_tablet else "sphere"
+        wall_k = []
+        for kind, point, normal, moves in self.walls:
+            if kind == "drum":
+                wall_k.append(f"{shape}_drum (R = {s.drum.radius * 1e3:.4g} mm, {s.drum.speed_rpm:g} rpm)")
+            else:
+                wall_k.append(f"{shape}_plane (normal {tuple(round(c, 3) for c in normal)}{', turning' if moves else ''})")
+        lines.append("  3 particle-wall     " + ("; ".join(wall_k) if wall_k else "none (no [floor], no [drum])"))
+        lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); Euler predictor-corrector (Eq. 2.8-2.16); quaternion")
+        lines.append(f"  5 guard             non-finite state, overlap > {OVERLAP_LIMIT * self.size * 1e3:.3g} mm, "
+                     f"speed > {self.speed_limit:.3g} m/s")
+        lines.append("state arrays: position, velocity, orientation, rotation, omega_body, omega_world, "
+                     "domega, force_torque (N x 3..9); mass, inv_mass, inertia, fixed")
+        lines.append("per-pair history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
+        if self.walls:
+            lines.append(f"per-wall history: N x {len(self.walls)} (delta_max, T, T*, slip sense)")
+        left = ["liquid bridges (no [liquid] table)"]
+        if not self.is_tablet:
+            left.append("tablet geometry (spheres)")
+        if s.drum is None:
+            left.append("drum kernels (no [drum])")
+        if s.floor is None:
+            left.append("floor plane (no [floor])")
+        if mat.friction == 0 and mat.wall_friction == 0:
+            left.append("tangential forces (friction = 0)")
+        lines.append("not run: " + ", ".join(left))
+        return "\n".join(lines)
+
+
+def _rotation(q) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])

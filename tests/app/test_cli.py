@@ -1,0 +1,149 @@
+"""The `pancoat` command's contracts: exit codes, stderr messages, the HDF5 layout."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+PY = sys.executable
+
+
+def pancoat(*args, **kw):
+    return subprocess.run([PY, "-m", "pancoat", *args], capture_output=True, text=True, **kw)
+
+
+SMALL = """
+[run]
+duration = 0.02
+output_interval = 0.005
+[particles]
+shape = "tablet"
+diameter = 0.008
+center_thickness = 0.0051
+edge_thickness = 0.0032
+count = 20
+[drum]
+diameter = 0.1
+width = 0.03
+speed_rpm = 10
+"""
+
+
+@pytest.fixture
+def small_scene(tmp_path):
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL)
+    return p
+
+
+def test_run_writes_the_documented_layout(small_scene, tmp_path):
+    out = tmp_path / "o.h5"
+    r = pancoat("run", str(small_scene), "-o", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out, "r") as f:
+        for a in ("pancoat_version", "scene", "dt", "steps", "wall_seconds", "complete"):
+            assert a in f.attrs, a
+        assert bool(f.attrs["complete"]) is True
+        n = 20
+        assert f["particles/mass"].shape == (n,)
+        assert f["particles/inertia"].shape == (n, 3)
+        assert f["particles/fixed"].shape == (n,)
+        assert f["particles"].attrs["shape"] == "tablet"
+        nf = f["frames/time"].shape[0]
+        assert nf == 5          # t = 0 and every 5 ms to 20 ms
+        assert f["frames/position"].shape == (nf, n, 3)
+        assert f["frames/orientation"].shape == (nf, n, 4)
+        assert f["frames/velocity"].shape == (nf, n, 3)
+        assert f["frames/angular_velocity"].shape == (nf, n, 3)
+        assert f["frames/drum_angle"].shape == (nf,)
+        k = len(f["contacts"].attrs["pairs"])
+        assert f["contacts/counts"].shape == (nf, k)
+        for d in ("time", "kinetic", "potential"):
+            assert f["energy/" + d].shape == (nf,)
+        q = f["frames/orientation"][-1]
+        assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
+        assert np.all(np.isfinite(f["frames/position"][()]))
+        # the scene attribute is the resolved scene, loadable again
+        from pancoat.core.scene import load_scene
+        s = load_scene(f.attrs["scene"])
+        assert s.particles.count == 20
+        assert f["frames/drum_angle"][-1] == pytest.approx(10 * 2 * np.pi / 60 * 0.02, rel=1e-9)
+
+
+@pytest.mark.parametrize("override,key", [
+    ("particles.edge_thickness=0.006", "particles.edge_thickness"),
+    ("run.dt=-1", "run.dt"),
+    ("drum.fill_fraction=1.5", "drum.fill_fraction"),
+    ("material.frction=0.3", "material.frction"),
+])
+def test_bad_scene_exit_2_one_line_no_output(small_scene, tmp_path, override, key):
+    out = tmp_path / "bad.h5"
+    if "fill_fraction" in override:
+        args = ["--set", "particles.count=0"]
+    else:
+        args = []
+    r = pancoat("run", str(small_scene), "-o", str(out), "--set", override, *args)
+    assert r.returncode == 2
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, r.stderr
+    assert key in lines[0]
+    assert "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_numerical_failure_exit_3_keeps_frames(small_scene, tmp_path):
+    out = tmp_path / "blow.h5"
+    r = pancoat("run", str(small_scene), "-o", str(out), "--quiet", "--set", "run.dt=5e-4",
+                "--set", "run.duration=2.0", "--set", "run.output_interval=0.01")
+    assert r.returncode == 3, r.stderr
+    assert "run.dt" in r.stderr
+    with h5py.File(out, "r") as f:
+        assert bool(f.attrs["complete"]) is False
+        assert f["frames/time"].shape[0] >= 1
+        assert np.all(np.isfinite(f["frames/position"][()]))
+
+
+def test_sigint_and_sigterm_leave_a_readable_file(small_scene, tmp_path):
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        out = tmp_path / f"int{int(sig)}.h5"
+        p = subprocess.Popen([PY, "-m", "pancoat", "run", str(small_scene), "-o", str(out),
+                              "--set", "run.duration=100", "--set", "run.output_interval=0.001"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # the first stderr line comes once the simulation is built and the file is open;
+        # (the HDF5 file is locked by the writer, so it is not polled from here)
+        assert p.stderr.readline().startswith("pancoat:")
+        time.sleep(1.5)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=30)
+        assert p.returncode == 130, err
+        with h5py.File(out, "r") as f:
+            assert bool(f.attrs["complete"]) is False
+            assert f["frames/time"].shape[0] >= 3
+
+
+def test_headless_run_imports_no_qt_or_vtk(small_scene, tmp_path):
+    code = (
+        "import sys\n"
+        "from pancoat.cli import main\n"
+        f"rc = main(['run', {str(small_scene)!r}, '-o', {str(tmp_path / 'h.h5')!r}, '--quiet'])\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'vtk', 'vtkmodules', 'pyqtgraph', 'PyQt5', 'PyQt6')]\n"
+        "print('BAD', bad)\n"
+        "sys.exit(rc or (1 if bad else 0))\n")
+    r = subprocess.run([PY, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "BAD []" in r.stdout
+
+
+def test_explain_lists_stages_and_what_is_left_out(small_scene):
+    r = pancoat("run", str(small_scene), "--explain")
+    assert r.returncode == 0, r.stderr
+    assert "tablet_tablet" in r.stdout and "tablet_drum" in r.stdout
+    assert "liquid" in r.stdout.split("not run:")[1]
+    r = pancoat("run", str(small_scene), "--explain", "--set", 'particles.shape="sphere"',
+                "--set", "particles.diameter=0.008", "--set", "particles.center_thickness=0.008")
+    # a sphere with tablet keys is refused, naming the key
+    assert r.returncode == 2

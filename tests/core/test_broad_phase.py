@@ -1,0 +1,52 @@
+"""The cell-list neighbour list against the brute-force O(N^2) oracle."""
+import numpy as np
+import pytest
+
+from pancoat.core.scene import load_scene
+from pancoat.core.simulation import Simulation
+
+
+def brute_force_pairs(pos, cutoff, fixed):
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    i, j = np.nonzero(np.triu(d < cutoff, k=1))
+    keep = ~(fixed[i] & fixed[j])
+    return set(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+@pytest.mark.parametrize("shape", ["tablet", "sphere"])
+def test_cell_list_equals_brute_force_on_a_settling_bed(shape):
+    part = ('shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032'
+            if shape == "tablet" else 'shape = "sphere"\ndiameter = 0.00756')
+    sim = Simulation(load_scene(f"[run]\ndt = 1e-5\n[particles]\n{part}\ncount = 400\n"
+                                "[drum]\ndiameter = 0.15\nwidth = 0.04\nspeed_rpm = 20\n"))
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        sim.run(int(rng.integers(500, 3000)))
+        i, j = sim.engine.neighbour_pairs()
+        assert np.all(i < j)
+        # sorted by (i, j): the history merge relies on it
+        key = i.astype(np.int64) * sim.n + j
+        assert np.all(np.diff(key) > 0)
+        got = set(zip(i.tolist(), j.tolist()))
+        want = brute_force_pairs(sim.state["position"], sim.engine.cutoff, sim.state["fixed"].astype(bool))
+        assert got == want
+        assert len(want) > 50      # the bed is dense enough to mean something
+
+
+def test_scattered_particles_do_not_make_a_huge_grid():
+    """Two far-apart bodies: the grid is coarsened instead of allocating (extent/cell)^3 cells."""
+    text = """
+gravity = [0, 0, 0]
+[particles]
+shape = "sphere"
+diameter = 0.001
+[[body]]
+position = [0, 0, 0]
+[[body]]
+position = [1000.0, 1000.0, 1000.0]
+[[body]]
+position = [0.0009, 0, 0]
+"""
+    sim = Simulation(load_scene(text))
+    i, j = sim.engine.neighbour_pairs()
+    assert set(zip(i.tolist(), j.tolist())) == {(0, 2)}

@@ -1,0 +1,194 @@
+"""Engine physics: what the integrator and the force laws guarantee."""
+import math
+
+import numpy as np
+import pytest
+
+from pancoat.core.scene import load_scene
+from pancoat.core.simulation import NumericalFailure, Simulation
+
+TABLET_420 = 'shape = "tablet"\ndiameter = 0.0105\ncenter_thickness = 0.0051\nedge_thickness = 0.0033'
+
+
+def scene(bodies, particles=TABLET_420, floor=True, material="", run="", gravity="[0, 0, -9.81]", extra=""):
+    text = f"gravity = {gravity}\n[run]\nduration = 1.0\n{run}\n[material]\n{material}\n[particles]\n{particles}\n"
+    if floor:
+        text += "[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n"
+    text += extra
+    for b in bodies:
+        text += "[[body]]\n" + "\n".join(f"{k} = {v}" for k, v in b.items()) + "\n"
+    return load_scene(text)
+
+
+def touching(sim):
+    return int(np.sum(sim.counts())) > 0
+
+
+def test_free_fall_matches_g_t2_over_2():
+    sim = Simulation(scene([{"position": "[0, 0, 1.0]", "velocity": "[0.3, 0, 0.5]"}], floor=False,
+                           run="dt = 1e-4"))
+    sim.run(2000)
+    t = sim.time
+    x = sim.state["position"][0]
+    assert t == pytest.approx(0.2)
+    assert x[0] == pytest.approx(0.3 * t, rel=1e-12)
+    assert x[2] == pytest.approx(1.0 + 0.5 * t - 0.5 * 9.81 * t * t, rel=1e-12)
+
+
+def drop_flat(dt="1e-6", restitution=0.707, friction=0.4):
+    """A 420 mg tablet falls flat onto the floor; returns (v_in, v_out, contact_time, sim)."""
+    half = 0.0051 / 2
+    sim = Simulation(scene([{"position": f"[0, 0, {half + 1e-4}]", "velocity": "[0, 0, -1.0]"}],
+                           material=f"restitution = {restitution}\nfriction = {friction}",
+                           run=f"dt = {dt}"))
+    def pushed():
+        return abs(sim.state["force_torque"][0, 2]) > 0.0
+
+    while not pushed():
+        v_in = -sim.state["velocity"][0, 2]
+        sim.run(1)
+    # the contact lasts while the floor pushes: the latching spring unloads to zero force
+    # at the residual overlap delta0 > 0, after which the tablet flies off force-free
+    steps = 0
+    while pushed():
+        sim.run(1)
+        steps += 1
+    while touching(sim):
+        sim.run(1)
+    v_out = sim.state["velocity"][0, 2]
+    return v_in, v_out, steps * sim.dt, sim
+
+
+def test_flat_drop_restitution_and_contact_time():
+    v_in, v_out, t_contact, sim = drop_flat()
+    m = sim.state["mass"][0]
+    k1 = 2.918e4
+    e = 0.707
+    assert v_out / v_in == pytest.approx(e, rel=0.01)
+    t_theory = 0.5 * math.pi * math.sqrt(m / k1) * (1 + e)
+    assert t_contact == pytest.approx(t_theory, rel=0.02)
+    # a flat drop must not spin the tablet
+    assert np.max(np.abs(sim.state["omega_world"][0])) < 1e-6
+
+
+def test_elastic_drop_restitution_one():
+    v_in, v_out, _, _ = drop_flat(restitution=1.0)
+    assert v_out / v_in == pytest.approx(1.0, rel=0.005)
+
+
+def test_momentum_conserved_in_free_collision():
+    # two tablets, no gravity, no walls, oblique impact with spin and friction
+    sim = Simulation(scene([
+        {"position": "[0, 0, 0]", "velocity": "[0.2, 0, 0]", "angular_velocity": "[0, 5, 1]",
+         "orientation": "{axis = [1, 1, 0], angle_deg = 30}"},
+        {"position": "[0.0115, 0.002, 0.001]", "velocity": "[-0.3, 0.05, 0]",
+         "orientation": "{axis = [0, 1, 0], angle_deg = 70}"}],
+        floor=False, gravity="[0, 0, 0]", run="dt = 2e-6"))
+    m = sim.state["mass"]
+    p0 = (m[:, None] * sim.state["velocity"]).sum(axis=0)
+    hit = False
+    for _ in range(20000):
+        sim.run(1)
+        hit = hit or touching(sim)
+        if hit and not touching(sim):
+            break
+    assert hit, "the tablets never touched: the test set-up is wrong"
+    p1 = (m[:, None] * sim.state["velocity"]).sum(axis=0)
+    scale = np.abs(m[:, None] * sim.state["velocity"]).sum()
+    assert np.all(np.abs(p1 - p0) <= 1e-12 * scale)
+    # and the collision did change the velocities
+    assert abs(sim.state["velocity"][0, 0] - 0.2) > 1e-3
+
+
+def test_energy_drift_elastic_frictionless_bounces():
+    """e = 1, mu = 0, dt = auto: a tumbling tablet bouncing on the floor keeps its energy."""
+    sim = Simulation(scene([{"position": "[0, 0, 0.012]", "velocity": "[0.05, 0.02, 0]",
+                             "angular_velocity": "[7, -3, 11]",
+                             "orientation": "{axis = [1, 0.3, 0], angle_deg = 40}"}],
+                           material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0"))
+    e0 = sum(sim.energy())
+    bounces, was = 0, False
+    worst = 0.0
+    while bounces < 100 and sim.time < 60:
+        sim.run(20)
+        now = touching(sim)
+        if was and not now:
+            bounces += 1
+        if not now:
+            worst = max(worst, abs(sum(sim.energy()) - e0) / e0)
+        was = now
+    assert bounces == 100
+    assert worst < 0.005
+
+
+def test_same_seed_one_thread_bit_identical():
+    text = open("resources/scenes/default.toml").read()
+
+    def go():
+        sim = Simulation(load_scene(text, overrides=["particles.count=60", "run.threads=1"]))
+        sim.run(400)
+        return sim.frame()
+
+    a, b = go(), go()
+    for k in ("position", "orientation", "velocity", "angular_velocity"):
+        assert np.array_equal(a[k], b[k]), k
+
+
+def test_huge_dt_is_caught_with_a_clear_failure():
+    # leapfrog on a linear spring is stable only for dt < 2 sqrt(m/k1) = 2.4e-4 s here;
+    # 1e-3 s drives the tablet 40 % of its size into the floor in one step
+    sim = Simulation(scene([{"position": "[0, 0, 0.003]", "velocity": "[0, 0, -2]"}],
+                           run="dt = 1e-3"))
+    with pytest.raises(NumericalFailure) as err:
+        sim.run(400)
+    assert "run.dt" in str(err.value)
+    # the state is finite: the guard stopped before garbage
+    assert np.all(np.isfinite(sim.state["position"]))
+
+
+def test_sphere_drum_carries_bed_up_the_rising_wall():
+    """A turning drum drags the bed up the side its wall moves towards (moving walls work).
+
+    omega = +y: the wall velocity omega e_y x p is -omega R e_x at the bottom, so the bed's
+    centre of mass moves to x < 0; in a drum at rest it stays centred.
+    """
+    text = """
+[run]
+dt = 2e-5
+[material]
+friction = 0.5
+[particles]
+shape = "sphere"
+diameter = 0.008
+count = 60
+[drum]
+diameter = 0.2
+width = 0.03
+speed_rpm = {rpm}
+"""
+    com = {}
+    for rpm in (0, 20):
+        sim = Simulation(load_scene(text.format(rpm=rpm)))
+        sim.run(int(1.0 / 2e-5))
+        com[rpm] = sim.state["position"][:, 0].mean()
+    assert abs(com[0]) < 2e-3
+    assert com[20] < -5e-3
+
+
+def test_energy_growth_without_a_source_is_caught():
+    """A resting tablet on a linear spring (e = 1) stepped just beyond leapfrog's stability
+    limit 2 sqrt(m/k1) = 2.4e-4 s: the oscillation grows from nothing, and the energy
+    check trips long before the overlap is large or anything is non-finite."""
+    half = 0.0051 / 2
+    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
+                           material="restitution = 1.0", run="dt = 3e-4"))
+    with pytest.raises(NumericalFailure) as err:
+        for _ in range(2000):
+            sim.run(1)
+    assert "energy grew" in str(err.value)
+    assert np.all(np.isfinite(sim.state["position"]))
+    # and the same tablet at a stable dt rests quietly
+    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
+                           material="restitution = 1.0", run="dt = 1e-5"))
+    for _ in range(200):
+        sim.run(10)
