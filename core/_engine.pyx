@@ -78,7 +78,7 @@ cdef class Engine:
     cdef double wall_point[MAXWALLS][3]
     cdef double wall_normal[MAXWALLS][3]
     # --- particle state (SoA, owned by Python)
-    cdef double[:, ::1] pos, vel, omb, omw, domega, quat, rot, inertia, ft, pos_built
+    cdef double[:, ::1] pos, vel, omb, omw, domega, quat, rot, inertia, inv_inertia, ft, pos_built
     cdef double[::1] mass, inv_mass
     cdef unsigned char[::1] fixed
     cdef double[:, :, ::1] ft_extra          # per-thread force/torque for threads >= 1
@@ -147,6 +147,7 @@ cdef class Engine:
         self.pos = s["position"]; self.vel = s["velocity"]; self.omb = s["omega_body"]
         self.omw = s["omega_world"]; self.domega = s["domega"]; self.quat = s["orientation"]
         self.rot = s["rotation"]; self.inertia = s["inertia"]; self.ft = s["force_torque"]
+        self.inv_inertia = 1.0 / np.asarray(s["inertia"], dtype=float) if self.n else np.zeros((0, 3))
         self.mass = s["mass"]; self.inv_mass = s["inv_mass"]; self.fixed = s["fixed"]
         self.pos_built = np.zeros((self.n, 3))
         self.set_threads(self.nthreads)
@@ -376,8 +377,11 @@ cdef class Engine:
         self._surface_velocity(j, c.point, vb)
         vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
         vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-        m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
-        r_star = 0.5 * self.sphere_radius
+        if self.normal_law.model == NORMAL_HERTZ:
+            m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
+            r_star = 0.5 * self.sphere_radius
+        else:
+            m_star = 0.0; r_star = 0.0
         fn = self._normal_force(&c, vn, r_star, m_star, &self.h_dmax[k], &kn)
         walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
                           &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
@@ -450,7 +454,7 @@ cdef class Engine:
     # ------------------------------------------------------------------ integration
     cdef void _integrate(self, int i, int tid) noexcept nogil:
         cdef double dt = self.dt, im, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
-        cdef double Ix, Iy, Iz, th, s, cw, qw, qx, qy, qz, ew, ex, ey, ez, nq, v2, dd, dx, dy, dz
+        cdef double Ix, Iy, Iz, th, s, cw, qw, qx, qy, qz, ew, ex, ey, ez, nq, v2, dd, dx, dy, dz, gx, gy, gz
         cdef double* R = &self.rot[i, 0]
         cdef double* o = &self.ft[i, 0]
         cdef int t
@@ -474,20 +478,24 @@ cdef class Engine:
         tby = R[1] * o[3] + R[4] * o[4] + R[7] * o[5]
         tbz = R[2] * o[3] + R[5] * o[4] + R[8] * o[5]
         Ix = self.inertia[i, 0]; Iy = self.inertia[i, 1]; Iz = self.inertia[i, 2]
+        # per-step constants of Eq. 2.9-2.11: tau/I and (I_j - I_k)/I_i, times dt
+        ax = self.inv_inertia[i, 0] * dt; ay = self.inv_inertia[i, 1] * dt; az = self.inv_inertia[i, 2] * dt
+        tbx *= ax; tby *= ay; tbz *= az
+        gx = (Iy - Iz) * ax; gy = (Iz - Ix) * ay; gz = (Ix - Iy) * az
         # Eq. 2.8: extrapolate with the last increment; Eq. 2.9-2.11: predict
         wx = self.omb[i, 0] + 0.5 * self.domega[i, 0]
         wy = self.omb[i, 1] + 0.5 * self.domega[i, 1]
         wz = self.omb[i, 2] + 0.5 * self.domega[i, 2]
-        dwx = (tbx / Ix + (Iy - Iz) / Ix * wy * wz) * dt
-        dwy = (tby / Iy + (Iz - Ix) / Iy * wz * wx) * dt
-        dwz = (tbz / Iz + (Ix - Iy) / Iz * wx * wy) * dt
+        dwx = tbx + gx * wy * wz
+        dwy = tby + gy * wz * wx
+        dwz = tbz + gz * wx * wy
         # Eq. 2.12: correct the mid-step estimate; Eq. 2.13-2.15: corrected increments
         wx = self.omb[i, 0] + 0.5 * dwx
         wy = self.omb[i, 1] + 0.5 * dwy
         wz = self.omb[i, 2] + 0.5 * dwz
-        dwx = (tbx / Ix + (Iy - Iz) / Ix * wy * wz) * dt
-        dwy = (tby / Iy + (Iz - Ix) / Iy * wz * wx) * dt
-        dwz = (tbz / Iz + (Ix - Iy) / Iz * wx * wy) * dt
+        dwx = tbx + gx * wy * wz
+        dwy = tby + gy * wz * wx
+        dwz = tbz + gz * wx * wy
         # Eq. 2.16
         wx = self.omb[i, 0] + dwx; wy = self.omb[i, 1] + dwy; wz = self.omb[i, 2] + dwz
         self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz
@@ -519,7 +527,7 @@ cdef class Engine:
         self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz
         # guard: NaN fails every comparison, so "not (v2 <= limit)" catches it too
         v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
-            + th * th / (dt * dt) * self.bound_radius * self.bound_radius
+            + (wx * wx + wy * wy + wz * wz) * self.bound_radius * self.bound_radius
         if not (v2 <= self.speed_limit2):
             if self.bad_t[tid] < 0:
                 self.bad_t[tid] = i
