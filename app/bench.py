@@ -75,13 +75,14 @@ def main(args) -> int:
     threads = [int(t) for t in str(args.threads).split(",") if t]
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
           f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}", file=sys.stderr)
+    shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
     results = {}
-    for shape in ("sphere", "tablet"):
+    for shape in shapes:
         sim = prepare(shape, args.count, args.settle, args.spin)
         results[shape] = [time_steps(sim, args.steps, t) for t in threads]
     print(f"\n{'case':<8} {'threads':>7} {'wall s':>8} {'particle-steps/s':>17} {'contacts (pp / wall)':>22}"
           f" {'pairs':>6} {'rebuilds':>8}")
-    for shape in ("sphere", "tablet"):
+    for shape in shapes:
         for r in results[shape]:
             c = r["contacts"]
             pp = sum(c[:-2]) if shape == "tablet" else c[0]
@@ -89,7 +90,7 @@ def main(args) -> int:
             print(f"{shape:<8} {r['threads']:>7} {r['wall_seconds']:8.2f} {r['particle_steps_per_second']:17.3e}"
                   f" {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")
     print()
-    for a, b in zip(results["tablet"], results["sphere"]):
+    for a, b in zip(results.get("tablet", []), results.get("sphere", [])):
         ratio = b["particle_steps_per_second"] / a["particle_steps_per_second"]
         print(f"tablet/sphere cost ratio on {a['threads']} thread(s): {ratio:.2f}  "
               f"(dissertation: ~60; target <= 2)")

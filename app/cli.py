@@ -178,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--spin", type=float, default=0.3, help="untimed rotation before timing [s]")
     b.add_argument("--count", type=int, default=1500)
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.set_defaults(func=cmd_bench)
     return ap
 

@@ -465,6 +465,9 @@ cdef class Engine:
             self.ft_extra[t, i, 3] = 0.0; self.ft_extra[t, i, 4] = 0.0; self.ft_extra[t, i, 5] = 0.0
         if self.fixed[i]:
             return
+        if self.shape_kind == SHAPE_SPHERE:
+            self._integrate_sphere(i, tid, o)
+            return
         im = self.inv_mass[i]
         # Eq. 2.3-2.4
         self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
@@ -526,6 +529,56 @@ cdef class Engine:
         self.omw[i, 1] = R[3] * wx + R[4] * wy + R[5] * wz
         self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz
         # guard: NaN fails every comparison, so "not (v2 <= limit)" catches it too
+        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
+            + (wx * wx + wy * wy + wz * wz) * self.bound_radius * self.bound_radius
+        if not (v2 <= self.speed_limit2):
+            if self.bad_t[tid] < 0:
+                self.bad_t[tid] = i
+        dx = self.pos[i, 0] - self.pos_built[i, 0]
+        dy = self.pos[i, 1] - self.pos_built[i, 1]
+        dz = self.pos[i, 2] - self.pos_built[i, 2]
+        dd = dx * dx + dy * dy + dz * dz
+        if dd > self.maxdisp_t[tid]:
+            self.maxdisp_t[tid] = dd
+
+    cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
+        """Spheres: isotropic inertia makes Euler's equations (2.5-2.7) free of gyroscopic
+        terms in any frame, so omega is stepped in the world frame (leapfrog, like Eq.
+        2.3) and the orientation, kept only for output, turns by the world-frame
+        increment on the left.  No rotation matrix is needed."""
+        cdef double dt = self.dt, im = self.inv_mass[i], ii = self.inv_inertia[i, 0] * dt
+        cdef double wx, wy, wz, th, s, cw, ex, ey, ez, qw, qx, qy, qz, nq, v2, dx, dy, dz, dd
+        self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
+        self.vel[i, 1] += (self.gravity[1] + o[1] * im) * dt
+        self.vel[i, 2] += (self.gravity[2] + o[2] * im) * dt
+        self.pos[i, 0] += self.vel[i, 0] * dt
+        self.pos[i, 1] += self.vel[i, 1] * dt
+        self.pos[i, 2] += self.vel[i, 2] * dt
+        wx = self.omw[i, 0] + o[3] * ii
+        wy = self.omw[i, 1] + o[4] * ii
+        wz = self.omw[i, 2] + o[5] * ii
+        self.omw[i, 0] = wx; self.omw[i, 1] = wy; self.omw[i, 2] = wz
+        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz   # any frame will do
+        s = wx * wx + wy * wy + wz * wz
+        th = sqrt(s) * dt
+        if th > 0.0:
+            if th < 1e-2:
+                s = th * th
+                cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
+                s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
+            else:
+                cw = cos(0.5 * th)
+                s = sin(0.5 * th) / (th / dt)
+            ex = wx * s; ey = wy * s; ez = wz * s
+            qw = self.quat[i, 0]; qx = self.quat[i, 1]; qy = self.quat[i, 2]; qz = self.quat[i, 3]
+            # (cw, e) * q: the world-frame increment multiplies on the left
+            self.quat[i, 0] = cw * qw - ex * qx - ey * qy - ez * qz
+            self.quat[i, 1] = cw * qx + ex * qw + ey * qz - ez * qy
+            self.quat[i, 2] = cw * qy - ex * qz + ey * qw + ez * qx
+            self.quat[i, 3] = cw * qz + ex * qy - ey * qx + ez * qw
+            nq = 1.0 / sqrt(self.quat[i, 0] * self.quat[i, 0] + self.quat[i, 1] * self.quat[i, 1]
+                            + self.quat[i, 2] * self.quat[i, 2] + self.quat[i, 3] * self.quat[i, 3])
+            self.quat[i, 0] *= nq; self.quat[i, 1] *= nq; self.quat[i, 2] *= nq; self.quat[i, 3] *= nq
         v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
             + (wx * wx + wy * wy + wz * wz) * self.bound_radius * self.bound_radius
         if not (v2 <= self.speed_limit2):

@@ -192,3 +192,17 @@ def test_energy_growth_without_a_source_is_caught():
                            material="restitution = 1.0", run="dt = 1e-5"))
     for _ in range(200):
         sim.run(10)
+
+
+def test_free_sphere_spin_turns_orientation_by_omega_t():
+    w = np.array([3.0, -4.0, 12.0])            # |w| = 13 rad/s
+    sim = Simulation(scene([{"position": "[0, 0, 0]", "angular_velocity": "[3.0, -4.0, 12.0]"}],
+                           particles='shape = "sphere"\ndiameter = 0.01', floor=False,
+                           gravity="[0, 0, 0]", run="dt = 1e-4"))
+    sim.run(1000)                                # t = 0.1 s: 1.3 rad about w/|w|
+    q = sim.state["orientation"][0]
+    angle = 13.0 * sim.time
+    axis = w / 13.0
+    want = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+    assert np.allclose(q, want, atol=1e-12)
+    assert np.allclose(sim.state["omega_world"][0], w, rtol=0, atol=1e-12)
