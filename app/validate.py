@@ -65,6 +65,54 @@ orientation = {{ axis = [1.0, 0.0, 0.0], angle_deg = {tilt_deg!r} }}
 """
 
 
+def rigid_impact_case_a(offset_r1: float, mu: float = 0.4, e: float = 0.707) -> tuple[float, float]:
+    """Independent check of case A: a rigid-body impact with restitution e, solved in
+    closed form, returning the spin about x (frictionless, Coulomb friction mu) [rad/s].
+
+    Both tablets flat, so the caps touch: the normal runs through the two cap-sphere
+    centres (0,0,-Z) and (0, X, zc+Z), |c2 - c1| = 2 R2.  Planar motion in y-z, spin
+    about x.  With friction the impulse first tries to stop tangential slip at the
+    contact (stick); if that needs more than mu times the normal impulse, it slides.
+    """
+    from pancoat.core.shapes import TabletGeometry
+    g = TabletGeometry(L1, L2, L3)
+    m = g.mass(1100.0)
+    i_x = g.inertia(1100.0)[0]
+    r2, z = g.cap_radius, g.cap_offset
+    x = offset_r1 * g.band_radius
+    dz = math.sqrt((2 * r2) ** 2 - x * x)          # c2 - c1 along z at first touch
+    n = np.array([x, dz]) / (2 * r2)               # (y, z), lower -> upper
+    t = np.array([n[1], -n[0]])
+    c2 = np.array([x, dz - z])                     # upper cap-sphere centre (c1 = (0, -Z))
+    centre = c2 - np.array([0.0, z])               # upper tablet centre = c2 - Z e_z
+    p = np.array([0.0, -z]) + r2 * n               # contact point
+    r = p - centre
+    v0 = np.array([0.0, -math.sqrt(2 * G * DROP)])
+
+    def contact_velocity_change(P):                # dv_c per impulse P, and the spin change
+        dw = (r[0] * P[1] - r[1] * P[0]) / i_x
+        return P / m + dw * np.array([-r[1], r[0]]), dw
+
+    vn0 = v0 @ n
+    # frictionless
+    a_n = contact_velocity_change(n)[0] @ n
+    jn = -(1 + e) * vn0 / a_n
+    w_free = contact_velocity_change(jn * n)[1]
+    # stick: final normal velocity -e vn0, final tangential velocity 0
+    cols = [contact_velocity_change(n)[0], contact_velocity_change(t)[0]]
+    A = np.array([[cols[0] @ n, cols[1] @ n], [cols[0] @ t, cols[1] @ t]])
+    rhs = np.array([-(1 + e) * vn0, -(v0 @ t)])
+    pn, pt = np.linalg.solve(A, rhs)
+    if abs(pt) > mu * pn:                          # slides: Coulomb impulse against the slip
+        # the tangential impulse is fixed at mu pn against the slip; solve the normal one
+        sgn = math.copysign(1.0, v0 @ t)
+        d = n - sgn * mu * t
+        pn = -(1 + e) * vn0 / (contact_velocity_change(d)[0] @ n)
+        pt = -sgn * mu * pn
+    w_fric = contact_velocity_change(pn * n + pt * t)[1]
+    return float(w_free), float(w_fric)
+
+
 def _touching(sim) -> bool:
     return int(np.sum(sim.counts())) > 0
 
@@ -129,7 +177,7 @@ def main(args) -> int:
     for case in ("A", "B"):
         print(f"\ncase {case} ({'same orientation' if case == 'A' else 'moving tablet tilted 11.25 deg about x'})")
         print(f"  {'X':>6}  {'thesis':>8}  " + "  ".join(f"{k:>14} {'diff':>6}" for k in K0_SETTINGS)
-              + "   wall s/drop")
+              + "   wall s/drop" + ("   rigid-body: mu=0 / mu=0.4" if case == "A" else ""))
         for k, off in enumerate(OFFSETS):
             line = f"  {off:>4.2f}R1  {THESIS[case][k]:8.1f}  "
             ws = []
@@ -137,6 +185,13 @@ def main(args) -> int:
                 r = next(r for r in rows if r["case"] == case and r["offset"] == off and r["k0"] == k0)
                 line += f"{r['spin_x']:14.1f} {_rel(r['spin_x'], r['thesis'])}  "
                 ws.append(r["wall_seconds"])
-            print(line + f"  {np.mean(ws):8.3f}")
+            extra = ""
+            if case == "A":
+                w0, w1 = rigid_impact_case_a(off)
+                extra = f"   {w0:10.1f} / {w1:6.1f}"
+            print(line + f"  {np.mean(ws):8.3f}" + extra)
+    print("\nrigid-body: an independent closed-form impact of two rigid tablets (restitution 0.707,")
+    print("normal through the cap-sphere centres, Coulomb friction sticking or sliding). Our DEM")
+    print("values sit at the friction estimate; the dissertation's are 10-100x smaller than both.")
     print(f"\ntotal wall time {wall:.1f} s")
     return 0

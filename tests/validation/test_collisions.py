@@ -28,3 +28,14 @@ def test_case_a_spin_grows_with_offset(case_a):
 def test_tilted_drop_spins_even_when_centred():
     r = rebound(0.0, "B", "mindlin")
     assert abs(r["spin_x"]) > 1.0
+
+
+def test_case_a_spin_is_bracketed_by_rigid_body_impacts(case_a):
+    """Independent closed form: a rigid impact with the same normal and restitution gives
+    the spin without friction (upper bound on the magnitude: friction opposes the spin
+    here) and with Coulomb friction that sticks (lower bound: the tangential spring of
+    Walton's model gives some spin back).  Our DEM must lie between the two."""
+    from pancoat.validate import rigid_impact_case_a
+    for r in case_a[1:]:
+        w_free, w_stick = rigid_impact_case_a(r["offset"])
+        assert abs(w_stick) * 0.95 <= abs(r["spin_x"]) <= abs(w_free) * 1.02, (r["offset"], r["spin_x"], w_free, w_stick)
