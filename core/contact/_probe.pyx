@@ -383,3 +383,40 @@ def bench_tablet_tablet(shape=None, Py_ssize_t n=200000, int repeat=5, seed=1,
     res["drum_far_from_wall"] = best / n * 1e9
     return res
 
+
+
+def bench_tablet_tablet_poses(shape, xa, qa, xb, qb, int repeats=20):
+    """ns per tablet_tablet call on the given poses (e.g. pairs from a drum run), best of
+    `repeats`, without a hint and with the engine's warm start (the hint the kernel wrote
+    back on a first call, as the engine keeps it per pair from the previous step).
+    Returns a dict: no_hint, with_hint (ns/call) and n_hit, n_pairs."""
+    cdef TabletShape s = _shape(shape)
+    Ran = quat_to_matrix(qa); Rbn = quat_to_matrix(qb)
+    cdef Py_ssize_t M = Ran.shape[0], i
+    cdef double[:, ::1] XA = _vec(xa, M)
+    cdef double[:, ::1] XB = _vec(xb, M)
+    cdef double[:, ::1] RA = Ran
+    cdef double[:, ::1] RB = Rbn
+    cdef double[:, ::1] HV
+    cdef Contact c
+    cdef int count = 0
+    cdef int k
+    Hgood = np.zeros((M, 3))
+    HV = Hgood
+    for i in range(M):
+        count += tk.tablet_tablet(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0],
+                                  &HV[i, 0], &c)
+    res = {"n_pairs": int(M), "n_hit": int(count)}
+    for hname, Hsrc in (("no_hint", np.zeros((M, 3))), ("with_hint", Hgood)):
+        best = 1e300
+        for k in range(repeats):
+            Hw = np.array(Hsrc)
+            HV = Hw
+            t0 = time.perf_counter()
+            with nogil:
+                for i in range(M):
+                    count += tk.tablet_tablet(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0],
+                                              &RB[i, 0], &HV[i, 0], &c)
+            best = min(best, time.perf_counter() - t0)
+        res[hname] = best / M * 1e9
+    return res

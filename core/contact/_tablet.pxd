@@ -12,19 +12,28 @@
 # c = n.a, so one f evaluation costs three dot products and at most two square roots.
 # f is C1 for curved tablets (support point unique and continuous), so the global minimum
 # is a stationary point of the smooth piece of one feature pair (A-feature, B-feature),
-# extended to the whole sphere.  We evaluate f (exactly) at every such stationary point:
-#   patch-patch (9):  n = unit(c_B - c_A) of the two sphere centres
+# extended to the whole sphere.  The candidates are those stationary points:
+#   patch-patch (9):  n = unit(c_B - c_A) of the two sphere centres; value in closed form
+#                     R_A + R_B - |c_B - c_A| (an upper bound of f(n): each ball contains
+#                     the tablet)
 #   rim-patch (6+6):  nearest point P of the rim circle to the patch's sphere centre c,
-#                     n = unit(c - P) (A rim) or unit(P - c) (B rim); the branches with
-#                     f > patch radius (sphere centre projecting inside the rim, farthest
-#                     point) are added only if the best value so far exceeds R1
+#                     n = unit(c - P) (A rim) or unit(P - c) (B rim), value R - |c - P| in
+#                     closed form, taken only if n is in the rim's region of directions
+#                     (there the circle's support IS the tablet's); the branches with
+#                     value > patch radius (sphere centre projecting inside the rim,
+#                     farthest point) are added only if the best value so far exceeds R1
 #   rim-rim (4):      critical pairs of the distance between the two circles (sampled 1D
-#                     reduction + 2D Newton), n = +-t_A x t_B; skipped when a lower bound of
-#                     the circle-circle distance exceeds |P_A - P_B| at the best normal so
-#                     far (which bounds both the depth and, if separated, the gap)
-#   flat faces:       n = +-a, +-b (plus the centre line and the caller's hint).
-# Every evaluated f(n) is an upper bound of the true minimum, so no validity book-keeping
-# is needed; the result is the global minimum whatever the hint.
+#                     reduction + 2D Newton), n = +-t_A x t_B, f evaluated; skipped when a
+#                     closed-form lower bound of f over the two rims' regions (each rim
+#                     replaced by a ball below its support there) reaches the best value,
+#                     or when a lower bound of the circle-circle distance exceeds
+#                     |P_A - P_B| at the best normal so far (which bounds both the depth
+#                     and, if separated, the gap)
+#   flat faces:       n = +-a, +-b, f evaluated (plus the centre line and the caller's hint).
+# Every candidate value is >= f at its normal >= the true minimum, and the candidate of
+# the minimiser's own feature pair equals it (_tt_search explains why skipping the
+# others is sound), so the result is the global minimum whatever the hint.  The hint
+# (previous step's normal) is evaluated first: its value prunes everything else.
 from libc.math cimport sqrt, fabs
 from pancoat.core.contact._types cimport *
 
@@ -184,6 +193,7 @@ cdef struct _TT:
     double nb[3]       # its direction
     double exit_below  # stop as soon as some f < exit_below (separation proven)
     int nevals
+    bint closed_exit   # the early exit came from a closed-form value (not f itself)
 
 
 cdef inline bint _tt_eval_u(const TabletShape* s, _TT* t, double n0, double n1,
@@ -210,40 +220,93 @@ cdef inline bint _tt_eval(const TabletShape* s, _TT* t, double n0, double n1,
     return _tt_eval_u(s, t, n0 * q, n1 * q, n2 * q)
 
 
+cdef inline bint _tt_take(_TT* t, double v, double n0, double n1, double n2) noexcept nogil:
+    """Record the closed-form value v = F(n) of a feature pair at its stationary direction
+    n (unit), where F >= f at n (see _tt_search); returns 1 when v < exit_below (and
+    flags it: the caller then reports f(n) itself, <= v)."""
+    if v < t.best:
+        t.best = v
+        t.nb[0] = n0; t.nb[1] = n1; t.nb[2] = n2
+    t.closed_exit = v < t.exit_below
+    return t.closed_exit
+
+
 cdef inline bint _tt_rim_patch(const TabletShape* s, _TT* t, const double* cr,
                                const double* ax, const double* e1, const double* cp,
-                               double Rp, bint rim_is_a, bint deep) noexcept nogil:
-    """Stationary directions of (rim circle centre cr, axis ax) x (sphere cp, Rp).
-    rim_is_a: the rim belongs to A (n = unit(cp - P)), else to B (n = unit(P - cp)).
-    deep: also the branches whose f exceeds Rp (only needed when best > Rp)."""
+                               double Rp, double side, bint rim_is_a,
+                               bint deep) noexcept nogil:
+    """Stationary directions of (rim circle centre cr, axis ax) x (sphere cp, Rp), in
+    closed form.  side = +1 / -1 for the top / bottom rim (0: the single rim of a lens).
+    rim_is_a: the rim belongs to A (n = m), else to B (n = -m), where m is the direction
+    seen from the rim's body.  deep: the branches whose value exceeds Rp (only needed
+    when best > Rp) instead of the near branch.
+    With P a critical point of the distance from cp to the circle, m = +-unit(cp - P) is
+    stationary when P is the circle's support point in m; then F(m) = Rp -+ |cp - P|
+    (near branch: P nearest and cp outside the rim cylinder, m = unit(cp - P); deep
+    branches: m = unit(P - cp)).  F uses the circle's support, which is <= the tablet's
+    and equal to it exactly in the rim region, so a candidate is taken only if m.ax is
+    in that region, side * m.ax in [sin_alpha, cos_beta] (see _tt_search)."""
     cdef double w[3]
-    cdef double P[3]
-    cdef double wa, rho, sg
+    cdef double m[3]
+    cdef double wa, rho2, rho, L, k, q
     cdef double r = s.rim_radius
+    cdef double chi = 1.0 if s.flat else s.cos_beta
+    cdef double sn = 1.0 if rim_is_a else -1.0
+    cdef int br
     w[0] = cp[0] - cr[0]; w[1] = cp[1] - cr[1]; w[2] = cp[2] - cr[2]
     wa = _tb_dot(w, ax)
-    w[0] -= wa * ax[0]; w[1] -= wa * ax[1]; w[2] -= wa * ax[2]
-    rho = _tb_unit(w)
-    # the piece (disc x ball) never goes below Rp - dist(cp, disc): prune
-    sg = rho - r if rho > r else 0.0
-    if Rp - sqrt(wa * wa + sg * sg) >= t.best:
+    # every branch has cp - P = +-(wa ax + k u) with P - cr perpendicular to ax, so
+    # m.ax = +-wa / L, L = |cp - P|: the region test needs no normalisation, and its sign
+    # part (side * m.ax >= sin_alpha >= 0) rejects half of the pieces at once
+    if side != 0.0 and (side * wa < 0.0) != deep:
         return 0
-    if rho <= 1e-12 * r:        # centre on the rim axis: every rim point is stationary
-        w[0] = e1[0]; w[1] = e1[1]; w[2] = e1[2]
-    sg = 1.0 if rim_is_a else -1.0
+    w[0] -= wa * ax[0]; w[1] -= wa * ax[1]; w[2] -= wa * ax[2]    # w_perp = rho u
+    rho2 = _tb_dot(w, w)
     if not deep:
-        if rho > r:
-            P[0] = cr[0] + r * w[0]; P[1] = cr[1] + r * w[1]; P[2] = cr[2] + r * w[2]
-            return _tt_eval(s, t, sg * (cp[0] - P[0]), sg * (cp[1] - P[1]),
-                            sg * (cp[2] - P[2]))
-        return 0
-    if rho <= r:
-        P[0] = cr[0] + r * w[0]; P[1] = cr[1] + r * w[1]; P[2] = cr[2] + r * w[2]
-        if _tt_eval(s, t, -sg * (cp[0] - P[0]), -sg * (cp[1] - P[1]),
-                    -sg * (cp[2] - P[2])):
+        # near branch: P = cr + r u, m = unit(cp - P), k = rho - r, F = Rp - L (also the
+        # least value of the piece: nothing to do unless it beats the best).  Without
+        # square roots: L > E = Rp - best >= 0  <=>  X = wa^2 + rho^2 + r^2 - E^2 > 2 r rho
+        if not (rho2 > r * r):
+            return 0
+        k = Rp - t.best
+        q = wa * wa + rho2 + r * r - k * k
+        if k >= 0.0 and (q <= 0.0 or q * q <= 4.0 * r * r * rho2):
+            return 0
+        rho = sqrt(rho2)
+        k = rho - r
+        L = sqrt(wa * wa + k * k)
+        if not (Rp - L < t.best):
+            return 0
+        q = fabs(wa) if side == 0.0 else side * wa
+        if not (q >= s.sin_alpha * L and q <= chi * L):
+            return 0
+        q = sn / L
+        k = k / rho
+        return _tt_take(t, Rp - L, q * (wa * ax[0] + k * w[0]), q * (wa * ax[1] + k * w[1]),
+                        q * (wa * ax[2] + k * w[2]))
+    # deep branches, m = unit(P - cp), F = Rp + L: near point P = cr + r u (if rho <= r)
+    # and far point P = cr - r u; P - cp = k u - wa ax.  When cp is on the rim axis every
+    # rim point is stationary (same value and m.ax): take u = e1.
+    rho = sqrt(rho2) if rho2 > 0.0 else 0.0
+    if rho <= 1e-12 * r:
+        rho = 0.0
+        w[0] = e1[0]; w[1] = e1[1]; w[2] = e1[2]
+    q = fabs(wa) if side == 0.0 else -side * wa
+    for br in range(2):
+        if br == 0 and rho > r:
+            continue
+        k = (r - rho) if br == 0 else -(r + rho)
+        L = sqrt(wa * wa + k * k)
+        if not (Rp + L < t.best and q >= s.sin_alpha * L and q <= chi * L):
+            continue
+        if rho > 0.0:
+            k = k / rho                              # w = rho u
+        m[0] = sn * (k * w[0] - wa * ax[0]) / L
+        m[1] = sn * (k * w[1] - wa * ax[1]) / L
+        m[2] = sn * (k * w[2] - wa * ax[2]) / L
+        if _tt_take(t, Rp + L, m[0], m[1], m[2]):
             return 1
-    P[0] = cr[0] - r * w[0]; P[1] = cr[1] - r * w[1]; P[2] = cr[2] - r * w[2]
-    return _tt_eval(s, t, -sg * (cp[0] - P[0]), -sg * (cp[1] - P[1]), -sg * (cp[2] - P[2]))
+    return 0
 
 
 cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
@@ -570,6 +633,17 @@ cdef inline void _tt_points(const TabletShape* s, const double* xa, const double
             _tb_clip_to_face(s, fc, b, PA, PB)
 
 
+cdef inline bint _tt_rr_excluded(const _TT* t, double rp2, double rq, const double* D,
+                                 double si, double sj) noexcept nogil:
+    """1 when the rim-rim bound 2 r p - |G| (see _tt_search, step 5) is >= best;
+    rp2 = 2 r p, rq = r q, D = rim centre of B - rim centre of A, si / sj = sides."""
+    cdef double g0 = rq * (si * t.a[0] - sj * t.b[0]) - D[0]
+    cdef double g1 = rq * (si * t.a[1] - sj * t.b[1]) - D[1]
+    cdef double g2 = rq * (si * t.a[2] - sj * t.b[2]) - D[2]
+    cdef double e = rp2 - t.best
+    return e >= 0.0 and g0 * g0 + g1 * g1 + g2 * g2 <= e * e
+
+
 cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
                             const double* Ra, const double* xb, const double* Rb,
                             const double* n_hint) noexcept nogil:
@@ -584,22 +658,39 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     cdef double cpa[3]
     cdef double cpb[3]
     cdef double D[3]
-    cdef double sgi, sgj, Rpj, U, lb
-    cdef int i, j, fa, fb, nrim, npatch_lo, npatch_hi
+    cdef double sgi, sgj, Rpj, U, lb, side, q
+    cdef int i, j, fa, fb, nrim, npatch_lo, npatch_hi, live
     cdef double r = s.rim_radius
     cdef double he = s.half_edge
     cdef bint deep
+    # Closed forms instead of evaluations.  For a feature pair (FA, FB) let F(n) be f with
+    # h_A, h_B replaced by the supports of the features' own sets (cap / band ball, rim
+    # circle).  The tablet lies in each of its balls and contains its rims, so
+    # h_ball >= h_tablet everywhere and h_circle <= h_tablet, each with equality exactly
+    # in the feature's region of directions (physics.md §2).  Soundness: at a stationary
+    # direction n of F whose rim features (if any) have n in their regions, F(n) >= f(n)
+    # >= min f, so its closed-form value is an upper bound needing no support evaluation.
+    # Completeness: per body the difference |h_feature - h_tablet| >= 0 vanishes on the
+    # feature's closed region, so where h_tablet is differentiable (everywhere for curved
+    # tablets; away from n = +-a, +-b for flat faces, which are evaluated) the gradients
+    # agree there; the global minimiser n* (grad f = 0) is thus a stationary point of F
+    # for the pair whose closed region pair holds it.  Taking a patch feature whenever n*
+    # is on (or within rounding of) a patch region, that pair's candidate passes the rim
+    # tests and its value is min f (its normal may differ only by a tie: f <= F = min f
+    # there).  Rim-rim candidates are evaluated (f).
     # 1. warm start and centre line: one or two evaluations reject separated pairs
     if _tt_eval(s, t, n_hint[0], n_hint[1], n_hint[2]):
         return 1
     if _tt_eval(s, t, t.d[0], t.d[1], t.d[2]):
         return 1
-    # 2. axes (flat faces; cheap upper bounds otherwise)
-    if _tt_eval(s, t, t.a[0], t.a[1], t.a[2]): return 1
-    if _tt_eval(s, t, -t.a[0], -t.a[1], -t.a[2]): return 1
-    if _tt_eval(s, t, t.b[0], t.b[1], t.b[2]): return 1
-    if _tt_eval(s, t, -t.b[0], -t.b[1], -t.b[2]): return 1
-    # 3. patch-patch: sphere centres relative to x_A.  index 0 top cap, 1 band, 2 bottom
+    # 2. flat faces: f has kinks at the face normals (not stationary points): evaluate
+    if s.flat:
+        if _tt_eval(s, t, t.a[0], t.a[1], t.a[2]): return 1
+        if _tt_eval(s, t, -t.a[0], -t.a[1], -t.a[2]): return 1
+        if _tt_eval(s, t, t.b[0], t.b[1], t.b[2]): return 1
+        if _tt_eval(s, t, -t.b[0], -t.b[1], -t.b[2]): return 1
+    # 3. patch-patch: sphere centres relative to x_A.  index 0 top cap, 1 band, 2 bottom;
+    #    F(n) = R_i + R_j - n.(c_B - c_A), minimum R_i + R_j - |c_B - c_A| at unit(c_B - c_A)
     npatch_lo = 1 if s.flat else 0
     npatch_hi = 2 if s.flat else 3
     for i in range(npatch_lo, npatch_hi):
@@ -609,12 +700,13 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
             D[0] = t.d[0] + sgj * t.b[0] - sgi * t.a[0]
             D[1] = t.d[1] + sgj * t.b[1] - sgi * t.a[1]
             D[2] = t.d[2] + sgj * t.b[2] - sgi * t.a[2]
-            U = _tb_unit(D)
-            # the piece never goes below R_i + R_j - |c_B - c_A|: prune
-            if ((s.R1 if i == 1 else s.R2) + (s.R1 if j == 1 else s.R2) - U >= t.best
-                    or U == 0.0):
+            # skip (no square root) unless R_i + R_j - |D| < best
+            lb = (s.R1 if i == 1 else s.R2) + (s.R1 if j == 1 else s.R2)
+            U = _tb_dot(D, D)
+            if (lb > t.best and U <= (lb - t.best) * (lb - t.best)) or U == 0.0:
                 continue
-            if _tt_eval_u(s, t, D[0], D[1], D[2]):
+            U = sqrt(U)
+            if _tt_take(t, lb - U, D[0] / U, D[1] / U, D[2] / U):
                 return 1
     # 4. rim-patch and patch-rim
     ea1[0] = Ra[0]; ea1[1] = Ra[3]; ea1[2] = Ra[6]
@@ -625,6 +717,7 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     while True:
         for i in range(nrim):
             sgi = he if i == 0 else -he
+            side = 0.0 if he == 0.0 else (1.0 if i == 0 else -1.0)
             ca[0] = sgi * t.a[0]; ca[1] = sgi * t.a[1]; ca[2] = sgi * t.a[2]
             cb[0] = t.d[0] + sgi * t.b[0]; cb[1] = t.d[1] + sgi * t.b[1]
             cb[2] = t.d[2] + sgi * t.b[2]
@@ -636,16 +729,51 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
                 # rim i of A against patch j of B
                 cpb[0] = t.d[0] + sgj * t.b[0]; cpb[1] = t.d[1] + sgj * t.b[1]
                 cpb[2] = t.d[2] + sgj * t.b[2]
-                if _tt_rim_patch(s, t, ca, t.a, ea1, cpb, Rpj, 1, deep):
+                if _tt_rim_patch(s, t, ca, t.a, ea1, cpb, Rpj, side, 1, deep):
                     return 1
                 # patch j of A against rim i of B
                 cpa[0] = -sgj * t.a[0]; cpa[1] = -sgj * t.a[1]; cpa[2] = -sgj * t.a[2]
-                if _tt_rim_patch(s, t, cb, t.b, eb1, cpa, Rpj, 0, deep):
+                if _tt_rim_patch(s, t, cb, t.b, eb1, cpa, Rpj, side, 0, deep):
                     return 1
         if deep or not (t.best > s.R1):
             break
         deep = 1
-    # 5. rim-rim, gated by U = |P_A - P_B| at the best normal so far: U >= depth when
+    # 5. rim-rim.  First a bound in closed form: in rim i's region (side_i n.a = c in
+    #    [sin_alpha, chi]) its support is r sqrt(1 - c^2) + n.c_i, and sqrt(1 - c^2) is
+    #    concave, so it is >= its chord p + q c through (sin_alpha, cos_alpha) and
+    #    (chi, sin_beta) (cos_alpha = r/R1, sin_beta = r/R2).  Hence, over the region
+    #    pair, f >= 2 r p + n.G >= 2 r p - |G|,  G = r q (side_i a - side_j b) - Δ_ij,
+    #    Δ_ij = rim centre of B - rim centre of A (each rim acts as a ball of radius r p
+    #    on its axis); the pair is skipped when that is >= best.  A lens' single rim
+    #    has both sides, so it is skipped only if all four side pairs are.
+    #    (A rim region narrower than 1e-6 in c gets no bound: q would be ill-conditioned.)
+    q = (1.0 if s.flat else s.cos_beta) - s.sin_alpha
+    if q > 1e-6:
+        q = ((0.0 if s.flat else r / s.R2) - r / s.R1) / q
+        lb = 2.0 * r * (r / s.R1 - q * s.sin_alpha)   # 2 r p
+    else:
+        q = 0.0
+        lb = -1e300                                   # excludes nothing
+    q = r * q                                         # r q
+    live = 0
+    for i in range(nrim):
+        sgi = he if i == 0 else -he
+        for j in range(nrim):
+            sgj = he if j == 0 else -he
+            D[0] = t.d[0] + sgj * t.b[0] - sgi * t.a[0]
+            D[1] = t.d[1] + sgj * t.b[1] - sgi * t.a[1]
+            D[2] = t.d[2] + sgj * t.b[2] - sgi * t.a[2]
+            if he == 0.0:
+                if (_tt_rr_excluded(t, lb, q, D, 1.0, 1.0) and _tt_rr_excluded(t, lb, q, D, 1.0, -1.0)
+                        and _tt_rr_excluded(t, lb, q, D, -1.0, 1.0)
+                        and _tt_rr_excluded(t, lb, q, D, -1.0, -1.0)):
+                    continue
+            elif _tt_rr_excluded(t, lb, q, D, 1.0 if i == 0 else -1.0, 1.0 if j == 0 else -1.0):
+                continue
+            live |= 1 << (2 * i + j)
+    if live == 0:
+        return 0
+    #    Then gated by U = |P_A - P_B| at the best normal so far: U >= depth when
     #    overlapping and U >= gap when separated, and a rim-rim stationary value is
     #    +-|P_A - P_B| >= +-(circle-circle distance)
     _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
@@ -655,6 +783,8 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
         sgi = he if i == 0 else -he
         ca[0] = sgi * t.a[0]; ca[1] = sgi * t.a[1]; ca[2] = sgi * t.a[2]
         for j in range(nrim):
+            if not (live >> (2 * i + j)) & 1:
+                continue
             sgj = he if j == 0 else -he
             cb[0] = t.d[0] + sgj * t.b[0]; cb[1] = t.d[1] + sgj * t.b[1]
             cb[2] = t.d[2] + sgj * t.b[2]
@@ -685,8 +815,12 @@ cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const 
     t.nb[0] = 0.0; t.nb[1] = 0.0; t.nb[2] = 1.0
     t.exit_below = -reject_gap
     t.nevals = 0
+    t.closed_exit = 0
     if _tt_search(s, &t, xa, Ra, xb, Rb, n_hint):
         n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
+        if t.closed_exit:        # report f(nb) itself (<= the closed-form value)
+            t.best = 1e300
+            _tt_eval_u(s, &t, t.nb[0], t.nb[1], t.nb[2])
         c.depth = t.best
         c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
         return 0

@@ -238,6 +238,42 @@ def test_tablet_tablet_matches_oracle(name):
           f"pair classes {np.bincount(plain['pair_class'][hit], minlength=3)}")
 
 
+@pytest.mark.parametrize("name", ["420mg", "drum", "flat", "lens", "thin"])
+def test_shallow_contacts_match_oracle(name):
+    """Realistic DEM overlaps (0..0.1 mm) and gaps (0..0.1 mm) at random orientations:
+    here the best value so far is small from the start, so the closed-form candidates and
+    the rim-rim bound prune hardest; with and without the previous step's hint."""
+    rng = np.random.default_rng(zlib.crc32(("shallow" + name).encode()))
+    sh = shape_of(name); so = with_L(sh, name)
+    M = 2000
+    dirs = rng.normal(size=(M, 3)); dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    qa, qb = rand_quats(rng, M), rand_quats(rng, M)
+    z = np.zeros((M, 3))
+    lo = np.zeros(M); hi = np.full(M, 2.0 * sh["bounding_radius"] * 1.001)
+    for _ in range(50):      # centre distance of first contact along dirs
+        mid = 0.5 * (lo + hi)
+        h = P.tablet_tablet(sh, z, qa, dirs * mid[:, None], qb)["hit"]
+        lo = np.where(h, mid, lo); hi = np.where(h, hi, mid)
+    d = dirs * (lo + rng.uniform(-0.1, 0.1, M) * MM)[:, None]
+    exact = P.tablet_tablet(sh, z, qa, d, qb, reject_gap=np.inf)
+    a = quat_axes(qa)[2]; b = quat_axes(qb)[2]
+    fo, _ = oracle_min(so, a, b, d, extra_seeds=[exact["normal"]])
+    err = np.abs(exact["depth"] - fo)
+    assert np.all(err <= np.maximum(0.01 * np.abs(fo), 1e-9)), (err.max(), np.argmax(err))
+    assert np.all(exact["depth"] >= fo - 1e-12)
+    fn = oracle_f(so, exact["normal"], a, b, d)
+    assert np.all(np.abs(fn - exact["depth"]) <= 1e-9)
+    plain = P.tablet_tablet(sh, z, qa, d, qb)
+    warm = P.tablet_tablet(sh, z, qa, d, qb, hint=plain["hint"])
+    h = plain["hit"]
+    assert np.array_equal(h, exact["hit"]) and np.array_equal(warm["hit"], h)
+    np.testing.assert_allclose(plain["depth"][h], exact["depth"][h], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(warm["depth"][h], exact["depth"][h], rtol=0, atol=1e-13)
+    assert np.all(plain["depth"][~h] >= fo[~h] - 1e-12)
+    print(f"{name}: {M} shallow poses, {h.sum()} in contact, worst error {err.max():.2e} m, "
+          f"pair classes {np.bincount(plain['pair_class'][h], minlength=3)}")
+
+
 def test_kernel_is_not_lazier_than_oracle_without_seed():
     """The oracle alone (no kernel seed) must never beat the kernel: guards the rim-rim
     branch on edge-on crossings, where the other candidates are not enough."""
