@@ -60,6 +60,39 @@ cdef inline void quat_to_rot(const double* q, double* R) noexcept nogil:
     R[6] = 2.0 * (x * z - w * y); R[7] = 2.0 * (y * z + w * x); R[8] = 1.0 - 2.0 * (x * x + y * y)
 
 
+cdef inline void turn_quaternion(double* q, double wx, double wy, double wz, double dt,
+                                 bint body_frame) noexcept nogil:
+    """Turn unit quaternion q by the rotation of angle |w| dt about w (Eq. 2.50-2.52) and
+    renormalise.  A body-frame w multiplies on the right (q <- q dq), a world-frame w on
+    the left (q <- dq q)."""
+    cdef double th = sqrt(wx * wx + wy * wy + wz * wz) * dt, s, cw, ex, ey, ez
+    cdef double qw = q[0], qx = q[1], qy = q[2], qz = q[3], nq
+    if th == 0.0:
+        return
+    if th < 1e-2:
+        # series of cos(th/2) and sin(th/2)/th, exact to round-off below 1e-2 rad (next
+        # terms ~th^6/46080) and far cheaper than sin and cos every step
+        s = th * th
+        cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
+        s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
+    else:
+        cw = cos(0.5 * th)
+        s = sin(0.5 * th) / (th / dt)
+    ex = wx * s; ey = wy * s; ez = wz * s
+    if body_frame:
+        q[0] = qw * cw - qx * ex - qy * ey - qz * ez
+        q[1] = qw * ex + qx * cw + qy * ez - qz * ey
+        q[2] = qw * ey - qx * ez + qy * cw + qz * ex
+        q[3] = qw * ez + qx * ey - qy * ex + qz * cw
+    else:
+        q[0] = cw * qw - ex * qx - ey * qy - ez * qz
+        q[1] = cw * qx + ex * qw + ey * qz - ez * qy
+        q[2] = cw * qy - ex * qz + ey * qw + ez * qx
+        q[3] = cw * qz + ex * qy - ey * qx + ez * qw
+    nq = 1.0 / sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    q[0] *= nq; q[1] *= nq; q[2] *= nq; q[3] *= nq
+
+
 cdef class Engine:
     # --- sizes and settings
     cdef public int n, shape_kind, nthreads, nwalls
@@ -453,8 +486,8 @@ cdef class Engine:
 
     # ------------------------------------------------------------------ integration
     cdef void _integrate(self, int i, int tid) noexcept nogil:
-        cdef double dt = self.dt, im, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
-        cdef double Ix, Iy, Iz, th, s, cw, qw, qx, qy, qz, ew, ex, ey, ez, nq, v2, dd, dx, dy, dz, gx, gy, gz
+        cdef double dt = self.dt, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
+        cdef double Ix, Iy, Iz, gx, gy, gz
         cdef double* R = &self.rot[i, 0]
         cdef double* o = &self.ft[i, 0]
         cdef int t
@@ -468,14 +501,7 @@ cdef class Engine:
         if self.shape_kind == SHAPE_SPHERE:
             self._integrate_sphere(i, tid, o)
             return
-        im = self.inv_mass[i]
-        # Eq. 2.3-2.4
-        self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
-        self.vel[i, 1] += (self.gravity[1] + o[1] * im) * dt
-        self.vel[i, 2] += (self.gravity[2] + o[2] * im) * dt
-        self.pos[i, 0] += self.vel[i, 0] * dt
-        self.pos[i, 1] += self.vel[i, 1] * dt
-        self.pos[i, 2] += self.vel[i, 2] * dt
+        self._leapfrog(i, o)
         # torque into the body frame: tau_b = R^T tau
         tbx = R[0] * o[3] + R[3] * o[4] + R[6] * o[5]
         tby = R[1] * o[3] + R[4] * o[4] + R[7] * o[5]
@@ -503,84 +529,49 @@ cdef class Engine:
         wx = self.omb[i, 0] + dwx; wy = self.omb[i, 1] + dwy; wz = self.omb[i, 2] + dwz
         self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz
         self.domega[i, 0] = dwx; self.domega[i, 1] = dwy; self.domega[i, 2] = dwz
-        # Eq. 2.50-2.52: q <- q * (cos(th/2), sin(th/2) w/|w|), the body-frame increment on the right
-        th = sqrt(wx * wx + wy * wy + wz * wz) * dt
-        if th > 0.0:
-            if th < 1e-2:
-                # series of cos(th/2) and sin(th/2)/th, exact to round-off below 1e-2 rad
-                # (next terms ~th^6/46080) and far cheaper than sin and cos every step
-                s = th * th
-                cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
-                s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
-            else:
-                cw = cos(0.5 * th)
-                s = sin(0.5 * th) / (th / dt)
-            ex = wx * s; ey = wy * s; ez = wz * s; ew = cw
-            qw = self.quat[i, 0]; qx = self.quat[i, 1]; qy = self.quat[i, 2]; qz = self.quat[i, 3]
-            self.quat[i, 0] = qw * ew - qx * ex - qy * ey - qz * ez
-            self.quat[i, 1] = qw * ex + qx * ew + qy * ez - qz * ey
-            self.quat[i, 2] = qw * ey - qx * ez + qy * ew + qz * ex
-            self.quat[i, 3] = qw * ez + qx * ey - qy * ex + qz * ew
-            nq = 1.0 / sqrt(self.quat[i, 0] * self.quat[i, 0] + self.quat[i, 1] * self.quat[i, 1]
-                            + self.quat[i, 2] * self.quat[i, 2] + self.quat[i, 3] * self.quat[i, 3])
-            self.quat[i, 0] *= nq; self.quat[i, 1] *= nq; self.quat[i, 2] *= nq; self.quat[i, 3] *= nq
+        # Eq. 2.50-2.52, the body-frame increment on the right
+        if wx != 0.0 or wy != 0.0 or wz != 0.0:
+            turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, True)
             quat_to_rot(&self.quat[i, 0], R)
         self.omw[i, 0] = R[0] * wx + R[1] * wy + R[2] * wz
         self.omw[i, 1] = R[3] * wx + R[4] * wy + R[5] * wz
         self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz
-        # guard: NaN fails every comparison, so "not (v2 <= limit)" catches it too
-        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
-            + (wx * wx + wy * wy + wz * wz) * self.bound_radius * self.bound_radius
-        if not (v2 <= self.speed_limit2):
-            if self.bad_t[tid] < 0:
-                self.bad_t[tid] = i
-        dx = self.pos[i, 0] - self.pos_built[i, 0]
-        dy = self.pos[i, 1] - self.pos_built[i, 1]
-        dz = self.pos[i, 2] - self.pos_built[i, 2]
-        dd = dx * dx + dy * dy + dz * dz
-        if dd > self.maxdisp_t[tid]:
-            self.maxdisp_t[tid] = dd
+        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
 
     cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
         """Spheres: isotropic inertia makes Euler's equations (2.5-2.7) free of gyroscopic
         terms in any frame, so omega is stepped in the world frame (leapfrog, like Eq.
         2.3) and the orientation, kept only for output, turns by the world-frame
         increment on the left.  No rotation matrix is needed."""
-        cdef double dt = self.dt, im = self.inv_mass[i], ii = self.inv_inertia[i, 0] * dt
-        cdef double wx, wy, wz, th, s, cw, ex, ey, ez, qw, qx, qy, qz, nq, v2, dx, dy, dz, dd
+        cdef double dt = self.dt, ii = self.inv_inertia[i, 0] * dt
+        cdef double wx, wy, wz
+        self._leapfrog(i, o)
+        wx = self.omw[i, 0] + o[3] * ii
+        wy = self.omw[i, 1] + o[4] * ii
+        wz = self.omw[i, 2] + o[5] * ii
+        self.omw[i, 0] = wx; self.omw[i, 1] = wy; self.omw[i, 2] = wz
+        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz   # any frame will do
+        # the orientation only feeds the output: the world-frame increment on the left
+        turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False)
+        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
+
+    cdef inline void _leapfrog(self, int i, const double* o) noexcept nogil:
+        """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt."""
+        cdef double dt = self.dt, im = self.inv_mass[i]
         self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
         self.vel[i, 1] += (self.gravity[1] + o[1] * im) * dt
         self.vel[i, 2] += (self.gravity[2] + o[2] * im) * dt
         self.pos[i, 0] += self.vel[i, 0] * dt
         self.pos[i, 1] += self.vel[i, 1] * dt
         self.pos[i, 2] += self.vel[i, 2] * dt
-        wx = self.omw[i, 0] + o[3] * ii
-        wy = self.omw[i, 1] + o[4] * ii
-        wz = self.omw[i, 2] + o[5] * ii
-        self.omw[i, 0] = wx; self.omw[i, 1] = wy; self.omw[i, 2] = wz
-        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz   # any frame will do
-        s = wx * wx + wy * wy + wz * wz
-        th = sqrt(s) * dt
-        if th > 0.0:
-            if th < 1e-2:
-                s = th * th
-                cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
-                s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
-            else:
-                cw = cos(0.5 * th)
-                s = sin(0.5 * th) / (th / dt)
-            ex = wx * s; ey = wy * s; ez = wz * s
-            qw = self.quat[i, 0]; qx = self.quat[i, 1]; qy = self.quat[i, 2]; qz = self.quat[i, 3]
-            # (cw, e) * q: the world-frame increment multiplies on the left
-            self.quat[i, 0] = cw * qw - ex * qx - ey * qy - ez * qz
-            self.quat[i, 1] = cw * qx + ex * qw + ey * qz - ez * qy
-            self.quat[i, 2] = cw * qy - ex * qz + ey * qw + ez * qx
-            self.quat[i, 3] = cw * qz + ex * qy - ey * qx + ez * qw
-            nq = 1.0 / sqrt(self.quat[i, 0] * self.quat[i, 0] + self.quat[i, 1] * self.quat[i, 1]
-                            + self.quat[i, 2] * self.quat[i, 2] + self.quat[i, 3] * self.quat[i, 3])
-            self.quat[i, 0] *= nq; self.quat[i, 1] *= nq; self.quat[i, 2] *= nq; self.quat[i, 3] *= nq
-        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] + self.vel[i, 2] * self.vel[i, 2] \
-            + (wx * wx + wy * wy + wz * wz) * self.bound_radius * self.bound_radius
+
+    cdef inline void _after_move(self, int i, int tid, double w2) noexcept nogil:
+        """The guard's speed check and the neighbour list's displacement check, folded into
+        the integration so they cost a few compares.  NaN fails every comparison, so
+        "not (v2 <= limit)" catches non-finite state too."""
+        cdef double v2, dx, dy, dz, dd
+        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] \
+            + self.vel[i, 2] * self.vel[i, 2] + w2 * self.bound_radius * self.bound_radius
         if not (v2 <= self.speed_limit2):
             if self.bad_t[tid] < 0:
                 self.bad_t[tid] = i
