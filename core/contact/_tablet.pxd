@@ -434,13 +434,13 @@ cdef inline bint _tt_rim_rim(const TabletShape* s, _TT* t, const double* c1,
                              const double* c2, const double* b, const double* f1,
                              double U) noexcept nogil:
     """Critical pairs of the distance between rim circle (c1, a) of A and (c2, b) of B:
-    16 samples of the 1D reduction g(theta) = dist(P_A(theta), circle B)^2, 2D Newton
-    from the (at most two lowest) sampled local minima; candidates n = +-tA x tB."""
+    the 1D reduction g(theta) = dist(P_A(theta), circle B) sampled at 16 angles, then
+    branch and bound (below) down to the sign changes of dg/dtheta, each polished by a
+    2D Newton; candidates n = +-tA x tB."""
     cdef double r = s.rim_radius
     cdef double W[3]
     cdef double g[16]
-    cdef double dg[16]
-    cdef double Wt1, Wt2, bt1, bt2, wt
+    cdef double Wt1, Wt2, bt1, bt2
     cdef double cs[16]
     cdef double sn[16]
     cdef double uA[3]
@@ -479,10 +479,6 @@ cdef inline bint _tt_rim_rim(const TabletShape* s, _TT* t, const double* c1,
         wb = Wb + co * e1b + si * e2b          # (P_A - c2).b
         q = ww - wb * wb
         q = sqrt(q) if q > 0.0 else 0.0
-        # dg/dtheta ~ (P_A - P_B).t_A, P_B = nearest point of circle B:
-        # = W.t_A - (r/|w_perp|) (W.t_A - w.b b.t_A), all linear in (cos, sin)
-        wt = -si * Wt1 + co * Wt2
-        dg[k] = wt - (r / q) * (wt - wb * (-si * bt1 + co * bt2)) if q > 0.0 else 0.0
         q = ww - 2.0 * r * q + r * r           # dist(P_A, circle B)^2
         g[k] = sqrt(q) if q > 0.0 else 0.0
         tmp = co * CD - si * SD
