@@ -187,7 +187,7 @@ cdef class Engine:
         nw = max(self.nwalls, 1)
         self.w_dmax = np.zeros((max(self.n, 1), nw)); self.w_tstar = np.zeros((max(self.n, 1), nw))
         self.w_T = np.zeros((max(self.n, 1), nw, 3)); self.w_dir = np.zeros((max(self.n, 1), nw), dtype=np.int8)
-        self._allocate_pairs(max(16, 8 * self.n))
+        self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.n))
         self.step = 0
         self.rebuilds = 0
         self.need_rebuild = 1
@@ -232,6 +232,25 @@ cdef class Engine:
         self.npairs = m
 
     # ------------------------------------------------------------------ broad phase
+    cdef void _keep_pairs(self, int count, bint save) noexcept nogil:
+        """Copy the first `count` pairs and their history into the spare buffers (save)
+        or back from them (restore)."""
+        cdef int p, k
+        if save:
+            for p in range(count):
+                self.old_i[p] = self.pair_i[p]; self.old_j[p] = self.pair_j[p]
+                self.o_dmax[p] = self.h_dmax[p]; self.o_tstar[p] = self.h_tstar[p]
+                self.o_dir[p] = self.h_dir[p]
+                for k in range(3):
+                    self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
+        else:
+            for p in range(count):
+                self.pair_i[p] = self.old_i[p]; self.pair_j[p] = self.old_j[p]
+                self.h_dmax[p] = self.o_dmax[p]; self.h_tstar[p] = self.o_tstar[p]
+                self.h_dir[p] = self.o_dir[p]
+                for k in range(3):
+                    self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
+
     cdef int _rebuild(self) noexcept nogil:
         """Cell list -> sorted Verlet pair list; history carried over by a merge on (i, j)."""
         cdef int n = self.n, i, j, k, a, b, c, cx, cy, cz, nx, ny, nz, ncell, cell, m, start, q, t
@@ -279,12 +298,7 @@ cdef class Engine:
             head[cell] = i
         # keep the old list for the history merge
         old_n = self.npairs
-        for p in range(old_n):
-            self.old_i[p] = self.pair_i[p]; self.old_j[p] = self.pair_j[p]
-            self.o_dmax[p] = self.h_dmax[p]; self.o_tstar[p] = self.h_tstar[p]
-            self.o_dir[p] = self.h_dir[p]
-            for k in range(3):
-                self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
+        self._keep_pairs(old_n, True)
         m = 0
         q = 0
         for i in range(n):
@@ -306,14 +320,8 @@ cdef class Engine:
                                 if dx * dx + dy * dy + dz * dz < cut * cut:
                                     if m >= self.capacity:
                                         free(head); free(nxt); free(cidx)
-                                        self.npairs = 0
                                         # restore the old list so history is not lost
-                                        for p in range(old_n):
-                                            self.pair_i[p] = self.old_i[p]; self.pair_j[p] = self.old_j[p]
-                                            self.h_dmax[p] = self.o_dmax[p]; self.h_tstar[p] = self.o_tstar[p]
-                                            self.h_dir[p] = self.o_dir[p]
-                                            for k in range(3):
-                                                self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
+                                        self._keep_pairs(old_n, False)
                                         self.npairs = old_n
                                         return ST_GROW
                                     self.pair_i[m] = i

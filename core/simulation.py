@@ -131,11 +131,16 @@ def drum_fill_positions(scene: Scene, n: int, rng: np.random.Generator) -> np.nd
 class Simulation:
     """One scene, built for running.
 
+    The neighbour list starts with room for PAIRS_PER_PARTICLE pairs per particle and
+    doubles when a rebuild needs more (between steps, keeping all contact history).
+
     Parameters
     ----------
     scene : Scene
         A validated scene from :func:`pancoat.core.scene.load_scene`.
     """
+
+    PAIRS_PER_PARTICLE = 8
 
     def __init__(self, scene: Scene):
         self.scene = scene
@@ -191,7 +196,8 @@ class Simulation:
                       pair_tangent=tangent(mat.friction), wall_tangent=tangent(mat.wall_friction),
                       omega=self.omega, drum_radius=drum.radius if drum is not None else 0.0,
                       walls=walls, depth_limit=OVERLAP_LIMIT * self.size,
-                      speed_limit=self.speed_limit, state=state)
+                      speed_limit=self.speed_limit, state=state,
+                      pairs_per_particle=self.PAIRS_PER_PARTICLE)
         if self.is_tablet:
             params["tablet"] = geom.kernel_params()
         else:

@@ -50,3 +50,24 @@ position = [0.0009, 0, 0]
     sim = Simulation(load_scene(text))
     i, j = sim.engine.neighbour_pairs()
     assert set(zip(i.tolist(), j.tolist())) == {(0, 2)}
+
+
+def test_growing_the_pair_list_keeps_history_bit_for_bit(monkeypatch):
+    """A list that starts far too small is grown during rebuilds (restoring the old list
+    and its contact history first); the trajectory must not notice."""
+    text = ('[run]\ndt = 1e-5\n[particles]\nshape = "tablet"\ndiameter = 0.008\n'
+            'center_thickness = 0.0051\nedge_thickness = 0.0032\ncount = 300\n'
+            '[drum]\ndiameter = 0.15\nwidth = 0.04\nspeed_rpm = 20\n')
+
+    def run():
+        sim = Simulation(load_scene(text))
+        sim.run(3000)
+        return sim
+
+    ref = run()
+    monkeypatch.setattr(Simulation, "PAIRS_PER_PARTICLE", 0)     # start at 16 pairs
+    small = run()
+    assert small.engine.capacity > 16 and small.engine.npairs > 16
+    assert small.engine.capacity < ref.engine.capacity
+    for k in ("position", "orientation", "velocity", "omega_world"):
+        assert np.array_equal(ref.state[k], small.state[k]), k
