@@ -338,11 +338,17 @@ class Simulation:
             else:
                 wall_k.append(f"{shape}_plane (normal {tuple(round(c, 3) for c in normal)}{', turning' if moves else ''})")
         lines.append("  3 particle-wall     " + ("; ".join(wall_k) if wall_k else "none (no [floor], no [drum])"))
-        lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); Euler predictor-corrector (Eq. 2.8-2.16); quaternion")
+        if self.is_tablet:
+            lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); body-frame Euler predictor-corrector "
+                         "(Eq. 2.8-2.16); quaternion, body increment on the right")
+        else:
+            lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); spin stepped in the world frame "
+                         "(isotropic inertia: no gyroscopic term); quaternion for output only")
         lines.append(f"  5 guard             non-finite state, overlap > {OVERLAP_LIMIT * self.size * 1e3:.3g} mm, "
                      f"speed > {self.speed_limit:.3g} m/s")
-        lines.append("state arrays: position, velocity, orientation, rotation, omega_body, omega_world, "
-                     "domega, force_torque (N x 3..9); mass, inv_mass, inertia, fixed")
+        lines.append("state arrays: position, velocity, orientation, omega_world, force_torque"
+                     + (", rotation, omega_body, domega" if self.is_tablet else "")
+                     + " (N x 3..9); mass, inv_mass, inertia, fixed")
         lines.append("per-pair history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
         if self.walls:
             lines.append(f"per-wall history: N x {len(self.walls)} (delta_max, T, T*, slip sense)")
