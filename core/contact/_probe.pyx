@@ -362,25 +362,9 @@ def bench_tablet_tablet(shape=None, Py_ssize_t n=200000, int repeat=5, seed=1,
     ang = rng.uniform(0, 2 * np.pi, n)
     rad = drum_radius - rng.uniform(0.0, rb, n)
     Xd[:, 0] = rad * np.cos(ang); Xd[:, 2] = rad * np.sin(ang); Xd[:, 1] = rng.uniform(-0.05, 0.05, n)
-    XB = Xd
-    cdef double Rd = drum_radius
-    best = 1e300
-    for k in range(repeat):
-        t0 = time.perf_counter()
-        with nogil:
-            for i in range(n):
-                count += tk.tablet_drum(&s, &XB[i, 0], &RA[i, 0], Rd, &c)
-        best = min(best, time.perf_counter() - t0)
-    res["drum_near_wall"] = best / n * 1e9
+    res["drum_near_wall"] = _time_drum(&s, Xd, RA, drum_radius, repeat)
     Xd[:, 0] *= 0.5; Xd[:, 2] *= 0.5
-    best = 1e300
-    for k in range(repeat):
-        t0 = time.perf_counter()
-        with nogil:
-            for i in range(n):
-                count += tk.tablet_drum(&s, &XB[i, 0], &RA[i, 0], Rd, &c)
-        best = min(best, time.perf_counter() - t0)
-    res["drum_far_from_wall"] = best / n * 1e9
+    res["drum_far_from_wall"] = _time_drum(&s, Xd, RA, drum_radius, repeat)
     return res
 
 
@@ -420,3 +404,19 @@ def bench_tablet_tablet_poses(shape, xa, qa, xb, qb, int repeats=20):
             best = min(best, time.perf_counter() - t0)
         res[hname] = best / M * 1e9
     return res
+
+
+cdef double _time_drum(const TabletShape* s, double[:, ::1] X, double[:, ::1] R,
+                       double drum_radius, int repeat):
+    """Best-of-`repeat` ns per tablet_drum call over the poses (X, R)."""
+    cdef Contact c
+    cdef int i, k, n = X.shape[0]
+    cdef long count = 0
+    best = 1e300
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        with nogil:
+            for i in range(n):
+                count += tk.tablet_drum(s, &X[i, 0], &R[i, 0], drum_radius, &c)
+        best = min(best, time.perf_counter() - t0)
+    return best / n * 1e9

@@ -309,6 +309,20 @@ cdef inline bint _tt_rim_patch(const TabletShape* s, _TT* t, const double* cr,
     return 0
 
 
+cdef inline void _rr_turn(double* u, double* t, const double* axis, double d) noexcept nogil:
+    """Turn the circle's radial unit u by angle d about its axis (|d| <= 0.5 rad: cos and
+    sin by series, then renormalised) and refresh the tangent t = axis x u."""
+    cdef double tmp[3]
+    cdef double co = 1.0 - 0.5 * d * d * (1.0 - d * d / 12.0)
+    cdef double si = d * (1.0 - d * d / 6.0 * (1.0 - d * d / 20.0))
+    tmp[0] = co * u[0] + si * t[0]
+    tmp[1] = co * u[1] + si * t[1]
+    tmp[2] = co * u[2] + si * t[2]
+    _tb_unit(tmp)
+    u[0] = tmp[0]; u[1] = tmp[1]; u[2] = tmp[2]
+    _tb_cross(axis, u, t)
+
+
 cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
                                const double* c2, const double* b, const double* f1,
                                double* uA, double* uB, double* tA, double* tB) noexcept nogil:
@@ -317,8 +331,7 @@ cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
     radial vectors uA, uB; out: tangents tA = a x uA, tB = b x uB."""
     cdef double w[3]
     cdef double D[3]
-    cdef double tmp[3]
-    cdef double wb, F1, F2, J11, J12, J21, J22, det, dth, dph, ctab, co, si, l
+    cdef double wb, F1, F2, J11, J12, J21, J22, det, dth, dph, ctab, l
     cdef int it
     w[0] = c1[0] + r * uA[0] - c2[0]
     w[1] = c1[1] + r * uA[1] - c2[1]
@@ -349,23 +362,8 @@ cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
         elif dth < -0.5: dth = -0.5
         if dph > 0.5: dph = 0.5
         elif dph < -0.5: dph = -0.5
-        # rotate uA by dth about a (cos/sin by series; renormalised)
-        co = 1.0 - 0.5 * dth * dth * (1.0 - dth * dth / 12.0)
-        si = dth * (1.0 - dth * dth / 6.0 * (1.0 - dth * dth / 20.0))
-        tmp[0] = co * uA[0] + si * tA[0]
-        tmp[1] = co * uA[1] + si * tA[1]
-        tmp[2] = co * uA[2] + si * tA[2]
-        _tb_unit(tmp)
-        uA[0] = tmp[0]; uA[1] = tmp[1]; uA[2] = tmp[2]
-        _tb_cross(a, uA, tA)
-        co = 1.0 - 0.5 * dph * dph * (1.0 - dph * dph / 12.0)
-        si = dph * (1.0 - dph * dph / 6.0 * (1.0 - dph * dph / 20.0))
-        tmp[0] = co * uB[0] + si * tB[0]
-        tmp[1] = co * uB[1] + si * tB[1]
-        tmp[2] = co * uB[2] + si * tB[2]
-        _tb_unit(tmp)
-        uB[0] = tmp[0]; uB[1] = tmp[1]; uB[2] = tmp[2]
-        _tb_cross(b, uB, tB)
+        _rr_turn(uA, tA, a, dth)
+        _rr_turn(uB, tB, b, dph)
         if fabs(dth) + fabs(dph) < 1e-10:
             break
 
