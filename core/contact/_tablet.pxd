@@ -368,13 +368,25 @@ cdef inline void _tt_rr_newton(double r, const double* c1, const double* a,
             break
 
 
+cdef inline double _circle_sphere_lb(double D2, double w, double r) noexcept nogil:
+    """Lower bound of the distance from a circle of radius r to the sphere of radius r
+    about the other circle's centre, D2 = squared centre distance, w = its component
+    along this circle's axis: |P - c|^2 = D2 + r^2 + 2 r w.u with |w.u| <= |w_perp|."""
+    cdef double q = D2 - w * w
+    cdef double lo, hi
+    q = sqrt(q) if q > 0.0 else 0.0
+    lo = sqrt(D2 + r * r - 2.0 * r * q) - r
+    hi = r - sqrt(D2 + r * r + 2.0 * r * q)
+    return lo if lo > hi else hi
+
+
 cdef inline double _tt_circle_lb(double r, const double* c1, const double* a,
                                  const double* c2, const double* b) noexcept nogil:
     """Lower bound of the distance between two circles of radius r (centres c1, c2,
     unit normals a, b): each circle lies on the sphere of radius r about its centre and
     in its plane."""
     cdef double w[3]
-    cdef double D2, wa, wb, q, lo, hi, lb, sab, ab, t
+    cdef double D2, wa, wb, lo, lb, sab, ab, t
     w[0] = c1[0] - c2[0]; w[1] = c1[1] - c2[1]; w[2] = c1[2] - c2[2]
     D2 = _tb_dot(w, w)
     wa = _tb_dot(w, a)
@@ -386,19 +398,11 @@ cdef inline double _tt_circle_lb(double r, const double* c1, const double* a,
     t = fabs(wa) - r * sab           # circle B vs plane of A
     if t > lb:
         lb = t
-    # circle A vs sphere(c2, r): |P_A - c2|^2 = D2 + r^2 + 2 r w.u,  |w.u| <= |w_perp_a|
-    q = D2 - wa * wa
-    q = sqrt(q) if q > 0.0 else 0.0
-    lo = sqrt(D2 + r * r - 2.0 * r * q) - r
-    hi = r - sqrt(D2 + r * r + 2.0 * r * q)
+    # each circle vs the other's sphere(centre, r)
+    lo = _circle_sphere_lb(D2, wa, r)
     if lo > lb: lb = lo
-    if hi > lb: lb = hi
-    q = D2 - wb * wb
-    q = sqrt(q) if q > 0.0 else 0.0
-    lo = sqrt(D2 + r * r - 2.0 * r * q) - r
-    hi = r - sqrt(D2 + r * r + 2.0 * r * q)
+    lo = _circle_sphere_lb(D2, wb, r)
     if lo > lb: lb = lo
-    if hi > lb: lb = hi
     return lb
 
 
