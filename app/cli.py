@@ -67,8 +67,17 @@ def cmd_run(args) -> int:
     from pancoat.core.runner import run_chunks
     from pancoat.core.scene import SceneError
     from pancoat.core.simulation import NumericalFailure, Simulation
+    from pancoat.core.stability import check_scene
     try:
         scene = _load(args)
+        # the same verdict as `pancoat check`, before anything is allocated
+        chk = check_scene(scene)
+        if not chk.stable:
+            if not args.force:
+                print(chk.refusal(), file=sys.stderr)
+                return EXIT_INPUT
+            if not args.quiet:
+                print(f"pancoat: --force: {chk.refusal()}", file=sys.stderr)
         sim = Simulation(scene)
     except SceneError as e:
         print(str(e), file=sys.stderr)
@@ -141,6 +150,11 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+def cmd_check(args) -> int:
+    from pancoat import check
+    return check.main(args)
+
+
 def cmd_validate(args) -> int:
     from pancoat import validate
     return validate.main(args)
@@ -163,7 +177,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scene key, e.g. --set run.dt=1e-6 (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--explain", action="store_true", help="print the stages and state this scene uses")
+    r.add_argument("--force", action="store_true",
+                   help="run even when run.dt is beyond the stability limit (pancoat check)")
     r.set_defaults(func=cmd_run)
+    c = sub.add_parser("check", help="critical time steps, dt margin and Froude regime of a scene")
+    c.add_argument("scene", help="scene file (TOML)")
+    c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key (repeatable)")
+    c.add_argument("--force", action="store_true", help="report an unstable dt but exit 0")
+    c.add_argument("--json", action="store_true", help="the report as JSON on stdout")
+    c.set_defaults(func=cmd_check)
     i = sub.add_parser("info", help="summarise an output file")
     i.add_argument("file")
     i.set_defaults(func=cmd_info)

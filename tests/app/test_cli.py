@@ -97,7 +97,8 @@ def test_bad_scene_exit_2_one_line_no_output(small_scene, tmp_path, override, ke
 
 def test_numerical_failure_exit_3_keeps_frames(small_scene, tmp_path):
     out = tmp_path / "blow.h5"
-    r = pancoat("run", str(small_scene), "-o", str(out), "--quiet", "--set", "run.dt=5e-4",
+    # --force: past `pancoat check`'s refusal, so the run-time guard is what stops it
+    r = pancoat("run", str(small_scene), "-o", str(out), "--quiet", "--force", "--set", "run.dt=5e-4",
                 "--set", "run.duration=2.0", "--set", "run.output_interval=0.01")
     assert r.returncode == 3, r.stderr
     assert "run.dt" in r.stderr

@@ -1,0 +1,290 @@
+"""Stability check of a scene's time step: the one place that decides whether a dt is safe.
+
+Used by ``pancoat check`` and, before anything runs, by ``pancoat run`` (and by any
+other front end that wants the same verdict).  For every interaction the scene has it
+gives the critical time step of the leapfrog integrator (Eq. 2.3-2.4), which is stable
+on a linear spring k with effective mass m_eff only while
+
+    dt < 2 sqrt(m_eff / k)                                   (omega dt < 2)
+
+- Walton-Braun normal spring: k is the unloading stiffness k2 = k1 / e^2, the stiffest
+  branch (physics.md §5).  m_eff = m/2 between two free particles, m against a wall or
+  a fixed body, both reduced by the contact's lever arm:
+  1/m_eff = sum over the bodies of 1/m + (r x n)^T I^-1 (r x n), maximised over the
+  surface of the shape (0 for a sphere, whose normal passes through its centre; not 0
+  for a tablet's caps and rims).
+- Walton tangential spring (friction > 0): K0 (its largest value; the tangent stiffness
+  only softens towards sliding, Eq. 2.34), with the tangential effective mass
+  1/m + (r x t)^T I^-1 (r x t) (3.5/m for a sphere: the contact point rolls).
+- Hertz spheres: the Rayleigh time pi r sqrt(rho/G) / (0.1631 nu + 0.8766); the
+  nonlinear stiffness has no single critical step, and the Rayleigh time is the
+  customary ceiling (dt = "auto" takes 1/10 of it).
+- Liquid bridges ([liquid]): the viscous dashpot's explicit limit 2 m_eff / c, taken
+  from the liquid model (pancoat.core.simulation.liquid_stiffness) when it is there.
+  The engine integrates the dashpot exactly per bridge, so the limit is reported but
+  does not bound dt.
+
+The margin is (smallest binding limit) / dt; a margin below 1 is refused.  For drum
+scenes the Froude number omega^2 R / g and the regime it indicates are reported too.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .scene import Scene
+from .simulation import AUTO_DT_FRACTION_OF_CONTACT, choose_dt, particle_count
+
+#: fewer integration steps per contact than this is flagged (accuracy, not stability)
+MIN_STEPS_PER_CONTACT = 20
+
+
+@dataclass(frozen=True)
+class Limit:
+    """One interaction's critical time step."""
+
+    interaction: str        # e.g. "particle-particle normal"
+    dt_critical: float      # [s]
+    formula: str            # how it was computed, with the numbers
+    binds: bool = True      # False: reported, but the engine's scheme is stable beyond it
+
+
+@dataclass(frozen=True)
+class Check:
+    """The verdict on one scene's time step."""
+
+    dt: float                       # [s]
+    dt_reason: str
+    contact_time: float             # shortest contact duration [s]
+    limits: tuple                   # of Limit
+    froude: float | None = None
+    regime: str | None = None
+    particles: int = 0
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def binding(self) -> Limit | None:
+        lims = [lim for lim in self.limits if lim.binds]
+        return min(lims, key=lambda lim: lim.dt_critical) if lims else None
+
+    @property
+    def dt_limit(self) -> float:
+        b = self.binding
+        return b.dt_critical if b is not None else math.inf
+
+    @property
+    def margin(self) -> float:
+        """dt_limit / dt: how many times dt could grow before the integration is unstable."""
+        return self.dt_limit / self.dt
+
+    @property
+    def stable(self) -> bool:
+        return self.margin >= 1.0
+
+    @property
+    def steps_per_contact(self) -> float:
+        return self.contact_time / self.dt if math.isfinite(self.contact_time) else math.inf
+
+    def refusal(self) -> str:
+        """One line: what is wrong (run.dt), the limit, what to do."""
+        b = self.binding
+        auto = choose_auto_dt_text(self)
+        return (f"run.dt = {self.dt:.4g}: beyond the stability limit {b.dt_critical:.4g} s of the "
+                f"{b.interaction} ({b.formula}); set run.dt below {b.dt_critical:.3g} s, use "
+                f"dt = \"auto\"{auto}, or pass --force to run anyway (the run-time guard then stops "
+                f"it at the first sign of trouble, exit 3)")
+
+    def lines(self) -> list[str]:
+        out = [f"particles: {self.particles}", f"time step: {self.dt_reason}"]
+        out.append("critical time steps (leapfrog is stable while dt < the limit):")
+        width = max((len(lim.interaction) for lim in self.limits), default=10)
+        for lim in sorted(self.limits, key=lambda lim: lim.dt_critical):
+            tag = "" if lim.binds else "   [does not bound dt]"
+            out.append(f"  {lim.interaction:<{width}}  {lim.dt_critical:10.4g} s   "
+                       f"dt x {lim.dt_critical / self.dt:9.3g}   {lim.formula}{tag}")
+        if self.binding is None:
+            out.append(f"verdict: no contact interaction bounds dt ({self.dt:.4g} s)")
+        else:
+            verdict = "stable" if self.stable else "UNSTABLE"
+            out.append(f"verdict: {verdict}: dt = {self.dt:.4g} s, limit {self.dt_limit:.4g} s "
+                       f"({self.binding.interaction}), margin {self.margin:.3g}x; "
+                       f"{self.steps_per_contact:.3g} steps per contact")
+        if self.froude is not None:
+            out.append(f"drum: Froude number omega^2 R / g = {self.froude:.4g}: {self.regime}")
+        out += [f"note: {n}" for n in self.notes]
+        return out
+
+    def to_dict(self) -> dict:
+        d = dict(dt=self.dt, dt_reason=self.dt_reason, contact_time=self.contact_time,
+                 limits=[asdict(lim) for lim in self.limits], dt_limit=self.dt_limit,
+                 margin=self.margin, stable=self.stable, steps_per_contact=self.steps_per_contact,
+                 froude=self.froude, regime=self.regime, particles=self.particles,
+                 notes=list(self.notes))
+        b = self.binding
+        d["binding"] = b.interaction if b is not None else None
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def choose_auto_dt_text(check: Check) -> str:
+    if check.dt_reason.startswith("dt = auto"):
+        return ""
+    auto = check.contact_time * AUTO_DT_FRACTION_OF_CONTACT
+    return f" (about {auto:.3g} s here)" if math.isfinite(auto) else ""
+
+
+# ------------------------------------------------------------------ lever arms
+def lever_terms(geom, mass: float, inertia) -> tuple[float, float]:
+    """(w_n, w_t): the largest (r x n)^T I^-1 (r x n) over the shape's surface normals n,
+    and the largest (r x t)^T I^-1 (r x t) over its tangents t [1/kg].
+
+    Spheres in closed form (w_n = 0, w_t = r^2 / I).  Tablets by sampling the two
+    caps (normal through the cap-sphere centre; flat faces: along the axis) and the rim
+    circle, whose normal sweeps the cone between the band and cap normals.  The shape
+    is symmetric about its axis, so one meridian (x-z plane) covers it.
+    """
+    inv_i = 1.0 / np.asarray(inertia, float)
+    if not hasattr(geom, "cap_radius"):
+        r = geom.radius
+        return 0.0, r * r * float(inv_i[0])
+    half1, rim = 0.5 * geom.edge_thickness, geom.rim_radius
+    pts, nrm = [], []
+    # band zone: normal through the centre (r x n = 0), only tangents matter
+    for a in np.linspace(-geom.alpha, geom.alpha, 9):
+        n = np.array([math.cos(a), 0.0, math.sin(a)])
+        pts.append(geom.band_radius * n)
+        nrm.append(n)
+    # caps
+    for s in np.linspace(0.0, 1.0, 33):
+        for sign in (1.0, -1.0):
+            if geom.is_flat:
+                p = np.array([s * rim, 0.0, sign * half1])
+                n = np.array([0.0, 0.0, sign])
+            else:
+                b = s * geom.beta
+                n = np.array([math.sin(b), 0.0, sign * math.cos(b)])
+                p = np.array([0.0, 0.0, -sign * geom.cap_offset]) + geom.cap_radius * n
+            pts.append(p)
+            nrm.append(n)
+    # rim circles: the normal cone between the band normal and the cap normal
+    for sign in (1.0, -1.0):
+        p = np.array([rim, 0.0, sign * half1])
+        n_band = p / np.linalg.norm(p)
+        n_cap = (np.array([0.0, 0.0, sign]) if geom.is_flat
+                 else np.array([math.sin(geom.beta), 0.0, sign * math.cos(geom.beta)]))
+        for s in np.linspace(0.0, 1.0, 17):
+            n = (1 - s) * n_band + s * n_cap
+            pts.append(p)
+            nrm.append(n / np.linalg.norm(n))
+    pts, nrm = np.array(pts), np.array(nrm)
+    rxn = np.cross(pts, nrm)
+    w_n = float(np.max(np.sum(rxn * rxn * inv_i, axis=1)))
+    # two orthonormal tangents per normal; the worst tangent is the top eigenvalue of the
+    # 2x2 form in that plane
+    helper = np.where(np.abs(nrm[:, 1:2]) < 0.9, np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+    t1 = np.cross(nrm, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nrm, t1)
+    a, b = np.cross(pts, t1), np.cross(pts, t2)
+    faa = np.sum(a * a * inv_i, axis=1)
+    fbb = np.sum(b * b * inv_i, axis=1)
+    fab = np.sum(a * b * inv_i, axis=1)
+    top = 0.5 * (faa + fbb) + np.sqrt(0.25 * (faa - fbb) ** 2 + fab ** 2)
+    return w_n, float(np.max(top))
+
+
+def _drum_froude(scene: Scene):
+    drum = scene.drum
+    if drum is None:
+        return None, None
+    g = float(np.linalg.norm(scene.gravity))
+    fr = drum.omega ** 2 * drum.radius / g if g > 0 else math.inf
+    try:                                    # the drum analysis owns the regime bounds
+        from .analysis import flow_regime
+    except ImportError:                     # pragma: no cover - before the analysis module lands
+        def flow_regime(x):
+            return ("centrifuging" if x >= 1 else "cataracting" if x >= 0.1
+                    else "cascading" if x >= 0.01 else "rolling")
+    regime = flow_regime(fr) if math.isfinite(fr) else "centrifuging"
+    # Fr = 1 at the critical speed n_c = (60 / 2 pi) sqrt(g / R)
+    n_c = 60.0 / (2.0 * math.pi) * math.sqrt(g / drum.radius) if g > 0 else math.inf
+    share = f"{abs(drum.speed_rpm) / n_c:.0%} of the critical speed {n_c:.4g} rpm, where Fr = 1"
+    if fr >= 1.0:
+        regime += f" ({share}: the wall holds the bed against gravity, no free surface to analyse)"
+    elif drum.omega == 0.0:
+        regime = "drum at rest"
+    else:
+        regime += f" ({share})"
+    return fr, regime
+
+
+def check_scene(scene: Scene) -> Check:
+    """Critical time steps of every interaction the scene has, and the chosen dt's margin."""
+    ts = choose_dt(scene)
+    dt = ts.dt
+    mat, geom = scene.material, scene.particles.geometry
+    n = particle_count(scene)
+    m = geom.mass(mat.density)
+    inertia = geom.inertia(mat.density)
+    shape = scene.particles.shape
+    bodies = scene.bodies
+    n_free = sum(1 for b in bodies if not b.fixed) if bodies else n
+    n_fixed = sum(1 for b in bodies if b.fixed) if bodies else 0
+    has_walls = scene.floor is not None or scene.drum is not None
+    limits = []
+    notes = []
+    w_n, w_t = lever_terms(geom, m, inertia)
+    pairs = []                   # (label, bodies that move: 2 or 1, friction)
+    if n_free >= 2:
+        pairs.append((f"{shape}-{shape}", 2, mat.friction))
+    if n_free >= 1 and n_fixed >= 1:
+        pairs.append((f"{shape}-fixed {shape}", 1, mat.friction))
+    if n_free >= 1 and has_walls:
+        pairs.append((f"{shape}-wall", 1, mat.wall_friction))
+    if mat.normal_model == "hertz":
+        g_mod = mat.youngs_modulus / (2.0 * (1.0 + mat.poisson_ratio))
+        r = geom.radius
+        t_r = math.pi * r * math.sqrt(mat.density / g_mod) / (0.1631 * mat.poisson_ratio + 0.8766)
+        for label, _, _ in pairs:
+            limits.append(Limit(f"{label} Hertz", t_r,
+                                f"Rayleigh time pi r sqrt(rho/G)/(0.1631 nu + 0.8766), r = {r * 1e3:.3g} mm"))
+    else:
+        k2 = mat.unloading_stiffness
+        k0 = mat.tangential_stiffness_value(mat.loading_stiffness) if pairs else 0.0
+        for label, movers, mu in pairs:
+            inv_m = movers * (1.0 / m + w_n)
+            m_eff = 1.0 / inv_m
+            lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
+            limits.append(Limit(f"{label} normal", 2.0 * math.sqrt(m_eff / k2),
+                                f"2 sqrt(m_eff/k2), k2 = k1/e^2 = {k2:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg{lever}"))
+            if mu > 0:
+                m_t = 1.0 / (movers * (1.0 / m + w_t))
+                limits.append(Limit(f"{label} tangential", 2.0 * math.sqrt(m_t / k0),
+                                    f"2 sqrt(m_eff,t/K0), K0 = {k0:.4g} N/m, m_eff,t = {m_t * 1e6:.4g} mg "
+                                    f"(contact point turns with the body)"))
+    liquid = getattr(scene, "liquid", None)
+    if liquid is not None:
+        try:
+            from .simulation import liquid_stiffness
+        except ImportError:                  # pragma: no cover - a [liquid] table needs the model
+            liquid_stiffness = None
+        ls = liquid_stiffness(scene) if liquid_stiffness is not None else None
+        if ls is not None and ls.c > 0:
+            limits.append(Limit(f"liquid dashpot ({ls.where})", ls.explicit_limit,
+                                f"2 m_eff/c, c = 6 pi mu R*^2/S_c = {ls.c:.3g} N s/m, "
+                                f"m_eff = {ls.m_eff * 1e6:.4g} mg; integrated exactly per bridge",
+                                binds=False))
+    if not pairs:
+        notes.append("no contact can form (fewer than one moving particle, or nothing to touch): "
+                     "dt is bounded only by the output interval")
+    if n == 0:
+        notes.append("zero particles: an empty run")
+    fr, regime = _drum_froude(scene)
+    chk = Check(dt=dt, dt_reason=ts.reason, contact_time=ts.contact_time if pairs else math.inf,
+                limits=tuple(limits), froude=fr, regime=regime, particles=n, notes=tuple(notes))
+    if chk.binding is not None and chk.stable and chk.steps_per_contact < MIN_STEPS_PER_CONTACT:
+        chk = Check(**{**chk.__dict__, "notes": chk.notes + (
+            f"only {chk.steps_per_contact:.3g} steps per contact (stable, but the rebound is resolved "
+            f"coarsely; dt = \"auto\" takes {1 / AUTO_DT_FRACTION_OF_CONTACT:g})",)})
+    return chk
