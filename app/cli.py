@@ -136,9 +136,12 @@ def cmd_info(args) -> int:
     with f:
         a = f.attrs
         fr = f["frames"]
-        n = fr["position"].shape[1]
+        n = f["particles/mass"].shape[0]      # frames may hold no per-particle field
         print(f"{args.file}: pancoat {a['pancoat_version']}, {n} {f['particles'].attrs['shape']}s, "
               f"{fr['time'].shape[0]} frames to t = {fr['time'][-1] if fr['time'].shape[0] else 0:.4g} s")
+        stored = [k for k in ("position", "orientation", "velocity", "angular_velocity") if k in fr]
+        print("  frame fields: " + (", ".join(stored) if stored else "none (time, drum angle, contacts, "
+                                    "energy only)"))
         print(f"  dt = {a['dt']:.4g} s, {a['steps']} steps, {a['wall_seconds']:.2f} s wall, "
               f"complete = {bool(a['complete'])}")
         if "failure" in a:

@@ -3,7 +3,10 @@
 root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_seconds, complete
 /particles   mass (N), inertia (N,3) body frame, fixed (N); attrs shape + its dimensions [m]
 /frames      time (F), position (F,N,3), orientation (F,N,4) w,x,y,z body->world,
-             velocity (F,N,3), angular_velocity (F,N,3) world frame, drum_angle (F)
+             velocity (F,N,3), angular_velocity (F,N,3) world frame, drum_angle (F);
+             attr fields = the per-particle fields written.  A scene's [output].fields
+             picks which of the four are written: the others are simply absent (same
+             names, nothing renamed); time, drum_angle, contacts and energy always are.
 /contacts    counts (F,K), attr pairs = the K column names
 /energy      time, kinetic, potential
 Datasets are chunked one frame per chunk, shuffled and gzip-compressed, and resizable
@@ -19,6 +22,8 @@ import h5py
 import numpy as np
 
 SCHEMA_VERSION = 1
+#: per-particle frame fields and their widths (scene [output].fields picks among them)
+FIELD_WIDTH = {"position": 3, "orientation": 4, "velocity": 3, "angular_velocity": 3}
 
 
 def _framed(group, name, n, width, dtype="f8"):
@@ -64,10 +69,9 @@ class RunWriter:
             p.attrs["diameter"] = geom.diameter
         fr = f.create_group("frames")
         self.time = _series(fr, "time")
-        self.position = _framed(fr, "position", n, 3)
-        self.orientation = _framed(fr, "orientation", n, 4)
-        self.velocity = _framed(fr, "velocity", n, 3)
-        self.angular_velocity = _framed(fr, "angular_velocity", n, 3)
+        self.fields = tuple(scene.output.fields)
+        fr.attrs["fields"] = np.array(self.fields, dtype=h5py.string_dtype())
+        self.framed = {name: _framed(fr, name, n, FIELD_WIDTH[name]) for name in self.fields}
         self.drum_angle = _series(fr, "drum_angle")
         c = f.create_group("contacts")
         k = len(sim.count_columns)
@@ -84,14 +88,12 @@ class RunWriter:
         i = self.frames
         for ds in (self.time, self.drum_angle, self.e_time, self.kinetic, self.potential):
             ds.resize((i + 1,))
-        for ds in (self.position, self.orientation, self.velocity, self.angular_velocity):
+        for ds in self.framed.values():
             ds.resize((i + 1,) + ds.shape[1:])
         self.counts.resize((i + 1, self.counts.shape[1]))
         self.time[i] = frame["time"]
-        self.position[i] = frame["position"]
-        self.orientation[i] = frame["orientation"]
-        self.velocity[i] = frame["velocity"]
-        self.angular_velocity[i] = frame["angular_velocity"]
+        for name, ds in self.framed.items():
+            ds[i] = frame[name]
         self.drum_angle[i] = frame["drum_angle"]
         self.counts[i] = frame["counts"]
         self.e_time[i] = frame["time"]

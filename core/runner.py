@@ -31,11 +31,13 @@ class Progress:
 
 def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
     """Run ``sim`` to ``duration`` (default: the scene's), writing a frame every
-    ``run.output_interval`` (and one at t = 0) when a writer is given."""
+    ``output.interval`` (default ``run.output_interval``; and one at t = 0) when a writer
+    is given."""
     scene = sim.scene
     duration = scene.run.duration if duration is None else duration
     total = int(round(duration / sim.dt))
-    every = max(1, int(round(scene.run.output_interval / sim.dt)))
+    # [output].interval (default run.output_interval), as a whole number of steps
+    every = max(1, int(round(scene.output.frame_interval(scene.run) / sim.dt)))
     frames = 0
     if writer is not None and sim.step == 0:
         writer.write(sim.frame())

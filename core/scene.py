@@ -16,6 +16,7 @@ Schema (SI units throughout)::
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
     [drum]       diameter, width, speed_rpm, fill_fraction
+    [output]     fields, interval   (which frame fields to write, and how often)
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -60,6 +61,8 @@ __all__ = [
     "Body",
     "Floor",
     "Drum",
+    "Output",
+    "FRAME_FIELDS",
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
@@ -262,6 +265,31 @@ class Vector3(Kind):
             n = math.sqrt(n2)
             v = (v[0] / n, v[1] / n, v[2] / n)
         return v
+
+    def emit(self, value):
+        return list(value)
+
+
+class ChoiceList(Kind):
+    """A list of distinct strings, each one of a few options, stored as a tuple in the
+    options' order (so a written scene reads back equal)."""
+
+    def __init__(self, *options: str):
+        self.options = options
+        self.allowed = "a list of distinct strings among " + ", ".join(f'"{o}"' for o in options)
+
+    def parse(self, value, path):
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            got = _type_name(value) if not isinstance(value, list) else "a list with a non-string"
+            raise _err(path, value, f"must be {self.allowed} (got {got})")
+        for v in value:
+            if v not in self.options:
+                close = difflib.get_close_matches(v, self.options, n=1)
+                hint = f' (did you mean "{close[0]}"?)' if close else ""
+                raise _err(path, value, f'"{v}" is not allowed: must be {self.allowed}{hint}')
+        if len(set(value)) != len(value):
+            raise _err(path, value, "lists a field twice")
+        return tuple(o for o in self.options if o in value)
 
     def emit(self, value):
         return list(value)
@@ -570,6 +598,31 @@ class Floor:
     normal: tuple
 
 
+#: Per-particle frame fields a run can record (HDF5 /frames/<name>, each (F, N, width)).
+FRAME_FIELDS = ("position", "orientation", "velocity", "angular_velocity")
+
+
+@dataclass(frozen=True)
+class Output:
+    """``[output]``: what the frames record, so a run writes only what a consumer needs.
+
+    Attributes
+    ----------
+    fields : tuple of str
+        Per-particle frame fields among :data:`FRAME_FIELDS` (default: all). Fields left
+        out are not written at all; ``time``, ``drum_angle``, contact counts and energies
+        are always written.
+    interval : float [s] or None
+        Time between frames; None takes ``run.output_interval``.
+    """
+
+    fields: tuple
+    interval: float | None
+
+    def frame_interval(self, run: "RunSettings") -> float:
+        return self.interval if self.interval is not None else run.output_interval
+
+
 @dataclass(frozen=True)
 class Drum:
     """``[drum]``: a closed cylinder centred at the origin, axis along y.
@@ -644,6 +697,7 @@ class Scene:
     floor: Floor | None
     drum: Drum | None
     gravity: tuple
+    output: Output = field(default_factory=lambda: Output(FRAME_FIELDS, None))
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -720,6 +774,13 @@ def _check_scene(v, path):
     if count and drum is None and not bodies:
         raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
                    "or explicit [[body]] entries")
+    out, run = v["output"], v["run"]
+    if out.interval is not None:
+        if out.interval > run.duration:
+            raise _err("output.interval", out.interval, f"must be <= run.duration = {_toml_value(run.duration)}")
+        if run.dt != "auto" and out.interval < run.dt:
+            raise _err("output.interval", out.interval, f"must be >= run.dt = {_toml_value(run.dt)} "
+                       "(a frame at most every step)")
     if drum is not None:
         rb = part.geometry.bounding_radius
         if rb >= drum.radius:
@@ -800,9 +861,15 @@ DRUM = Table("drum", (
 ), build=lambda v: Drum(**v))
 
 
+OUTPUT = Table("output", (
+    Row("fields", ChoiceList(*FRAME_FIELDS), FRAME_FIELDS, "per-particle frame fields to write"),
+    Row("interval", Real(0, lo_open=True), None, "time between frames [s]; default run.output_interval"),
+), build=lambda v: Output(**v))
+
+
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
-                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"])
+                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"], output=v["output"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -814,6 +881,7 @@ SCHEMA = Table("", (
     Row("body", ArrayOfTables(BODY), (), attr="bodies"),
     Row("floor", SubTable(FLOOR), None),
     Row("drum", SubTable(DRUM), None),
+    Row("output", SubTable(OUTPUT), {}),
 ), build=_build_scene, checks=(_check_scene,))
 
 
