@@ -158,6 +158,11 @@ def cmd_check(args) -> int:
     return check.main(args)
 
 
+def cmd_convergence(args) -> int:
+    from pancoat import convergence
+    return convergence.main(args)
+
+
 def cmd_validate(args) -> int:
     from pancoat import validate
     return validate.main(args)
@@ -189,6 +194,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--force", action="store_true", help="report an unstable dt but exit 0")
     c.add_argument("--json", action="store_true", help="the report as JSON on stdout")
     c.set_defaults(func=cmd_check)
+    cv = sub.add_parser("convergence", help="error of the key outputs against a fine reference, vs wall time")
+    cv.add_argument("scene", help="scene file (TOML)")
+    cv.add_argument("--dt", default="1e-6,2e-6,5e-6,1e-5,2e-5", help="comma-separated time steps [s]")
+    cv.add_argument("--reference", type=float, help="reference dt [s] (default: the smallest / 4)")
+    cv.add_argument("--metric", help="comma-separated: velocity,spin,energy (collisions) or "
+                    "angle,profile,energy (drums); default all")
+    cv.add_argument("--no-auto", action="store_true", help='leave out the dt = "auto" row')
+    cv.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key (repeatable)")
+    cv.add_argument("--json", metavar="FILE", help="also write the results to FILE")
+    cv.add_argument("--plot", metavar="FILE.png", help="log-log plot of error vs wall time")
+    cv.add_argument("--quiet", action="store_true", help="no progress lines")
+    cv.set_defaults(func=cmd_convergence)
     i = sub.add_parser("info", help="summarise an output file")
     i.add_argument("file")
     i.set_defaults(func=cmd_info)

@@ -1,0 +1,38 @@
+"""`pancoat convergence`: errors shrink with dt, every run is timed, bad input is refused."""
+import json
+import subprocess
+import sys
+
+from pancoat.core import convergence
+
+SCENE = "resources/scenes/two_tablets_table43.toml"
+SHORT = ("run.duration=0.001",)          # the rebound is over by 0.3 ms
+
+
+def test_collision_errors_shrink_with_dt_and_runs_are_timed():
+    st = convergence.study(SCENE, [2e-6, 2e-5], reference_dt=5e-7, overrides=SHORT, include_auto=True)
+    assert st.kind == "collision" and st.metrics == ("velocity", "spin", "energy")
+    by_label = {r.label: r for r in st.rows}
+    fine, coarse, auto = by_label["2e-06"], by_label["2e-05"], by_label["auto"]
+    for m in ("velocity", "spin"):
+        assert 0 < fine.errors[m] < coarse.errors[m], m
+    # the reference is what the errors are measured against: it spins (an offset impact)
+    assert sum(w * w for w in st.reference.outputs["spin"][0]) ** 0.5 > 50
+    assert all(r.wall_seconds > 0 and r.steps > 0 for r in st.rows + [st.reference])
+    # auto = contact time / 50 sits between the two
+    assert fine.dt < auto.dt < coarse.dt
+
+
+def test_cli_table_json_plot_and_a_refused_metric(tmp_path):
+    js, png = tmp_path / "c.json", tmp_path / "c.png"
+    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", SCENE, "--dt", "5e-6,1e-4",
+                        "--reference", "1e-6", "--no-auto", "--quiet", "--json", str(js), "--plot", str(png),
+                        *[a for s in SHORT for a in ("--set", s)]], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "velocity err [m/s]" in r.stdout and "stability limit" in r.stdout   # 1e-4 is past it
+    d = json.loads(js.read_text())
+    assert [row["dt"] for row in d["rows"]] == [5e-6, 1e-4] and d["reference"]["dt"] == 1e-6
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", SCENE, "--metric", "angle"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "angle" in r.stderr and "\n" not in r.stderr.strip()
