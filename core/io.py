@@ -29,7 +29,9 @@ FIELD_WIDTH = {"position": 3, "orientation": 4, "velocity": 3, "angular_velocity
 def _framed(group, name, n, width, dtype="f8"):
     shape = (0, n, width) if width else (0, n)
     chunks = (1, max(n, 1), width) if width else (1, max(n, 1))
-    return group.create_dataset(name, shape=shape, maxshape=(None,) + shape[1:], dtype=dtype,
+    # a chunk may not exceed a fixed dimension: with no particles the N axis is left open
+    maxshape = (None, n if n else None) + shape[2:]
+    return group.create_dataset(name, shape=shape, maxshape=maxshape, dtype=dtype,
                                 chunks=chunks, compression="gzip", compression_opts=4, shuffle=True)
 
 

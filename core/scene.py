@@ -774,6 +774,8 @@ def _check_scene(v, path):
     if count and drum is None and not bodies:
         raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
                    "or explicit [[body]] entries")
+    if len(bodies) >= 2:
+        _check_bodies_apart(bodies, part)
     out, run = v["output"], v["run"]
     if out.interval is not None:
         if out.interval > run.duration:
@@ -794,6 +796,37 @@ def _check_scene(v, path):
                            f"must lie inside the drum: distance from the axis (y) <= {r_max:.6g} "
                            f"and |y| <= {y_max:.6g} (drum radius or half-width minus the "
                            f"particle bounding radius {rb:.6g})")
+
+
+#: the run-time guard's overlap limit, as a share of the particle size (simulation.py)
+_OVERLAP_SHARE = 0.10
+
+
+def _check_bodies_apart(bodies, part) -> None:
+    """Refuse bodies placed so deep in each other that the first step would trip the
+    overlap guard: every shape holds a centred ball of radius min(L2, L3)/2 (the caps'
+    centres are its closest surface points; d/2 for a sphere), so two centres closer
+    than (1 - 0.1) x that size overlap by more than 10 % in any orientation.  Coincident
+    bodies are the extreme case.  Shallower overlaps are left to the guard (exit 3).
+    Cell hashing keeps it linear in the number of bodies."""
+    g = part.geometry
+    size = min(g.center_thickness, g.diameter) if part.shape == "tablet" else g.diameter
+    limit = (1.0 - _OVERLAP_SHARE) * size
+    cells: dict = {}
+    for i, b in enumerate(bodies):
+        key = tuple(int(math.floor(c / limit)) for c in b.position)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for j in cells.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
+                        d = math.dist(b.position, bodies[j].position)
+                        if d < limit:
+                            where = "at the same position as" if d == 0.0 else f"{d * 1e3:.4g} mm from"
+                            raise _err(f"body[{i}].position", list(b.position),
+                                       f"is {where} body[{j}]: centres closer than {limit * 1e3:.4g} mm "
+                                       f"(90 % of the particle size {size * 1e3:.4g} mm) overlap by more than "
+                                       f"10 % in any orientation; move the bodies apart")
+        cells.setdefault(key, []).append(i)
 
 
 # --------------------------------------------------------------------------- schema
