@@ -13,6 +13,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import Simulation
 
@@ -71,7 +73,47 @@ def time_steps(sim: Simulation, steps: int, threads: int) -> dict:
                 contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
 
 
+def guard_report(shapes, args) -> dict:
+    """The run-time guard's cost on the prepared drum beds (app/bench_guard.py)."""
+    from pancoat import bench_guard
+    try:
+        engine_class = bench_guard.load_engine_class(bench_guard.build_guard_free())
+    except RuntimeError as e:
+        print(f"pancoat bench --guard: {e}", file=sys.stderr)
+        engine_class = None
+    out = {}
+    for shape in shapes:
+        sim = prepare(shape, args.count, args.settle, args.spin)
+        sim.engine.set_threads(1)
+        out[shape] = bench_guard.guard_cost(sim, args.steps, guard_free=engine_class)
+    print(f"\nrun-time guard cost (1 thread; {args.steps} steps per round, 21 rounds, the two engines "
+          f"back to back in alternating order; median of the paired ratios, [quartiles]; the machine "
+          f"may be shared):")
+    print(f"{'case':<8} {'with guard s':>12} {'without s':>10} {'guard cost':>11} {'[quartiles]':>17} "
+          f"{'Python energy check':>20}  same trajectory")
+    for shape, r in out.items():
+        w = float(np.median(r["with_guard_seconds"]))
+        if "guard_share" in r:
+            wo = float(np.median(r["without_guard_seconds"]))
+            q = r["guard_share_quartiles"]
+            print(f"{shape:<8} {w:12.3f} {wo:10.3f} {100 * r['guard_share']:10.2f}% "
+                  f"[{100 * q[0]:+6.2f}, {100 * q[1]:+6.2f}]% {100 * r['python_share']:19.3f}%  "
+                  f"{r['same_trajectory']}")
+        else:
+            print(f"{shape:<8} {w:12.3f} {'n/a':>10} {'n/a':>11} {'':>17} {100 * r['python_share']:19.3f}%")
+    limit = max((r.get("guard_share", 0.0) for r in out.values()), default=0.0)
+    print(f"target: under 2 % -> {'met' if limit < 0.02 else 'NOT met'} (largest {100 * limit:.2f} %)")
+    return out
+
+
 def main(args) -> int:
+    if getattr(args, "guard", False):
+        shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
+        res = guard_report(shapes, args)
+        if getattr(args, "json", None):
+            with open(args.json, "w") as f:
+                json.dump(res, f, indent=1)
+        return 0
     threads = [int(t) for t in str(args.threads).split(",") if t]
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
           f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}", file=sys.stderr)

@@ -221,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--count", type=int, default=1500)
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
+    b.add_argument("--guard", action="store_true",
+                   help="time the run-time guard: the same steps with it and with a guard-free engine build")
     b.set_defaults(func=cmd_bench)
     return ap
 
