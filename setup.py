@@ -54,6 +54,8 @@ def _openmp_flags():
 _shadow_include_tree()
 omp = _openmp_flags()
 compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + omp
+if os.environ.get("PANCOAT_PROFILE_BUILD"):
+    compile_args.append("-g")
 
 
 def ext(name, source):
@@ -76,7 +78,10 @@ setup(
                  "pancoat.core.contact": "core/contact", "pancoat.ui": "ui"},
     packages=["pancoat", "pancoat.core", "pancoat.core.contact", "pancoat.ui"],
     package_data={"pancoat.core": ["*.pxd", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"]},
+    # PANCOAT_PROFILE_BUILD=1: #line directives and -g, so callgrind/perf attribute cost
+    # to .pyx/.pxd lines (same optimisation level)
     ext_modules=cythonize(extensions, language_level=3, include_path=[INCLUDE],
+                          emit_linenums=bool(os.environ.get("PANCOAT_PROFILE_BUILD")),
                           compiler_directives={"boundscheck": False, "wraparound": False,
                                                "cdivision": True, "initializedcheck": False}),
     zip_safe=False,

@@ -65,7 +65,10 @@ def time_steps(sim: Simulation, steps: int, threads: int) -> dict:
     t0 = time.perf_counter()
     sim.run(steps)
     wall = time.perf_counter() - t0
+    how = sim.engine.narrow_phase_stats()      # last step: (touching, apart) x (search, bound, renewed)
     return dict(threads=threads, steps=steps, wall_seconds=wall,
+                certified_touching=float(how[0, 1:].sum() / max(1, how[0].sum())),
+                certified_apart=float(how[1, 1:].sum() / max(1, how[1].sum())),
                 particle_steps_per_second=sim.n * steps / wall,
                 neighbour_rebuilds=int(sim.engine.rebuilds - r0),
                 contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
@@ -89,6 +92,10 @@ def main(args) -> int:
             pw = sum(c[-2:]) if shape == "tablet" else c[1]
             print(f"{shape:<8} {r['threads']:>7} {r['wall_seconds']:8.2f} {r['particle_steps_per_second']:17.3e}"
                   f" {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")
+    for r in results.get("tablet", [])[:1]:
+        print(f"\ntablet pairs answered without a candidate search in the last step (certificate, "
+              f"core/contact/_tablet.pxd): {100 * r['certified_touching']:.0f}% of touching, "
+              f"{100 * r['certified_apart']:.0f}% of close but apart")
     print()
     for a, b in zip(results.get("tablet", []), results.get("sphere", [])):
         ratio = b["particle_steps_per_second"] / a["particle_steps_per_second"]

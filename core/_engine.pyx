@@ -21,7 +21,7 @@ from cython.parallel cimport prange, threadid
 import numpy as np
 
 from pancoat.core.contact._types cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet, tablet_plane, tablet_drum
+from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core._laws cimport *
 
@@ -120,6 +120,7 @@ cdef class Engine:
     cdef int[::1] pair_i, pair_j, old_i, old_j
     cdef double[::1] h_dmax, h_tstar, o_dmax, o_tstar
     cdef double[:, ::1] h_T, h_hint, o_T, o_hint
+    cdef double[:, ::1] h_cert             # tablet pairs: narrow-phase certificate (TT_CACHE)
     cdef signed char[::1] h_dir, o_dir
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
@@ -224,6 +225,8 @@ cdef class Engine:
             new["T"][:m] = self.h_T[:m]; new["hint"][:m] = self.h_hint[:m]; new["dir"][:m] = self.h_dir[:m]
         self.pair_i = new["i"]; self.pair_j = new["j"]; self.h_dmax = new["dmax"]
         self.h_tstar = new["tstar"]; self.h_T = new["T"]; self.h_hint = new["hint"]; self.h_dir = new["dir"]
+        # certificates are renewed at every rebuild (see _rebuild), so none is carried
+        self.h_cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
         self.old_i = np.zeros(capacity, np.int32); self.old_j = np.zeros(capacity, np.int32)
         self.o_dmax = np.zeros(capacity); self.o_tstar = np.zeros(capacity)
         self.o_T = np.zeros((capacity, 3)); self.o_hint = np.zeros((capacity, 3))
@@ -351,6 +354,11 @@ cdef class Engine:
                     for k in range(3):
                         self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
         self.npairs = m
+        if self.shape_kind == SHAPE_TABLET:
+            # a fresh search for every pair after a rebuild: the same steps search whether
+            # or not the list had to grow, so runs stay bit-identical
+            for a in range(m):
+                self.h_cert[a, 0] = 0.0
         for i in range(n):
             for k in range(3):
                 self.pos_built[i, k] = self.pos[i, k]
@@ -401,8 +409,9 @@ cdef class Engine:
         touching = 0
         if dx * dx + dy * dy + dz * dz < rr * rr:
             if self.shape_kind == SHAPE_TABLET:
-                touching = tablet_tablet(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                         &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0], &c)
+                touching = tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                                &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
+                                                &self.h_cert[k, 0], &c)
             else:
                 touching = sphere_sphere(self.sphere_radius, &self.pos[i, 0],
                                          self.sphere_radius, &self.pos[j, 0], &c)
@@ -689,6 +698,22 @@ cdef class Engine:
             pe -= self.mass[i] * (self.gravity[0] * self.pos[i, 0] + self.gravity[1] * self.pos[i, 1]
                                   + self.gravity[2] * self.pos[i, 2])
         return ke, pe
+
+    def narrow_phase_stats(self):
+        """How the last step answered each listed tablet pair: counts of (touching,
+        separated) pairs by TT_BY_SEARCH, TT_BY_BOUND, TT_BY_RENEWED_BOUND (for bench and
+        profiling; pairs beyond the bounding spheres are not counted)."""
+        out = np.zeros((2, 3), np.int64)
+        cdef int k
+        if self.shape_kind != SHAPE_TABLET:
+            return out
+        for k in range(self.npairs):
+            if (self.pos[self.pair_j[k], 0] - self.pos[self.pair_i[k], 0]) ** 2 + \
+               (self.pos[self.pair_j[k], 1] - self.pos[self.pair_i[k], 1]) ** 2 + \
+               (self.pos[self.pair_j[k], 2] - self.pos[self.pair_i[k], 2]) ** 2 >= 4.0 * self.bound_radius ** 2:
+                continue
+            out[0 if self.h_dmax[k] != 0.0 else 1, <int>self.h_cert[k, 11]] += 1
+        return out
 
     def pair_count(self):
         return self.npairs

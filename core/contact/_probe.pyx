@@ -159,6 +159,38 @@ def tablet_tablet(shape, xa, qa, xb, qb, hint=None, double reject_gap=0.0):
     return out.o
 
 
+def tablet_tablet_sequence(shape, xa, qa, xb, qb):
+    """One pair of tablets along M successive poses through the engine's kernel,
+    tablet_tablet_cached, carrying the hint and the certificate from pose to pose as the
+    engine does.  Besides the contact fields, "how" (M,) says how each pose was answered:
+    0 full search, 1 the stored certificate, 2 a certificate renewed at that pose."""
+    cdef TabletShape s = _shape(shape)
+    Ra = quat_to_matrix(qa); Rb = quat_to_matrix(qb)
+    cdef Py_ssize_t M = Ra.shape[0], i
+    cdef double[:, ::1] XA = _vec(xa, M)
+    cdef double[:, ::1] XB = _vec(xb, M)
+    cdef double[:, ::1] RA = Ra
+    cdef double[:, ::1] RB = Rb
+    cdef double hint[3]
+    cdef double cert[tk.TT_CACHE]
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    cdef bint hit
+    how_a = np.zeros(M, np.int8)
+    cdef signed char[::1] how = how_a
+    hint[0] = 0.0; hint[1] = 0.0; hint[2] = 0.0
+    for i in range(tk.TT_CACHE):
+        cert[i] = 0.0
+    for i in range(M):
+        _clear(&c)
+        hit = tk.tablet_tablet_cached(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0],
+                                      hint, cert, &c)
+        how[i] = <int>cert[11]
+        out.put(i, &c, hit)
+    out.o["how"] = how_a
+    return out.o
+
+
 def tablet_plane(shape, x, q, p0, nw):
     """Tablet vs the plane through p0 with unit normal nw (into the free side)."""
     cdef TabletShape s = _shape(shape)

@@ -194,6 +194,10 @@ cdef struct _TT:
     double exit_below  # stop as soon as some f < exit_below (separation proven)
     int nevals
     bint closed_exit   # the early exit came from a closed-form value (not f itself)
+    bint pts_valid     # pa, pb, fa, fb are _tt_points at nb (cleared when nb changes)
+    double pa[3]
+    double pb[3]
+    int fa, fb
 
 
 cdef inline bint _tt_eval_u(const TabletShape* s, _TT* t, double n0, double n1,
@@ -207,6 +211,7 @@ cdef inline bint _tt_eval_u(const TabletShape* s, _TT* t, double n0, double n1,
     if f < t.best:
         t.best = f
         t.nb[0] = n0; t.nb[1] = n1; t.nb[2] = n2
+        t.pts_valid = 0
     return f < t.exit_below
 
 
@@ -227,6 +232,7 @@ cdef inline bint _tt_take(_TT* t, double v, double n0, double n1, double n2) noe
     if v < t.best:
         t.best = v
         t.nb[0] = n0; t.nb[1] = n1; t.nb[2] = n2
+        t.pts_valid = 0
     t.closed_exit = v < t.exit_below
     return t.closed_exit
 
@@ -631,15 +637,35 @@ cdef inline void _tt_points(const TabletShape* s, const double* xa, const double
             _tb_clip_to_face(s, fc, b, PA, PB)
 
 
-cdef inline bint _tt_rr_excluded(const _TT* t, double rp2, double rq, const double* D,
-                                 double si, double sj) noexcept nogil:
+cdef inline bint _tt_rr_excluded(const _TT* t, double rp2, double rq, double he, double dd,
+                                 double da, double db, double ab, double si,
+                                 double sj) noexcept nogil:
     """1 when the rim-rim bound 2 r p - |G| (see _tt_search, step 5) is >= best;
-    rp2 = 2 r p, rq = r q, D = rim centre of B - rim centre of A, si / sj = sides."""
-    cdef double g0 = rq * (si * t.a[0] - sj * t.b[0]) - D[0]
-    cdef double g1 = rq * (si * t.a[1] - sj * t.b[1]) - D[1]
-    cdef double g2 = rq * (si * t.a[2] - sj * t.b[2]) - D[2]
+    rp2 = 2 r p, rq = r q, rims at si he a (A) and d + sj he b (B), so
+    G = c (si a - sj b) - d with c = r q + he, and |G|^2 follows from the invariants."""
+    cdef double c = rq + he
+    cdef double g2 = c * c * (2.0 - 2.0 * si * sj * ab) + dd - 2.0 * c * (si * da - sj * db)
     cdef double e = rp2 - t.best
-    return e >= 0.0 and g0 * g0 + g1 * g1 + g2 * g2 <= e * e
+    return e >= 0.0 and g2 <= e * e * (1.0 - 1e-12)
+
+
+cdef inline bint _tt_rim_patch_may(const TabletShape* s, const _TT* t, double wa, double ww,
+                                   double Rp, double side) noexcept nogil:
+    """The near-branch rejections of _tt_rim_patch that need only wa = w.ax and
+    ww = |w|^2 (w = patch centre - rim centre), from the pose invariants; 0 means that
+    piece cannot give a candidate, 1 means _tt_rim_patch must look (slack 1e-12 keeps it
+    conservative against the rounding of the expanded squares)."""
+    cdef double r = s.rim_radius, k, q
+    cdef double rho2 = ww - wa * wa
+    if side != 0.0 and side * wa < -1e-12 * r:
+        return 0
+    if not (rho2 > r * r * (1.0 - 1e-12)):
+        return 0
+    k = Rp - t.best
+    q = ww + r * r - k * k
+    if k >= 0.0 and (q <= -1e-12 * r * r or q * q <= 4.0 * r * r * rho2 * (1.0 - 1e-12)):
+        return 0
+    return 1
 
 
 cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
@@ -656,7 +682,7 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     cdef double cpa[3]
     cdef double cpb[3]
     cdef double D[3]
-    cdef double sgi, sgj, Rpj, U, lb, side, q
+    cdef double sgi, sgj, Rpj, U, lb, side, q, dd, da, db, ab
     cdef int i, j, fa, fb, nrim, npatch_lo, npatch_hi, live
     cdef double r = s.rim_radius
     cdef double he = s.half_edge
@@ -687,6 +713,16 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
         if _tt_eval(s, t, -t.a[0], -t.a[1], -t.a[2]): return 1
         if _tt_eval(s, t, t.b[0], t.b[1], t.b[2]): return 1
         if _tt_eval(s, t, -t.b[0], -t.b[1], -t.b[2]): return 1
+    # Every screening test below needs only the four invariants of the relative pose of
+    # two bodies of revolution, |d|^2, d.a, d.b and a.b: a feature centre of A is x_A + u a
+    # and one of B is x_B + v b, so centre differences are d + v b - u a and their
+    # squared lengths and axial components are polynomials in these.  Only the pieces that
+    # survive build vectors.  (Expanded squares lose ~1e-16 of the largest term; a test
+    # that flips on that margin changes the result by as little.)
+    dd = _tb_dot(t.d, t.d)
+    da = _tb_dot(t.d, t.a)
+    db = _tb_dot(t.d, t.b)
+    ab = _tb_dot(t.a, t.b)
     # 3. patch-patch: sphere centres relative to x_A.  index 0 top cap, 1 band, 2 bottom;
     #    F(n) = R_i + R_j - n.(c_B - c_A), minimum R_i + R_j - |c_B - c_A| at unit(c_B - c_A)
     npatch_lo = 1 if s.flat else 0
@@ -695,11 +731,15 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
         sgi = <double>(i - 1) * s.Z          # top cap centre at -Z a, bottom at +Z a
         for j in range(npatch_lo, npatch_hi):
             sgj = <double>(j - 1) * s.Z
+            # skip (no square root) unless R_i + R_j - |D| < best, D = d + sgj b - sgi a
+            lb = (s.R1 if i == 1 else s.R2) + (s.R1 if j == 1 else s.R2)
+            if lb > t.best:
+                U = (dd + sgi * sgi + sgj * sgj + 2.0 * (sgj * db - sgi * da - sgi * sgj * ab))
+                if U * (1.0 - 1e-12) <= (lb - t.best) * (lb - t.best):
+                    continue
             D[0] = t.d[0] + sgj * t.b[0] - sgi * t.a[0]
             D[1] = t.d[1] + sgj * t.b[1] - sgi * t.a[1]
             D[2] = t.d[2] + sgj * t.b[2] - sgi * t.a[2]
-            # skip (no square root) unless R_i + R_j - |D| < best
-            lb = (s.R1 if i == 1 else s.R2) + (s.R1 if j == 1 else s.R2)
             U = _tb_dot(D, D)
             if (lb > t.best and U <= (lb - t.best) * (lb - t.best)) or U == 0.0:
                 continue
@@ -724,15 +764,23 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
                 Rpj = s.R1 if j == 1 else s.R2
                 if deep and not (t.best > Rpj):
                     continue
-                # rim i of A against patch j of B
-                cpb[0] = t.d[0] + sgj * t.b[0]; cpb[1] = t.d[1] + sgj * t.b[1]
-                cpb[2] = t.d[2] + sgj * t.b[2]
-                if _tt_rim_patch(s, t, ca, t.a, ea1, cpb, Rpj, side, 1, deep):
-                    return 1
-                # patch j of A against rim i of B
-                cpa[0] = -sgj * t.a[0]; cpa[1] = -sgj * t.a[1]; cpa[2] = -sgj * t.a[2]
-                if _tt_rim_patch(s, t, cb, t.b, eb1, cpa, Rpj, side, 0, deep):
-                    return 1
+                # rim i of A against patch j of B: w = c_patch - c_rim = d + sgj b - sgi a
+                if deep or _tt_rim_patch_may(s, t, da + sgj * ab - sgi,
+                                             dd + sgj * sgj + sgi * sgi
+                                             + 2.0 * (sgj * db - sgi * da - sgi * sgj * ab),
+                                             Rpj, side):
+                    cpb[0] = t.d[0] + sgj * t.b[0]; cpb[1] = t.d[1] + sgj * t.b[1]
+                    cpb[2] = t.d[2] + sgj * t.b[2]
+                    if _tt_rim_patch(s, t, ca, t.a, ea1, cpb, Rpj, side, 1, deep):
+                        return 1
+                # patch j of A against rim i of B: w = -(d + sgj a + sgi b)
+                if deep or _tt_rim_patch_may(s, t, -(db + sgj * ab + sgi),
+                                             dd + sgj * sgj + sgi * sgi
+                                             + 2.0 * (sgj * da + sgi * db + sgj * sgi * ab),
+                                             Rpj, side):
+                    cpa[0] = -sgj * t.a[0]; cpa[1] = -sgj * t.a[1]; cpa[2] = -sgj * t.a[2]
+                    if _tt_rim_patch(s, t, cb, t.b, eb1, cpa, Rpj, side, 0, deep):
+                        return 1
         if deep or not (t.best > s.R1):
             break
         deep = 1
@@ -755,18 +803,15 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     q = r * q                                         # r q
     live = 0
     for i in range(nrim):
-        sgi = he if i == 0 else -he
         for j in range(nrim):
-            sgj = he if j == 0 else -he
-            D[0] = t.d[0] + sgj * t.b[0] - sgi * t.a[0]
-            D[1] = t.d[1] + sgj * t.b[1] - sgi * t.a[1]
-            D[2] = t.d[2] + sgj * t.b[2] - sgi * t.a[2]
             if he == 0.0:
-                if (_tt_rr_excluded(t, lb, q, D, 1.0, 1.0) and _tt_rr_excluded(t, lb, q, D, 1.0, -1.0)
-                        and _tt_rr_excluded(t, lb, q, D, -1.0, 1.0)
-                        and _tt_rr_excluded(t, lb, q, D, -1.0, -1.0)):
+                if (_tt_rr_excluded(t, lb, q, he, dd, da, db, ab, 1.0, 1.0)
+                        and _tt_rr_excluded(t, lb, q, he, dd, da, db, ab, 1.0, -1.0)
+                        and _tt_rr_excluded(t, lb, q, he, dd, da, db, ab, -1.0, 1.0)
+                        and _tt_rr_excluded(t, lb, q, he, dd, da, db, ab, -1.0, -1.0)):
                     continue
-            elif _tt_rr_excluded(t, lb, q, D, 1.0 if i == 0 else -1.0, 1.0 if j == 0 else -1.0):
+            elif _tt_rr_excluded(t, lb, q, he, dd, da, db, ab,
+                                 1.0 if i == 0 else -1.0, 1.0 if j == 0 else -1.0):
                 continue
             live |= 1 << (2 * i + j)
     if live == 0:
@@ -774,8 +819,9 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     #    Then gated by U = |P_A - P_B| at the best normal so far: U >= depth when
     #    overlapping and U >= gap when separated, and a rim-rim stationary value is
     #    +-|P_A - P_B| >= +-(circle-circle distance)
-    _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
-    D[0] = PA[0] - PB[0]; D[1] = PA[1] - PB[1]; D[2] = PA[2] - PB[2]
+    _tt_points(s, xa, t.a, xb, t.b, t.nb, t.pa, t.pb, &t.fa, &t.fb)
+    t.pts_valid = 1                 # the caller reuses them unless rim-rim moves nb
+    D[0] = t.pa[0] - t.pb[0]; D[1] = t.pa[1] - t.pb[1]; D[2] = t.pa[2] - t.pb[2]
     U = sqrt(_tb_dot(D, D)) * (1.0 + 1e-12) + 1e-15 * r
     for i in range(nrim):
         sgi = he if i == 0 else -he
@@ -814,6 +860,7 @@ cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const 
     t.exit_below = -reject_gap
     t.nevals = 0
     t.closed_exit = 0
+    t.pts_valid = 0
     if _tt_search(s, &t, xa, Ra, xb, Rb, n_hint):
         n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
         if t.closed_exit:        # report f(nb) itself (<= the closed-form value)
@@ -822,7 +869,12 @@ cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const 
         c.depth = t.best
         c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
         return 0
-    _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
+    if t.pts_valid:
+        PA[0] = t.pa[0]; PA[1] = t.pa[1]; PA[2] = t.pa[2]
+        PB[0] = t.pb[0]; PB[1] = t.pb[1]; PB[2] = t.pb[2]
+        fa = t.fa; fb = t.fb
+    else:
+        _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
     n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
     c.depth = t.best
     c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
@@ -845,6 +897,318 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
     that direction.  n_hint (3 doubles, zero = none) is read as a candidate normal and
     overwritten with the found (or separating) direction."""
     return tablet_tablet_ex(s, xa, Ra, xb, Rb, n_hint, c, 0.0)
+
+
+# ---------------------------------------------------------------- tablet - tablet, coherent
+# A contact lasts thousands of steps with the same feature pair, so the engine keeps, per
+# pair, a certificate that lets most steps skip the candidate search (tablet_tablet_cached).
+# The sphere of directions is the union of the 25 region pairs (A region x B region, each
+# of top cap, band, bottom cap, top rim, bottom rim).  Over each region pair P, f has a
+# closed-form lower bound LB_P:
+#   patch-patch (i, j):  f = F_ij there, and F_ij >= its minimum over the sphere,
+#                        LB = R_i + R_j - |c_Bj - c_Ai|;
+#   a rim (side s):      its support there is >= that of the ball of radius r p centred at
+#                        s (h_e + r q) a (the chord bound of _tt_search, step 5), so
+#                        LB = r p + R_j - |...| (rim-patch) or 2 r p - |...| (rim-rim),
+#                        the distance between the two balls' centres.
+# Every LB is a distance between points x + u a or x + v b with |u|, |v| <= K, so it moves
+# by at most delta = |d - d0| + K (|a - a0| + |b - b0|) since the pose (d0, a0, b0) at which
+# it was taken.  The winning piece W (found by a full search, identified by the support
+# features at the normal) gives an upper bound v_W = F_W(n_W) >= f(n_W) (patch-patch: the
+# balls contain the tablet; rim-patch: only when n_W is in the rim's region) that is also
+# the least value of F_W over the sphere (rim-patch: when the patch centre lies outside the
+# rim cylinder, where the nearest disc point is on the circle).  So whenever
+#     v_W(now) <= min_{P != W} LB_P(d0, a0, b0) - delta,
+# f* = min f >= min(v_W, that) = v_W >= f(n_W) >= f*: the closed form IS the signed
+# distance, and no other candidate needs looking at.  Otherwise: a full search, which
+# renews the certificate.  Flat-faced tablets and rim-rim winners always search.
+# A separated pair is certified the same way: f(n0) < 0 at the direction n0 that proved
+# the separation means gap >= -f(n0), and f(n0) grows by at most |d - d0| + rb (|a - a0| +
+# |b - b0|) (a body point moves by at most |a - a0| times its distance from the centre
+# when the axis turns from a0 to a), so the pair needs no look until that reaches -f(n0).
+# Cache layout (TT_CACHE doubles per pair): [0] winner code (0 = none, < 0: steps to wait
+# before trying to certify again, TT_APART: separated by a gap of at least [1]), [1] margin
+# min_{P != W} LB_P, [2:5] d0, [5:8] a0, [8:11] b0, [11] how the last call went
+# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling).
+
+cdef enum:
+    TT_CACHE = 12
+    TT_BY_SEARCH = 0
+    TT_BY_BOUND = 1
+    TT_BY_RENEWED_BOUND = 2
+    TT_RETRY_AFTER = 16    # steps of plain search after a failed certification
+    TT_APART = 100
+
+
+cdef inline double _tt_chord(const TabletShape* s, double* rq) noexcept nogil:
+    """r p of the rim chord bound (and r q into rq); < -1e299 when the rim region is too
+    narrow for it (no certificate then)."""
+    cdef double r = s.rim_radius
+    cdef double q = (1.0 if s.flat else s.cos_beta) - s.sin_alpha
+    if s.flat or not (q > 1e-6):
+        rq[0] = 0.0
+        return -1e300
+    q = ((r / s.R2) - r / s.R1) / q
+    rq[0] = r * q
+    return r * (r / s.R1 - q * s.sin_alpha)
+
+
+cdef inline double _tt_dist3(double x0, double x1, double x2) noexcept nogil:
+    return sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+cdef inline void _tt_region(const TabletShape* s, int f, double* lo, double* hi) noexcept nogil:
+    """Region of feature f as an interval of c = n.axis (non-flat tablets)."""
+    if f == FEAT_TOP_CAP:
+        lo[0] = s.cos_beta; hi[0] = 1.0
+    elif f == FEAT_BAND:
+        lo[0] = -s.sin_alpha; hi[0] = s.sin_alpha
+    elif f == FEAT_BOTTOM_CAP:
+        lo[0] = -1.0; hi[0] = -s.cos_beta
+    elif f == FEAT_TOP_RIM:
+        lo[0] = s.sin_alpha; hi[0] = s.cos_beta
+    else:
+        lo[0] = -s.cos_beta; hi[0] = -s.sin_alpha
+
+
+cdef inline double _tt_zone_max(double e, double ce, double lo, double hi) noexcept nogil:
+    """max of n.E over unit n with n.axis in [lo, hi], where e = |E| and ce = E.axis / e:
+    E itself if its latitude is in the zone, else the nearest latitude in its meridian."""
+    cdef double cs, p, q
+    if ce >= lo and ce <= hi:
+        return e
+    cs = lo if ce < lo else hi
+    p = 1.0 - ce * ce
+    q = 1.0 - cs * cs
+    p = sqrt(p) if p > 0.0 else 0.0
+    q = sqrt(q) if q > 0.0 else 0.0
+    return e * (ce * cs + p * q)
+
+
+cdef inline double _tt_piece_lb(const TabletShape* s, int fa, int fb, const double* d,
+                                const double* a, const double* b, double rp,
+                                double rq, double enough) noexcept nogil:
+    """LB of f over the region pair (fa, fb) (see above): with each feature's ball (centre
+    u a, v b; radii ra, rb), f >= ra + rb - n.E there, E = d + v b - u a, and n.E is at most
+    its largest value over A's zone of directions, and over B's (for -n).  When the
+    unrestricted ra + rb - |E| already reaches `enough` it is returned as it is."""
+    cdef double u, v, ra, rb, e, lo, hi, ma, mb
+    cdef double E[3]
+    if fa <= FEAT_BOTTOM_CAP:
+        u = <double>(fa - 1) * s.Z
+        ra = s.R1 if fa == FEAT_BAND else s.R2
+    else:
+        u = (1.0 if fa == FEAT_TOP_RIM else -1.0) * (s.half_edge + rq)
+        ra = rp
+    if fb <= FEAT_BOTTOM_CAP:
+        v = <double>(fb - 1) * s.Z
+        rb = s.R1 if fb == FEAT_BAND else s.R2
+    else:
+        v = (1.0 if fb == FEAT_TOP_RIM else -1.0) * (s.half_edge + rq)
+        rb = rp
+    E[0] = d[0] + v * b[0] - u * a[0]
+    E[1] = d[1] + v * b[1] - u * a[1]
+    E[2] = d[2] + v * b[2] - u * a[2]
+    e = sqrt(_tb_dot(E, E))
+    if not (e > 0.0) or ra + rb - e >= enough:
+        return ra + rb - e
+    _tt_region(s, fa, &lo, &hi)
+    ma = _tt_zone_max(e, _tb_dot(E, a) / e, lo, hi)
+    _tt_region(s, fb, &lo, &hi)                 # for -n: n.b in [-hi, -lo]
+    mb = _tt_zone_max(e, _tb_dot(E, b) / e, -hi, -lo)
+    return ra + rb - (ma if ma < mb else mb)
+
+
+cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, const double* d,
+                                      const double* a, const double* b, double rp,
+                                      double rq, double v) noexcept nogil:
+    """min over the region pairs other than (fa, fb) of their LB; stops early (returning
+    that LB) as soon as one is below v, since the certificate has then failed."""
+    cdef double m = 1e300, lb
+    cdef int ia, ib
+    for ia in range(5):
+        for ib in range(5):
+            if ia == fa and ib == fb:
+                continue
+            lb = _tt_piece_lb(s, ia, ib, d, a, b, rp, rq, m)
+            if lb < m:
+                m = lb
+                if m < v:
+                    return m
+    return m
+
+
+cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const double* d,
+                                 const double* a, const double* b, double* v,
+                                 double* n) noexcept nogil:
+    """v_W and n_W of a patch-patch or rim-patch piece; 0 when this piece's closed form is
+    not a certified bound here (rim region test or patch centre inside the rim cylinder)."""
+    cdef double w[3]
+    cdef double cr[3]
+    cdef double cp[3]
+    cdef const double* ax
+    cdef double L, wa, rho2, rho, k, sg, sn, Rp, chi
+    cdef double r = s.rim_radius
+    cdef int fp
+    if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
+        w[0] = d[0] + <double>(fb - 1) * s.Z * b[0] - <double>(fa - 1) * s.Z * a[0]
+        w[1] = d[1] + <double>(fb - 1) * s.Z * b[1] - <double>(fa - 1) * s.Z * a[1]
+        w[2] = d[2] + <double>(fb - 1) * s.Z * b[2] - <double>(fa - 1) * s.Z * a[2]
+        L = sqrt(_tb_dot(w, w))
+        if not (L > 0.0):
+            return 0
+        v[0] = (s.R1 if fa == FEAT_BAND else s.R2) + (s.R1 if fb == FEAT_BAND else s.R2) - L
+        n[0] = w[0] / L; n[1] = w[1] / L; n[2] = w[2] / L
+        return 1
+    if fa > FEAT_BOTTOM_CAP and fb > FEAT_BOTTOM_CAP:
+        return 0
+    # rim of one body (centre cr, axis ax, side sg) against patch fp of the other (cp)
+    if fa > FEAT_BOTTOM_CAP:
+        sg = 1.0 if fa == FEAT_TOP_RIM else -1.0
+        ax = a
+        fp = fb
+        sn = 1.0
+        cr[0] = sg * s.half_edge * a[0]; cr[1] = sg * s.half_edge * a[1]; cr[2] = sg * s.half_edge * a[2]
+        cp[0] = d[0] + <double>(fp - 1) * s.Z * b[0]; cp[1] = d[1] + <double>(fp - 1) * s.Z * b[1]
+        cp[2] = d[2] + <double>(fp - 1) * s.Z * b[2]
+    else:
+        sg = 1.0 if fb == FEAT_TOP_RIM else -1.0
+        ax = b
+        fp = fa
+        sn = -1.0
+        cr[0] = d[0] + sg * s.half_edge * b[0]; cr[1] = d[1] + sg * s.half_edge * b[1]
+        cr[2] = d[2] + sg * s.half_edge * b[2]
+        cp[0] = <double>(fp - 1) * s.Z * a[0]; cp[1] = <double>(fp - 1) * s.Z * a[1]
+        cp[2] = <double>(fp - 1) * s.Z * a[2]
+    Rp = s.R1 if fp == FEAT_BAND else s.R2
+    w[0] = cp[0] - cr[0]; w[1] = cp[1] - cr[1]; w[2] = cp[2] - cr[2]
+    wa = _tb_dot(w, ax)
+    w[0] -= wa * ax[0]; w[1] -= wa * ax[1]; w[2] -= wa * ax[2]
+    rho2 = _tb_dot(w, w)
+    if not (rho2 > r * r):
+        return 0
+    rho = sqrt(rho2)
+    k = rho - r
+    L = sqrt(wa * wa + k * k)
+    chi = s.cos_beta
+    if not (sg * wa >= s.sin_alpha * L and sg * wa <= chi * L and L > 0.0):
+        return 0
+    v[0] = Rp - L
+    k = k / rho
+    n[0] = sn * (wa * ax[0] + k * w[0]) / L
+    n[1] = sn * (wa * ax[1] + k * w[1]) / L
+    n[2] = sn * (wa * ax[2] + k * w[2]) / L
+    return 1
+
+
+cdef inline void _tt_certify(const TabletShape* s, const double* d, const double* a,
+                             const double* b, int fa, int fb, double* cache) noexcept nogil:
+    """After a full search that found a contact with features (fa, fb): store the
+    certificate, or mark the cache empty when none holds."""
+    cdef double rq, rp, m, v
+    cdef double n[3]
+    cdef int k
+    cache[0] = 0.0
+    rp = _tt_chord(s, &rq)
+    if rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n):
+        return
+    m = _tt_least_other_lb(s, fa, fb, d, a, b, rp, rq, v)
+    if not (v <= m):
+        # near a region boundary the neighbouring piece's bound is below v; such contacts
+        # usually stay there, so do not try again for a while (searching is cheaper than
+        # searching and failing to certify)
+        cache[0] = -TT_RETRY_AFTER
+        return
+    cache[0] = <double>(1 + 5 * fa + fb)
+    cache[1] = m
+    for k in range(3):
+        cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
+
+
+cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, const double* Ra,
+                                      const double* xb, const double* Rb, double* n_hint,
+                                      double* cache, Contact* c) noexcept nogil:
+    """tablet_tablet with the per-pair certificate `cache` (TT_CACHE doubles, zeroed =
+    empty; see above): same result (to rounding), most steps of a lasting contact at the
+    cost of one closed form."""
+    cdef double a[3]
+    cdef double b[3]
+    cdef double d[3]
+    cdef double n[3]
+    cdef double PA[3]
+    cdef double PB[3]
+    cdef double v, delta, K, rp, rq, m
+    cdef int code, fa, fb, k
+    cdef bint touching, certified
+    a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
+    b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
+    d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
+    code = <int>cache[0]
+    if code == TT_APART:
+        delta = (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
+                 + s.bounding_radius * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
+                                        + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
+        if delta < cache[1]:
+            cache[11] = TT_BY_BOUND
+            c.depth = delta - cache[1]      # an upper bound of -gap, as the search reports
+            c.normal[0] = n_hint[0]; c.normal[1] = n_hint[1]; c.normal[2] = n_hint[2]
+            return 0
+        code = 0
+    if code > 0:
+        fa = (code - 1) // 5
+        fb = (code - 1) % 5
+        K = s.Z
+        _tt_chord(s, &v)
+        v = fabs(s.half_edge + v)
+        if v > K:
+            K = v
+        delta = (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
+                 + K * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
+                        + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
+        certified = 0
+        if _tt_piece_value(s, fa, fb, d, a, b, &v, n):
+            certified = v <= cache[1] - delta - 1e-15 * s.R1
+            cache[11] = TT_BY_BOUND
+            if not certified:
+                cache[11] = TT_BY_RENEWED_BOUND
+                # the pose has drifted: renew the bounds here before searching
+                rp = _tt_chord(s, &rq)
+                m = _tt_least_other_lb(s, fa, fb, d, a, b, rp, rq, v)
+                certified = v <= m
+                if certified:
+                    cache[1] = m
+                    for k in range(3):
+                        cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
+        if certified:
+            _tt_points(s, xa, a, xb, b, n, PA, PB, &fa, &fb)
+            n_hint[0] = n[0]; n_hint[1] = n[1]; n_hint[2] = n[2]
+            c.depth = v
+            c.normal[0] = n[0]; c.normal[1] = n[1]; c.normal[2] = n[2]
+            c.point[0] = 0.5 * (PA[0] + PB[0])
+            c.point[1] = 0.5 * (PA[1] + PB[1])
+            c.point[2] = 0.5 * (PA[2] + PB[2])
+            c.feature_a = fa
+            c.feature_b = fb
+            c.pair_class = _tb_pair_class(fa, fb)
+            c.radius_a = _tb_feat_radius(s, fa)
+            c.radius_b = _tb_feat_radius(s, fb)
+            return v > 0.0
+    touching = tablet_tablet_ex(s, xa, Ra, xb, Rb, n_hint, c, 0.0)
+    cache[11] = TT_BY_SEARCH
+    if code < 0:
+        cache[0] = code + 1          # count down to the next attempt
+    elif touching and not s.flat:
+        _tt_certify(s, d, a, b, c.feature_a, c.feature_b, cache)
+    elif not touching and c.depth < 0.0:
+        # proven apart by at least -depth: skip the pair until it may have closed that
+        # (only worth a slot when the gap is more than a little motion)
+        cache[0] = TT_APART
+        cache[1] = -c.depth
+        for k in range(3):
+            cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
+    else:
+        cache[0] = 0.0
+    return touching
 
 
 # ---------------------------------------------------------------- tablet - plane

@@ -566,3 +566,63 @@ def test_tablet_shape_fields():
     assert P.tablet_shape(3.2e-3, 3.2e-3, 8e-3)["flat"] == 1
     with pytest.raises(ValueError):
         P.tablet_shape(4e-3, 3e-3, 8e-3)
+
+
+# ------------------------------------------------------------------ certified steps
+def _qmul(p, q):
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = q
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _trajectory(rng, sh, steps, speed, spin):
+    """A touching start pose, then a drift with noise (both bodies turning)."""
+    rb = sh["bounding_radius"]
+    while True:
+        qa, qb = rng.normal(size=(2, 4))
+        xb = rng.normal(size=3)
+        xb *= rng.uniform(0.5, 1.0) * 2 * rb / np.linalg.norm(xb)
+        if P.tablet_tablet(sh, np.zeros((1, 3)), qa[None], xb[None], qb[None])["hit"][0]:
+            break
+    XB, QA, QB = np.zeros((steps, 3)), np.zeros((steps, 4)), np.zeros((steps, 4))
+    v = rng.normal(size=3) * speed
+    for k in range(steps):
+        for Q, q0 in ((QA, qa), (QB, qb)):
+            ax = rng.normal(size=3)
+            ax /= np.linalg.norm(ax)
+            turn = np.concatenate([[math.cos(spin / 2)], math.sin(spin / 2) * ax])
+            Q[k] = _qmul(Q[k - 1] if k else q0 / np.linalg.norm(q0), turn)
+        XB[k] = (XB[k - 1] if k else xb) + v + rng.normal(size=3) * 0.3 * speed
+    return np.zeros((steps, 3)), QA, XB, QB
+
+
+@pytest.mark.parametrize("name", ["drum", "lens", "near_spherical", "thin", "flat"])
+def test_certified_steps_equal_a_full_search(name):
+    """The engine's kernel (tablet_tablet_cached) skips the candidate search when its
+    certificate holds; along drifting, turning trajectories that touch, part and touch
+    again it must give what a fresh search gives at every pose, and (curved tablets)
+    actually take the certified path on many of them."""
+    sh = shape_of(name)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    scale = sh["bounding_radius"]
+    hits = certified = total = 0
+    for trial in range(60):
+        xa, qa, xb, qb = _trajectory(rng, sh, 150, 4e-5 * scale, 2e-4)
+        seq = P.tablet_tablet_sequence(sh, xa, qa, xb, qb)
+        ref = P.tablet_tablet(sh, xa, qa, xb, qb)
+        assert np.array_equal(seq["hit"], ref["hit"]), trial
+        h = ref["hit"]
+        np.testing.assert_allclose(seq["depth"][h], ref["depth"][h], rtol=0, atol=1e-12 * scale)
+        dots = np.sum(seq["normal"][h] * ref["normal"][h], axis=1)
+        assert np.all(dots > 1 - 1e-9), trial
+        # where it says "apart", its depth is still an upper bound of -gap (<= 0)
+        assert np.all(seq["depth"][~h] <= 0.0)
+        hits += int(h.sum())
+        certified += int(np.sum(seq["how"][h] > 0))
+        total += len(h)
+    assert hits > 1000
+    if sh["flat"]:
+        assert certified == 0          # flat faces always search (documented)
+    elif name != "thin":               # near-flat caps: bounds too weak to certify (it searches)
+        assert certified > 0.3 * hits, (certified, hits)
