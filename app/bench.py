@@ -42,6 +42,7 @@ count = {count}
 diameter = 0.29
 width = 0.105
 speed_rpm = 6.0
+settle_time = 0.0   # prepare() settles and spins itself
 """
 
 

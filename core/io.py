@@ -1,6 +1,9 @@
 """HDF5 output.  The layout is an interface other tools read; extend it, never rename.
 
-root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_seconds, complete
+root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_seconds, complete;
+             drum runs add settle_time = rotation_start (s the drum stood still first),
+             settle_reason, and once the settle ends fill_fraction_reached (from the
+             settled bed's free surface), settled_angle_deg, settled_mean_speed
 /particles   mass (N), inertia (N,3) body frame, fixed (N); attrs shape + its dimensions [m]
 /frames      time (F), position (F,N,3), orientation (F,N,4) w,x,y,z body->world,
              velocity (F,N,3), angular_velocity (F,N,3) world frame, drum_angle (F)
@@ -49,6 +52,10 @@ class RunWriter:
         f.attrs["steps"] = 0
         f.attrs["wall_seconds"] = 0.0
         f.attrs["complete"] = False
+        if scene.drum is not None:
+            f.attrs["settle_time"] = f.attrs["rotation_start"] = sim.rotation_start
+            f.attrs["settle_reason"] = sim.settle_reason
+        self._settled_written = False
         n = sim.n
         p = f.create_group("particles")
         p.create_dataset("mass", data=sim.state["mass"])
@@ -98,6 +105,11 @@ class RunWriter:
         self.kinetic[i] = frame["kinetic"]
         self.potential[i] = frame["potential"]
         self.frames = i + 1
+        settled = getattr(self.sim, "settled", None)
+        if settled and not self._settled_written:
+            for k, v in settled.items():
+                self.f.attrs[k] = v
+            self._settled_written = True
         self._stamp()
         self.f.flush()
 

@@ -30,10 +30,11 @@ class Progress:
 
 
 def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
-    """Run ``sim`` to ``duration`` (default: the scene's), writing a frame every
-    ``run.output_interval`` (and one at t = 0) when a writer is given."""
+    """Run ``sim`` to ``duration`` (default: the settle phase plus the scene's
+    run.duration), writing a frame every ``run.output_interval`` (and one at t = 0)
+    when a writer is given."""
     scene = sim.scene
-    duration = scene.run.duration if duration is None else duration
+    duration = getattr(sim, "total_duration", scene.run.duration) if duration is None else duration
     total = int(round(duration / sim.dt))
     every = max(1, int(round(scene.run.output_interval / sim.dt)))
     frames = 0

@@ -15,7 +15,7 @@ Schema (SI units throughout)::
     [particles]  shape, diameter, center_thickness, edge_thickness, count   (required)
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
-    [drum]       diameter, width, speed_rpm, fill_fraction
+    [drum]       diameter, width, speed_rpm, fill_fraction, settle_time
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -34,6 +34,10 @@ Conventions
 - With [drum] and no [[body]], ``particles.count`` or ``drum.fill_fraction`` asks for a
   random fill inside the drum.  With [drum] and [[body]] both present the bodies are
   placed as given inside the drum (no random fill).
+- ``drum.settle_time`` [s]: the drum stands still this long first (the bed settles
+  under gravity), then turns for ``run.duration`` (the thesis's "rotation time").
+  "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
+  lattice), rounded up to whole output intervals, and does not settle placed bodies.
 - A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
 - The tablet shape rules live in :func:`pancoat.core.shapes.validate_tablet` only.
 """
@@ -581,12 +585,15 @@ class Drum:
         Positive turns counter-clockwise seen from +y (angular velocity +y).
     fill_fraction : float or None
         Bed volume / drum volume for a random fill.
+    settle_time : float [s] or "auto"
+        Time the drum stands still before it turns (the bed settles under gravity).
     """
 
     diameter: float
     width: float
     speed_rpm: float
     fill_fraction: float | None
+    settle_time: Any = "auto"
 
     @property
     def radius(self) -> float:
@@ -797,6 +804,8 @@ DRUM = Table("drum", (
     Row("width", Real(0, lo_open=True), REQUIRED, "inner width along y [m]"),
     Row("speed_rpm", Real(), 0.0, "rev/min, positive = +y"),
     Row("fill_fraction", Real(0, 1, lo_open=True, hi_open=True), None, "bed volume / drum volume"),
+    Row("settle_time", ChoiceOrReal(Choice("auto"), Real(0)), "auto",
+        'still-drum settling before rotation [s] or "auto"'),
 ), build=lambda v: Drum(**v))
 
 

@@ -23,6 +23,10 @@ AUTO_DT_FRACTION_OF_CONTACT = 1.0 / 50.0
 AUTO_DT_FRACTION_OF_RAYLEIGH = 0.1
 #: the run stops when an overlap exceeds this fraction of the particle size.
 OVERLAP_LIMIT = 0.10
+#: drum.settle_time = "auto": at least SETTLE_MIN, and SETTLE_FALLS free-fall times across
+#: the start lattice (the fall, then the bounces dying out at e ~ 0.7-0.8)
+SETTLE_MIN = 0.3
+SETTLE_FALLS = 4.0
 
 
 class NumericalFailure(RuntimeError):
@@ -206,6 +210,7 @@ class Simulation:
         self.count_columns = (COUNT_COLUMNS if self.is_tablet
                               else (COUNT_COLUMNS[0], COUNT_COLUMNS[3]))
         self._count_index = [0, 1, 2, 3, 4] if self.is_tablet else [0, 3]
+        self._plan_settling()
         self.initial_energy = sum(self.energy())
         # Without a moving wall nothing feeds the system: kinetic + potential energy can
         # only fall (contacts store or dissipate).  Allow a margin for the energy held in
@@ -262,6 +267,50 @@ class Simulation:
         st["velocity"][~fixed] -= 0.5 * self.dt * g
         return st
 
+    def _plan_settling(self) -> None:
+        """Settle phase of a drum fill: the drum stands still for ``settle_steps`` steps,
+        then turns.  ``rotation_start`` [s] is a whole number of output intervals so a
+        frame shows the settled bed; ``total_duration`` = rotation_start + run.duration."""
+        s, drum = self.scene, self.scene.drum
+        self.settle_steps, self.settle_reason = 0, "no settling (no [drum])"
+        self.settled = None          # filled in when the settle phase ends: see settle_report
+        if drum is not None:
+            every = max(1, int(round(s.run.output_interval / self.dt)))
+            if drum.settle_time == "auto":
+                if s.bodies or self.n == 0:
+                    want, why = 0.0, "auto: bodies placed as given, no settling"
+                else:
+                    z = self.state["position"][:, 2]
+                    height = float(z.max() - z.min()) + 2.0 * self.scene.particles.geometry.bounding_radius
+                    g = float(np.linalg.norm(s.gravity)) or 9.81
+                    t_fall = math.sqrt(2.0 * height / g)
+                    want = max(SETTLE_MIN, SETTLE_FALLS * t_fall)
+                    why = (f"auto = max({SETTLE_MIN:g} s, {SETTLE_FALLS:g} x free fall {t_fall:.3g} s "
+                           f"across the {height * 1e3:.3g} mm start lattice)")
+            else:
+                want, why = float(drum.settle_time), "as set"
+            if want > 0:
+                self.settle_steps = int(math.ceil(want / self.dt / every - 1e-9)) * every
+                why += f", rounded up to whole output intervals"
+            self.settle_reason = f"settle {self.settle_steps * self.dt:.4g} s with the drum still ({why})"
+        self.rotation_start = self.settle_steps * self.dt
+        self.total_duration = self.rotation_start + s.run.duration
+        if self.settle_steps:
+            self.engine.omega = 0.0
+
+    def settle_report(self) -> dict:
+        """What the settle phase reached: fill fraction from the settled bed's free surface
+        (segment below the fitted surface line + d/2), its angle, and the bed's mean speed."""
+        from . import analysis
+        drum, st = self.scene.drum, self.state
+        size = (6.0 * self.scene.particles.geometry.volume / math.pi) ** (1.0 / 3.0)
+        fs = analysis.surface_frame(st["position"], st["velocity"], drum.radius, size,
+                                    width=drum.width, omega=self.omega)
+        speed = float(np.mean(np.linalg.norm(st["velocity"], axis=1))) if self.n else 0.0
+        return dict(fill_fraction_reached=fs.fill_fraction if fs.ok else math.nan,
+                    settled_angle_deg=fs.angle_deg, settled_mean_speed=speed,
+                    settled_surface=fs.reason or "ok", settled_time=self.time)
+
     # ---------------------------------------------------------------- running
     @property
     def step(self) -> int:
@@ -272,7 +321,22 @@ class Simulation:
         return self.engine.step * self.dt
 
     def run(self, steps: int) -> None:
-        """Advance ``steps`` steps (GIL released inside); raise NumericalFailure on trouble."""
+        """Advance ``steps`` steps (GIL released inside); raise NumericalFailure on trouble.
+
+        The first ``settle_steps`` steps run with the drum still; the step that ends them
+        records :meth:`settle_report` in ``self.settled`` and starts the drum."""
+        steps = int(steps)
+        while steps > 0 and self.step < self.settle_steps:
+            k = min(steps, self.settle_steps - self.step)
+            self._advance(k)
+            steps -= k
+            if self.step >= self.settle_steps:
+                self.settled = self.settle_report()
+                self.engine.omega = self.omega
+        if steps > 0:
+            self._advance(steps)
+
+    def _advance(self, steps: int) -> None:
         status, _ = self.engine.advance(int(steps))
         if status == 0:
             if not self.energy_source and self.n:
@@ -322,6 +386,8 @@ class Simulation:
         s, mat = self.scene, self.scene.material
         geom = s.particles.geometry
         lines = [f"scene: {self.n} {s.particles.shape}s, {self.timestep.reason}"]
+        if s.drum is not None:
+            lines.append(f"drum: {self.settle_reason}; then {s.run.duration:g} s of rotation")
         lines.append("stages, in step order:")
         lines.append(f"  1 neighbour list   cell list + Verlet skin {self.skin * 1e3:.3g} mm "
                      f"(rebuilt when a particle has moved {self.skin * 5e2:.3g} mm)")

@@ -30,6 +30,7 @@ count = 20
 diameter = 0.1
 width = 0.03
 speed_rpm = 10
+settle_time = 0.0   # this file tests the layout and timing, not the fill
 """
 
 
