@@ -151,6 +151,16 @@ def cmd_bench(args) -> int:
     return bench.main(args)
 
 
+def cmd_analyze(args) -> int:
+    from pancoat import analyze
+    return analyze.main(args)
+
+
+def cmd_study(args) -> int:
+    from pancoat import study
+    return study.main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pancoat", description="DEM of tablets in a rotating pan coater")
     from pancoat import __version__
@@ -180,6 +190,21 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.set_defaults(func=cmd_bench)
+    a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
+    a.add_argument("file", help="output file of pancoat run (.h5)")
+    a.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    a.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    a.add_argument("--bins", type=int, default=20, help="bins of the chord distance x in [0, 1]")
+    a.set_defaults(func=cmd_analyze)
+    s = sub.add_parser("study", help="reproduce a study of the dissertation (runs many scenes)")
+    s.add_argument("name", choices=["thesis-drum"])
+    s.add_argument("--quick", action="store_true",
+                   help="narrower drums, shorter rotation, softer polystyrene (labelled in the report)")
+    s.add_argument("-o", "--output", default="out/thesis-drum", help="directory for runs and the report")
+    s.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores)")
+    s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
+    s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")
+    s.set_defaults(func=cmd_study)
     return ap
 
 

@@ -67,10 +67,32 @@ __all__ = [
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
+    "WALL_LAYER",
+    "bed_solid_fraction",
 ]
 
 #: Solid fraction of a random loose bed, used to turn a drum fill fraction into a count.
 DEFAULT_PACKING_FRACTION = 0.6
+#: A bed is looser along its boundaries (drum wall, end walls, free surface): its solid
+#: fraction is DEFAULT_PACKING_FRACTION (1 - WALL_LAYER d S / V), S the boundary area, V
+#: the bed volume, d the equal-volume diameter.  Fitted to pancoat's own settled sphere
+#: beds (c = 0.226-0.255 for d S / V = 0.67-0.78; README, Drum analysis).
+WALL_LAYER = 0.24
+
+
+def bed_solid_fraction(fill: float, radius: float, width: float, size: float,
+                       packing_fraction: float = DEFAULT_PACKING_FRACTION) -> float:
+    """Solid fraction of a settled bed filling ``fill`` of a drum (see WALL_LAYER)."""
+    lo, hi = 0.0, math.pi           # half-angle of the bed's segment: (t - sin t cos t) / pi = fill
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if (mid - math.sin(mid) * math.cos(mid)) / math.pi < fill:
+            lo = mid
+        else:
+            hi = mid
+    area = fill * math.pi * radius**2
+    boundary = 2.0 * area + (2.0 * lo * radius + 2.0 * radius * math.sin(lo)) * width
+    return packing_fraction * max(0.5, 1.0 - WALL_LAYER * size * boundary / (area * width))
 
 
 # ---------------------------------------------------------------------------- errors
@@ -615,16 +637,21 @@ class Drum:
         return self.omega**2 * self.radius / g
 
     def particle_count_for_fill(self, particle_volume: float,
-                                packing_fraction: float = DEFAULT_PACKING_FRACTION) -> int:
-        """Number of particles whose bed fills ``fill_fraction`` of the drum.
+                                packing_fraction: float = DEFAULT_PACKING_FRACTION,
+                                wall_layer: bool = True) -> int:
+        """Number of particles whose settled bed fills ``fill_fraction`` of the drum.
 
-        count = round(fill_fraction * drum volume * packing_fraction / particle_volume).
-        The bed (particles plus voids) is assumed to be a random loose packing of solid
-        fraction 0.6 unless another ``packing_fraction`` is given.
+        count = round(fill_fraction * drum volume * phi / particle_volume), with phi the
+        random loose packing ``packing_fraction`` (0.6) made looser along the bed's
+        boundaries (:func:`bed_solid_fraction`) unless ``wall_layer`` is False.
         """
         if self.fill_fraction is None:
             raise ValueError("drum.fill_fraction is not set")
-        return int(round(self.fill_fraction * self.volume * packing_fraction / particle_volume))
+        phi = packing_fraction
+        if wall_layer:
+            size = (6.0 * particle_volume / math.pi) ** (1.0 / 3.0)
+            phi = bed_solid_fraction(self.fill_fraction, self.radius, self.width, size, packing_fraction)
+        return int(round(self.fill_fraction * self.volume * phi / particle_volume))
 
 
 @dataclass(frozen=True)

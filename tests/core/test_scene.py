@@ -327,9 +327,11 @@ def test_fill_fraction_range(value):
 def test_fill_fraction_sets_count():
     s = load_scene(TABLET + DRUM + "fill_fraction = 0.25\n")
     d, v = s.drum, s.particles.geometry.volume
-    expected = round(0.25 * math.pi * 0.145**2 * 0.105 * 0.6 / v)
-    assert s.particle_count == expected == d.particle_count_for_fill(v)
-    assert d.particle_count_for_fill(v, packing_fraction=0.5) == round(0.25 * d.volume * 0.5 / v)
+    # the bed is looser along its boundaries (drum.fill: WALL_LAYER), so fewer than at 0.6
+    loose = round(0.25 * math.pi * 0.145**2 * 0.105 * 0.6 / v)
+    assert s.particle_count == d.particle_count_for_fill(v) < loose
+    assert d.particle_count_for_fill(v, wall_layer=False) == loose
+    assert d.particle_count_for_fill(v, packing_fraction=0.5, wall_layer=False) == round(0.25 * d.volume * 0.5 / v)
     assert s.particles.count is None
 
 
