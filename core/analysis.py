@@ -57,11 +57,13 @@ FIT_SPAN = 0.6
 STEADY_WINDOW = 1.0
 STEADY_ANGLE_TOL_DEG = 1.0
 STEADY_SPEED_TOL_REL = 0.10
+#: ... or this share of the frame-to-frame sd, when avalanches make the series noisier
+STEADY_SD_SHARE = 0.75
 
 STEADY_CRITERION = (
     f"steady from the first rotation time t after which every {STEADY_WINDOW:g} s moving average "
-    f"of the angle stays within max({STEADY_ANGLE_TOL_DEG:g} deg, 0.5 sd) and of the mean surface "
-    f"speed within max({STEADY_SPEED_TOL_REL:.0%}, 0.5 sd) of their means over the reference "
+    f"of the angle stays within max({STEADY_ANGLE_TOL_DEG:g} deg, {STEADY_SD_SHARE:g} sd) and of the mean "
+    f"surface speed within max({STEADY_SPEED_TOL_REL:.0%}, {STEADY_SD_SHARE:g} sd) of their means over the reference "
     f"(the last max(2 windows, 25 %) of the run), and the two halves of the reference agree to "
     f"the same tolerances (no drift)")
 
@@ -327,7 +329,8 @@ def steady_state(t, angle, speed, window: float = STEADY_WINDOW) -> Steady:
         if yr.size < 4:
             return Steady(False, math.nan, -1, "too few defined values at the end of the run")
         mean, sd = float(np.mean(yr)), float(np.std(yr))
-        tol = max(STEADY_ANGLE_TOL_DEG, 0.5 * sd) if k == 0 else max(STEADY_SPEED_TOL_REL * abs(mean), 0.5 * sd)
+        tol = (max(STEADY_ANGLE_TOL_DEG, STEADY_SD_SHARE * sd) if k == 0
+               else max(STEADY_SPEED_TOL_REL * abs(mean), STEADY_SD_SHARE * sd))
         half = len(yr) // 2
         if abs(np.mean(yr[:half]) - np.mean(yr[half:])) > tol:
             what = "angle" if k == 0 else "mean surface speed"
