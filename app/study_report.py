@@ -68,8 +68,10 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
     from pancoat import __version__
     L.append(f"pancoat {__version__}, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, "
              f"{platform.machine()} with {os.cpu_count()} cores, {jobs} runs in parallel (one core each). "
-             f"**Report wall time: {wall / 60:.1f} min** (the machine was shared with other work; "
-             f"wall times and rates below are not clean benchmarks).\n")
+             f"**Report wall time: {wall / 60:.1f} min** for this invocation; the runs' own wall times "
+             f"add up to {sum(a.wall_seconds for a in ok.values() if a.wall_seconds == a.wall_seconds) / 60:.1f} "
+             f"core-min (the machine was shared with other work; wall times and rates below are not "
+             f"clean benchmarks).\n")
     if quick:
         L.append(QUICK_NOTE + "\n")
     # ------------------------------------------------------------------ the runs
@@ -84,7 +86,7 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
             L.append(f"| {n} | not run{': ' + str(a) if a is not None else ''} | | | | | | | | | |")
             continue
         asked = "-" if a.fill_fraction_asked is None else f"{a.fill_fraction_asked:.2f}"
-        rate = r.get("rate", math.nan)
+        rate = _rate(a)
         L.append(f"| {n} | {a.n_particles} {a.shape}s | {2 * a.drum_radius * 100:.3g} x {a.drum_width * 100:.3g} cm "
                  f"| {a.speed_rpm:g} | {a.froude:.3g}, {a.regime} | {asked} / {_fmt(a.fill_fraction_reached)} "
                  f"| {_fmt(a.steady_time, '.1f') if a.steady else 'not steady'} "
@@ -293,14 +295,14 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
             disagree.append(f"Normalised surface velocity: tablets {1e3 * nt:.0f} against spheres {1e3 * ns:.0f} mm/s; "
                             f"the dissertation found the tablets much faster. Our spheres and tablets share k1, "
                             f"e and μ, as in the thesis, so the difference is the shape alone here.")
-        rt, rs = results.get("tablets_1500", {}).get("rate"), results.get("spheres_1500", {}).get("rate")
+        rt, rs = _rate(at), _rate(asph)
         if rt and rs and math.isfinite(rt) and math.isfinite(rs):
             rows.append(("cost per particle-step, tablets / spheres", "about 60x",
                          f"{rs / rt:.1f}x ({rt / 1e6:.2f} vs {rs / 1e6:.2f} M particle-steps/s, shared machine)",
                          "ours is cheaper (by design)" if rs / rt < 60 else "as costly"))
         else:
             rows.append(("cost per particle-step, tablets / spheres", "about 60x",
-                         "n/a (runs reused; wall times of this sitting unknown)", "n/a"))
+                         "n/a (no wall time in the files)", "n/a"))
         rr = {k.split()[-1]: v for k, v in at.particle_pair_fractions.items()}
         if rr:
             rows.append(("rim-rim share of tablet-tablet contacts", "about 5%",
@@ -364,6 +366,11 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
         {"quick": quick, "wall_seconds": wall, "rows": rows, "disagreements": disagree,
          "runs": {n: a.to_dict() for n, a in ok.items()}}, indent=1, allow_nan=False))
     return str(path)
+
+
+def _rate(a) -> float:
+    """Particle-steps per second of wall time of the run (from the file)."""
+    return a.n_particles * a.steps / a.wall_seconds if a.wall_seconds > 0 else math.nan
 
 
 def _name_of(ok: dict, a) -> str:

@@ -387,6 +387,8 @@ class RunAnalysis:
     speed_rpm: float = math.nan
     chord_length: float = math.nan       # mean over the window [m]
     wall_seconds: float = math.nan
+    steps: int = 0                       # time steps the run took (settle + rotation)
+    dt: float = math.nan                 # [s]
     complete: bool = True
     source: str = ""
     snapshot: dict = field(default_factory=dict, repr=False)   # last window frame, for plots
@@ -581,6 +583,7 @@ def _analyze(f, bins: int) -> RunAnalysis:
         particle_pair_fractions=pp_fractions, shape=shape, n_particles=int(n), particle_size=size,
         drum_radius=r, drum_width=width, speed_rpm=rpm, chord_length=c_len,
         wall_seconds=float(f.attrs.get("wall_seconds", math.nan)),
+        steps=int(f.attrs.get("steps", 0)), dt=float(f.attrs.get("dt", math.nan)),
         complete=bool(f.attrs.get("complete", True)), source=str(f.filename), snapshot=snapshot)
 
 
