@@ -59,13 +59,15 @@ STEADY_ANGLE_TOL_DEG = 1.0
 STEADY_SPEED_TOL_REL = 0.10
 #: ... or this share of the frame-to-frame sd, when avalanches make the series noisier
 STEADY_SD_SHARE = 0.75
+#: the reference's linear trend counts as drift beyond max(tolerance, this many sd)
+STEADY_DRIFT_SD = 1.5
 
 STEADY_CRITERION = (
     f"steady from the first rotation time t after which every {STEADY_WINDOW:g} s moving average "
     f"of the angle stays within max({STEADY_ANGLE_TOL_DEG:g} deg, {STEADY_SD_SHARE:g} sd) and of the mean "
     f"surface speed within max({STEADY_SPEED_TOL_REL:.0%}, {STEADY_SD_SHARE:g} sd) of their means over the reference "
-    f"(the last max(2 windows, 25 %) of the run), and the two halves of the reference agree to "
-    f"the same tolerances (no drift)")
+    f"(the last max(2 windows, 25 %) of the run), and the reference's linear trend changes each by "
+    f"less than max(that base tolerance, {STEADY_DRIFT_SD:g} sd) over its length (no drift); sd = scatter about that trend")
 
 
 class AnalysisError(ValueError):
@@ -325,17 +327,21 @@ def steady_state(t, angle, speed, window: float = STEADY_WINDOW) -> Steady:
     ref = t >= t[-1] - max(2.0 * w, 0.25 * span)
     start_ok = np.ones(len(t), bool)
     for k, y in enumerate(series):
-        yr = y[ref & np.isfinite(y)]
+        good_ref = ref & np.isfinite(y)
+        yr, tr = y[good_ref], t[good_ref]
         if yr.size < 4:
             return Steady(False, math.nan, -1, "too few defined values at the end of the run")
-        mean, sd = float(np.mean(yr)), float(np.std(yr))
-        tol = (max(STEADY_ANGLE_TOL_DEG, STEADY_SD_SHARE * sd) if k == 0
-               else max(STEADY_SPEED_TOL_REL * abs(mean), STEADY_SD_SHARE * sd))
-        half = len(yr) // 2
-        if abs(np.mean(yr[:half]) - np.mean(yr[half:])) > tol:
+        # noise = scatter about the reference's linear trend, so a trend is not taken for noise
+        slope, icpt = np.polyfit(tr, yr, 1)
+        mean = float(np.mean(yr))
+        sd = float(np.std(yr - (slope * tr + icpt)))
+        base = STEADY_ANGLE_TOL_DEG if k == 0 else STEADY_SPEED_TOL_REL * abs(mean)
+        tol = max(base, STEADY_SD_SHARE * sd)
+        drift = float(slope) * (tr[-1] - tr[0])
+        if abs(drift) > max(base, STEADY_DRIFT_SD * sd):
             what = "angle" if k == 0 else "mean surface speed"
             return Steady(False, math.nan, -1, f"the {what} still drifts at the end of the run "
-                                               f"({np.mean(yr[:half]):.4g} -> {np.mean(yr[half:]):.4g})")
+                                               f"(by {drift:+.3g} over the last {tr[-1] - tr[0]:.3g} s)")
         mm = _moving_mean(t, y, w)
         bad = np.isfinite(mm) & (np.abs(mm - mean) > tol)
         # steady from just after the last window that strays
