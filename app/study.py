@@ -126,6 +126,23 @@ def _run_one(job):
                 dt=sim.dt, rate=sim.n * sim.step / wall if wall > 0 else math.nan)
 
 
+def _progress(path: str) -> float:
+    """Share of a running run's simulated time done, from its .part file (0 if unreadable)."""
+    import h5py
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            t = f["frames/time"]
+            scene_total = float(f.attrs.get("rotation_start", 0.0)) + _duration(f)
+            return min(1.0, float(t[-1]) / scene_total) if t.shape[0] and scene_total > 0 else 0.0
+    except (OSError, KeyError, ValueError):
+        return 0.0
+
+
+def _duration(f) -> float:
+    import tomllib
+    return float(tomllib.loads(str(f.attrs["scene"]))["run"]["duration"])
+
+
 def _complete(path: str) -> bool:
     import h5py
     try:
@@ -178,16 +195,30 @@ def main(args) -> int:
         pool = ctx.Pool(min(n_jobs, len(todo)), maxtasksperchild=1)
         costs = {job[0]: w for w, job, _ in todo}
         try:
-            for k, r in enumerate(pool.imap_unordered(_run_one, [job for _, job, _ in todo]), 1):
-                results[r["name"]] = r
-                done_cost += costs[r["name"]]
-                el = time.perf_counter() - t_start
-                eta = el * (total - done_cost) / done_cost if done_cost else math.inf
-                print(f"[{k}/{len(todo)}] {r['name']}: {r['status']}, {r['n']} {r['shape']}s, "
-                      f"{r['wall']:.0f} s wall, {r['rate'] / 1e6:.2f} M particle-steps/s; "
-                      f"elapsed {el / 60:.1f} min, ETA {eta / 60:.1f} min", file=sys.stderr)
-                if r["status"].startswith("numerical"):
-                    status = EXIT_NUMERICAL
+            pending = {job[0]: (pool.apply_async(_run_one, (job,)), job[3]) for _, job, _ in todo}
+            k, last_print = 0, time.perf_counter()
+            while pending:
+                time.sleep(1.0)
+                for name in [n for n, (res, _) in pending.items() if res.ready()]:
+                    r = pending.pop(name)[0].get()
+                    k += 1
+                    results[name] = r
+                    done_cost += costs[name]
+                    print(f"[{k}/{len(todo)}] {name}: {r['status']}, {r['n']} {r['shape']}s, "
+                          f"{r['wall']:.0f} s wall, {r['rate'] / 1e6:.2f} M particle-steps/s; "
+                          f"elapsed {(time.perf_counter() - t_start) / 60:.1f} min", file=sys.stderr)
+                    if r["status"].startswith("numerical"):
+                        status = EXIT_NUMERICAL
+                if pending and time.perf_counter() - last_print > 30.0:
+                    last_print = time.perf_counter()
+                    # work done = finished runs + the simulated share of the running ones
+                    part = {n: _progress(p + ".part") for n, (_, p) in pending.items()}
+                    done = done_cost + sum(costs[n] * f for n, f in part.items())
+                    el = time.perf_counter() - t_start
+                    eta = el * (total - done) / done if done > 0 else math.inf
+                    running = ", ".join(f"{n} {100 * f:.0f}%" for n, f in part.items() if f > 0)
+                    print(f"  elapsed {el / 60:.1f} min, {100 * done / total:.0f}% done, ETA "
+                          f"{eta / 60:.1f} min; running: {running or 'starting'}", file=sys.stderr)
             pool.close()
         except KeyboardInterrupt:
             pool.terminate()

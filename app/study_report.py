@@ -119,12 +119,14 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
                      f"(range {_fmt(min(st) if st else math.nan, '.1f')}-{_fmt(max(st) if st else math.nan, '.1f')} s); "
                      f"{n_not} not steady", verdict(good)))
         if good is False:
-            disagree.append(f"Steady state: ours {_fmt(med, '.1f', ' s')} (or not reached in {n_not} runs) against "
-                            f"about 6 s. Our beds start settled and at rest, and our criterion "
-                            f"({next(iter(ok.values())).steady_criterion}) may be stricter or looser than the "
-                            f"dissertation's reading of Fig. 4.29/4.30."
+            disagree.append(f"Steady state: ours after {_fmt(med, '.1f', ' s')} of rotation (median of the "
+                            f"steady runs; {n_not} runs were not steady by our criterion, README 'Drum "
+                            f"analysis') against about 6 s. Our beds settle at rest before the drum turns, so "
+                            f"the transient is the first lift of the bed to its angle (under a second at "
+                            f"12 rpm); we think the dissertation's longer transient came from starting with "
+                            f"an unsettled bed, which it does not describe."
                             + (" In the quick version 3 s of rotation leaves at most 2 s for the "
-                               "criterion's windows." if quick else ""))
+                               "criterion's windows, so 'not steady' there is no verdict on 6 s." if quick else ""))
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
         for n, a in ok.items():
             t = a.time - a.rotation_start
@@ -151,9 +153,15 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
         rows.append(("V_y ∝ d_p^n (58 cm, 12 rpm, fill 0.15)", "n = -0.5",
                      f"n = {_fmt(n_d)} (V = {1e3 * v75:.0f} / {1e3 * v9:.0f} mm/s for 7.5 / 9 mm)", verdict(good)))
         if not good:
-            disagree.append(f"Particle size: our exponent {_fmt(n_d)} against -0.5. A 7.5 vs 9 mm pair spans a "
-                            f"factor 1.2 only: V changes by 10 % for n = -0.5, about the frame-to-frame spread, "
-                            f"so the exponent is poorly determined from two sizes.")
+            why = [f"a 7.5 vs 9 mm pair spans a factor 1.2 only (V changes by 10 % for n = -0.5), so "
+                   f"the exponent from two sizes is poorly determined"]
+            if not (a75.steady and a9.steady):
+                why.append("at least one of the two runs was not steady")
+            if quick:
+                why.append(f"in the quick version the drum is {a9.drum_width / 9e-3:.1f} diameters wide for "
+                           f"9 mm and {a75.drum_width / 7.5e-3:.1f} for 7.5 mm, so the end walls confine the "
+                           f"two sizes differently")
+            disagree.append(f"Particle size: our exponent {_fmt(n_d)} against -0.5: " + "; ".join(why) + ".")
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
         for a, d in ((a75, 7.5e-3), (a9, 9e-3)):
             ax1.errorbar(a.x_bins, 1e3 * a.profile_mean, 1e3 * a.profile_std, capsize=2, label=f"{d * 1e3:g} mm")
@@ -213,16 +221,23 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
     if len(fills) >= 2:
         lo, hi = fills[0], fills[-1]
         d_ours = hi[2].angle_mean - lo[2].angle_mean
-        good = (abs(lo[2].angle_mean - THESIS["angle_f015"]) <= 3 and abs(hi[2].angle_mean - THESIS["angle_f026"]) <= 3
-                and d_ours > 0)
-        rows.append(("dynamic angle vs fill (58 cm, 12 rpm, 9 mm)", "31.8° at 0.15 → 34.6° at 0.26",
-                     f"{lo[2].angle_mean:.1f}° at {lo[1]:.2f} → {hi[2].angle_mean:.1f}° at {hi[1]:.2f} "
-                     f"(fill reached {lo[0]:.2f} → {hi[0]:.2f})", verdict(good)))
-        if not good:
-            disagree.append(f"Angle vs fill: ours {lo[2].angle_mean:.1f}° → {hi[2].angle_mean:.1f}° against "
-                            f"31.8° → 34.6°. Sphere beds without rolling resistance set their angle mostly "
-                            f"by friction and the end walls; the change with fill (2.8° in the thesis) is "
-                            f"comparable with the frame-to-frame spread here.")
+        d_thesis = THESIS["angle_f026"] - THESIS["angle_f015"]
+        level_ok = abs(lo[2].angle_mean - THESIS["angle_f015"]) <= 3 and abs(hi[2].angle_mean - THESIS["angle_f026"]) <= 3
+        rows.append(("dynamic angle vs fill (58 cm, 12 rpm, 9 mm): level", "31.8° at 0.15, 34.6° at 0.26",
+                     f"{lo[2].angle_mean:.1f}° at {lo[1]:.2f}, {hi[2].angle_mean:.1f}° at {hi[1]:.2f} "
+                     f"(fill reached {lo[0]:.2f}, {hi[0]:.2f})", verdict(level_ok)))
+        rows.append(("dynamic angle vs fill: rise", f"+{d_thesis:.1f}°", f"{d_ours:+.1f}°",
+                     verdict(d_ours > 0 and abs(d_ours - d_thesis) <= 2.0)))
+        if not level_ok:
+            disagree.append(f"Angle level at fill 0.15-0.26: ours {lo[2].angle_mean:.1f}° → {hi[2].angle_mean:.1f}° "
+                            f"against 31.8° → 34.6°, a rise of {d_ours:+.1f}° against {d_thesis:+.1f}°. "
+                            + (f"In the quick version the drum is {lo[2].drum_width / 9e-3:.1f} particle "
+                               f"diameters wide: its end walls (μ 0.5) hold the bed up and raise the angle; "
+                               f"the full-width runs are the test." if quick else
+                               "Our spheres have no rolling resistance and the thesis's wall and rolling "
+                               "treatment is not described, so a level offset of a few degrees is "
+                               "within what the unknown details allow; the rise with fill is the firmer "
+                               "comparison."))
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.errorbar([t[0] for t in fills], [t[2].angle_mean for t in fills], [t[2].angle_std for t in fills],
                     fmt="o-", capsize=3, label="pancoat (fill reached)")
@@ -271,7 +286,8 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
         ax.errorbar([m for m, _ in fr], angs, [a.angle_std for _, a in fr], fmt="o-", capsize=3, label="pancoat")
         ax.set_xlabel("friction coefficient μ (particle-particle = particle-wall)")
         ax.set_ylabel("dynamic angle of repose [deg]")
-        ax.set_title("1000 spheres, 24 cm x 8.8 cm drum, 6 rpm (thesis Fig. 4.31)", fontsize=9)
+        ax.set_title(f"{fr[0][1].n_particles} spheres, 24 cm x {fr[0][1].drum_width * 100:.3g} cm drum, 6 rpm "
+                     f"(thesis Fig. 4.31: 1000, 8.8 cm)", fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend()
         fig.tight_layout()
@@ -280,13 +296,22 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
     # tablets vs spheres
     at, asph = ok.get("tablets_1500"), ok.get("spheres_1500")
     if at and asph:
-        good = (abs(at.angle_mean - THESIS["tablet_angle"]) <= 3 and abs(asph.angle_mean - THESIS["sphere_angle"]) <= 3)
-        rows.append(("dynamic angle, tablets / spheres (29 cm, 6 rpm)", "32° / 25.2°",
-                     f"{at.angle_mean:.1f}° / {asph.angle_mean:.1f}°", verdict(good)))
-        if not good:
+        t_ok = abs(at.angle_mean - THESIS["tablet_angle"]) <= 3
+        s_ok = abs(asph.angle_mean - THESIS["sphere_angle"]) <= 3
+        rows.append(("dynamic angle, tablets (29 cm, 6 rpm)", "32°", f"{at.angle_mean:.1f}°", verdict(t_ok)))
+        rows.append(("dynamic angle, equal-volume spheres", "25.2°", f"{asph.angle_mean:.1f}°", verdict(s_ok)))
+        dd = at.angle_mean - asph.angle_mean
+        rows.append(("tablets steeper than spheres by", f"{THESIS['tablet_angle'] - THESIS['sphere_angle']:.1f}°",
+                     f"{dd:.1f}°", verdict(dd > 0)))
+        if not (t_ok and s_ok):
             disagree.append(f"Tablet and sphere angles: ours {at.angle_mean:.1f}° / {asph.angle_mean:.1f}° "
-                            f"against 32° / 25.2°" + (" (quick version: a drum a third as wide raises both)"
-                                                      if quick else "") + ".")
+                            f"against 32° / 25.2°. Both shapes share k1, e and μ as in the thesis. "
+                            + (f"In the quick version the drum is {at.drum_width / 8e-3:.1f} tablet diameters "
+                               f"wide; flat faces lean on the end walls, and we think that raises the "
+                               f"tablets' angle more than the spheres'." if quick else
+                               "Our tablets are the exact bi-convex shape, as the thesis's 3-sphere "
+                               "model is; its contact and friction details are not described well enough "
+                               "for us to say which of them moves the angle."))
         nt = _vc(at) / math.sin(math.radians(at.angle_mean))
         ns = _vc(asph) / math.sin(math.radians(asph.angle_mean))
         rows.append(("surface velocity / sin α, tablets vs spheres", "tablets much larger",
@@ -309,6 +334,12 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
                          f"{100 * rr.get('rim-rim', math.nan):.1f}% (rim-patch {100 * rr.get('rim-patch', math.nan):.1f}%, "
                          f"patch-patch {100 * rr.get('patch-patch', math.nan):.1f}%)",
                          verdict(abs(rr.get("rim-rim", math.nan) - THESIS["rim_rim"]) <= 0.03)))
+        if rr and abs(rr.get("rim-rim", math.nan) - THESIS["rim_rim"]) > 0.03:
+            disagree.append(f"Rim-rim contacts: {100 * rr.get('rim-rim', math.nan):.1f}% of tablet-tablet contacts "
+                            f"against about 5%. Our rims are exact circles with no rounding, so a rim-rim "
+                            f"contact needs two edges to cross; we think the dissertation counted contacts "
+                            f"near a rim (its 3-sphere intersection circles) as rim-rim, which our rim-patch "
+                            f"share ({100 * rr.get('rim-patch', math.nan):.1f}%) would include.")
         fig, ax = plt.subplots(figsize=(6, 4))
         for a, lab in ((at, "tablets"), (asph, "equal-volume spheres")):
             s = math.sin(math.radians(a.angle_mean))
@@ -316,7 +347,8 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
                         label=f"{lab}, α = {a.angle_mean:.1f}°")
         ax.set_xlabel("chord distance x (0 = top)")
         ax.set_ylabel("surface velocity / sin α [mm/s]")
-        ax.set_title("1500 tablets vs spheres, 29 cm, 6 rpm (thesis Fig. 4.41)", fontsize=9)
+        ax.set_title(f"{at.n_particles} tablets vs {asph.n_particles} spheres, 29 cm, 6 rpm (thesis Fig. 4.41: 1500 each)",
+                     fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend()
         fig.tight_layout()

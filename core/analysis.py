@@ -550,8 +550,9 @@ def _analyze(f, bins: int) -> RunAnalysis:
                             "measured on the turning bed's surface")
     asked = drum.get("fill_fraction")
     asked = float(asked) if asked is not None else None
-    if math.isfinite(fill_reached) and fill_reached < 0.25 and r < 0.2 and regime != "centrifuging":
-        warnings.append(f"fill {fill_reached:.2f} < 0.25 in a {2 * r * 100:.3g} cm drum: the thesis found "
+    fill_low = asked if asked is not None else fill_reached
+    if math.isfinite(fill_low) and fill_low < 0.25 and r < 0.2 and regime != "centrifuging":
+        warnings.append(f"fill {fill_low:.2f} < 0.25 in a {2 * r * 100:.3g} cm drum: the thesis found "
                         f"S-shaped surfaces and inconsistent profiles there (Sec. 4.6.1)")
     # contact shares
     fractions, pp_fractions = {}, {}
