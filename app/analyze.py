@@ -24,7 +24,9 @@ def summary(a) -> str:
     asked = "not given (count)" if a.fill_fraction_asked is None else f"{a.fill_fraction_asked:.3f}"
     lines.append(f"  fill fraction   asked {asked}, reached {_f(a.fill_fraction_reached, '.3f')} "
                  f"(settled bed's free surface)")
-    lines.append(f"  rotation        starts at t = {a.rotation_start:.3g} s (settled before)")
+    lines.append(f"  rotation        starts at t = {a.rotation_start:.3g} s"
+                 + (f"; {a.settle_reason}; mean particle speed then {_f(a.settled_mean_speed, '.2g', ' mm/s', 1e3)}"
+                    if a.settle_reason else ""))
     if a.steady:
         lines.append(f"  steady state    after {a.steady_time:.2f} s of rotation")
     else:

@@ -45,6 +45,9 @@ REGIMES = ("rolling", "cascading", "cataracting", "centrifuging")
 FROUDE_ROLLING_MAX = 1e-2
 FROUDE_CASCADING_MAX = 1e-1
 
+#: a settled bed moves slower than this share of sqrt(g d) on average
+SETTLED_SPEED_SHARE = 0.02
+
 #: Fewer particles than this cannot define a free surface.
 MIN_PARTICLES = 50
 #: ... nor fewer surface columns (one particle size wide) than this.
@@ -393,6 +396,8 @@ class RunAnalysis:
     speed_rpm: float = math.nan
     chord_length: float = math.nan       # mean over the window [m]
     wall_seconds: float = math.nan
+    settle_reason: str = ""              # how long the bed settled and why (from the file)
+    settled_mean_speed: float = math.nan  # mean particle speed at the end of the settle [m/s]
     steps: int = 0                       # time steps the run took (settle + rotation)
     dt: float = math.nan                 # [s]
     complete: bool = True
@@ -554,6 +559,11 @@ def _analyze(f, bins: int) -> RunAnalysis:
     if math.isfinite(fill_low) and fill_low < 0.25 and r < 0.2 and regime != "centrifuging":
         warnings.append(f"fill {fill_low:.2f} < 0.25 in a {2 * r * 100:.3g} cm drum: the thesis found "
                         f"S-shaped surfaces and inconsistent profiles there (Sec. 4.6.1)")
+    settled_speed = float(f.attrs.get("settled_mean_speed", math.nan))
+    if math.isfinite(settled_speed) and settled_speed > SETTLED_SPEED_SHARE * math.sqrt(g * size):
+        warnings.append(f"the bed was still moving when the drum started (mean speed "
+                        f"{1e3 * settled_speed:.3g} mm/s > {SETTLED_SPEED_SHARE:g} sqrt(g d)); "
+                        f"raise drum.settle_time (was {rot0:.3g} s)")
     # contact shares
     fractions, pp_fractions = {}, {}
     if "contacts" in f and "counts" in f["contacts"] and f["contacts/counts"].shape[0] == nf:
@@ -591,6 +601,8 @@ def _analyze(f, bins: int) -> RunAnalysis:
         drum_radius=r, drum_width=width, speed_rpm=rpm, chord_length=c_len,
         wall_seconds=float(f.attrs.get("wall_seconds", math.nan)),
         steps=int(f.attrs.get("steps", 0)), dt=float(f.attrs.get("dt", math.nan)),
+        settle_reason=_text(f.attrs.get("settle_reason", "")),
+        settled_mean_speed=float(f.attrs.get("settled_mean_speed", math.nan)),
         complete=bool(f.attrs.get("complete", True)), source=str(f.filename), snapshot=snapshot)
 
 
