@@ -8,14 +8,27 @@ PIP    := $(PY) -m pip
 SCENE  ?= resources/scenes/default.toml
 OUT    ?= out/default.h5
 # System libraries by Debian package name.  The headless core needs none beyond libc
-# (h5py's wheel carries HDF5); the GUI's Qt/VTK libraries join this list with the GUI.
-APT_PACKAGES ?=
+# (h5py's wheel carries HDF5).  The GUI extra needs what the PySide6 and vtk wheels link
+# against (found with ldd on their libraries): GL/EGL through glvnd, and Mesa's EGL and
+# software driver so that VTK renders off-screen without a display (VTK >= 9.4 picks
+# EGL at run time; libosmesa6 is its last fallback); fontconfig and a font for Qt's
+# text; xkbcommon and the xcb libraries for the desktop (xcb) platform plugin.
+APT_PACKAGES ?= libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.0-0 \
+  libfontconfig1 libfreetype6 fonts-dejavu-core libdbus-1-3 libxkbcommon0 libxkbcommon-x11-0 \
+  libx11-6 libx11-xcb1 libxcb1 libxcb-cursor0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 \
+  libxcb-randr0 libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxcb-xkb1
 
 .PHONY: run test setup build system-deps clean bench validate
 
+# With a display (X11 or Wayland) `make run` opens the GUI on the scene; without one it
+# runs the scene headless as before.
 run: build
-	$(VENV)/bin/pancoat run $(SCENE) -o $(OUT)
-	@echo "output: $(abspath $(OUT))  (inspect with: $(VENV)/bin/pancoat info $(OUT))"
+	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then \
+	  $(VENV)/bin/pancoat gui $(SCENE); \
+	else \
+	  $(VENV)/bin/pancoat run $(SCENE) -o $(OUT) && \
+	  echo "output: $(abspath $(OUT))  (inspect with: $(VENV)/bin/pancoat info $(OUT))"; \
+	fi
 
 test: build
 	$(PY) -m pytest -q
@@ -47,7 +60,7 @@ $(VENV)/.installed: pyproject.toml setup.py | system-deps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q $$($(PY) -c "import tomllib;print(' '.join(repr(r) for r in tomllib.load(open('pyproject.toml','rb'))['build-system']['requires']))" | tr -d "'")
-	$(PIP) install -q --no-build-isolation -e ".[test]"
+	$(PIP) install -q --no-build-isolation -e ".[test,gui]"
 	touch $@
 
 build: $(VENV)/.installed
