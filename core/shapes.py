@@ -289,6 +289,42 @@ class TabletGeometry:
         i_x = density * math.pi * (j4 / 4.0 + j22)
         return (i_x, i_x, i_z)
 
+    def outline(self, points_per_arc: int = 12) -> tuple[list, list]:
+        """The half-profile r(z) from the bottom apex to the top apex, for drawing.
+
+        Revolving it about body z gives the exact surface (the GUI's profile sketch and
+        the VTK glyph use it).
+
+        Parameters
+        ----------
+        points_per_arc : int
+            Points on each cap arc and on the band arc (the rims are always included).
+
+        Returns
+        -------
+        (r, z) : two lists of float [m]
+            r >= 0, z increasing from -L2/2 to +L2/2; the rims are the points
+            (L3/2, -+L1/2).  A flat face is the straight segment to its rim.
+        """
+        n = max(2, int(points_per_arc))
+        a, c, h = 0.5 * self.edge_thickness, 0.5 * self.center_thickness, self.cap_height
+        q = self.rim_radius**2 + h * h      # 2 R2 h, finite for flat faces too
+        # top cap by depth t below its apex: r^2 = 2 R2 t - t^2 = q t / h - t^2
+        cap_r, cap_z = [], []
+        for i in range(n + 1):
+            t = h * i / n
+            cap_r.append(self.rim_radius * i / n if h == 0.0 else math.sqrt(max(q * t / h - t * t, 0.0)))
+            cap_z.append(c - t)
+        r1sq = self.band_radius**2
+        band_z = [a - 2.0 * a * i / n for i in range(1, n)] if a > 0 else []
+        band_r = [math.sqrt(r1sq - z * z) for z in band_z]
+        # top apex -> top rim -> band -> bottom rim -> bottom apex, then reversed to go upward
+        r = cap_r + band_r + cap_r[::-1]
+        z = cap_z + band_z + [-v for v in cap_z[::-1]]
+        if a == 0.0:                       # a lens: both rims are one point
+            del r[n], z[n]
+        return r[::-1], z[::-1]
+
     def kernel_params(self) -> dict:
         """Values for the kernels' ``TabletShape`` struct (``core/contact/_types.pxd``).
 

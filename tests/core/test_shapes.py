@@ -223,3 +223,19 @@ def test_geometry_validates_on_construction_and_bool_is_not_a_length():
         validate_tablet(True, 5 * MM, 8 * MM)
     with pytest.raises(ShapeError):
         validate_tablet(1 * MM, float("nan"), 8 * MM)
+
+
+@pytest.mark.parametrize("dims", [(3.3e-3, 5.1e-3, 10.5e-3), (2e-3, 2e-3, 8e-3), (0.0, 4e-3, 8e-3)])
+def test_outline_revolves_to_the_exact_volume(dims):
+    """The drawing outline lies on the surface: revolved (Pappus on the polygon), it
+    converges to the exact volume from below, within 0.1 % at 200 points per arc."""
+    g = TabletGeometry(*dims)
+    r, z = (np.asarray(v) for v in g.outline(200))
+    assert z[0] == pytest.approx(-dims[1] / 2) and z[-1] == pytest.approx(dims[1] / 2)
+    assert r[0] == 0 and r[-1] == 0 and np.all(np.diff(z) >= 0)
+    assert r.max() == pytest.approx(g.band_radius)        # the band bulges past the rims
+    rims = np.isclose(r, dims[2] / 2, rtol=1e-12) & np.isclose(np.abs(z), dims[0] / 2, rtol=1e-12, atol=1e-15)
+    assert rims.sum() == (2 if dims[0] > 0 else 1)
+    # solid of revolution of the piecewise-linear profile: sum of frustum volumes
+    vol = np.sum(np.pi * np.diff(z) * (r[1:] ** 2 + r[1:] * r[:-1] + r[:-1] ** 2) / 3)
+    assert g.volume * 0.999 < vol <= g.volume * (1 + 1e-12)
