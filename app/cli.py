@@ -180,6 +180,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.set_defaults(func=cmd_bench)
+    from pancoat import gui_cmd        # gui and render: their Qt/VTK imports are inside
+    gui_cmd.add_parsers(sub)
     return ap
 
 

@@ -1,0 +1,425 @@
+"""Off-screen VTK view of the drum: arrays in, an RGB image (numpy) out.
+
+The one VTK module of pancoat.  The GUI shows its images in a label; ``pancoat render``
+writes them as PNG frames.  Nothing here knows Qt, and nothing outside imports VTK.
+
+A tablet is its exact bi-convex surface: the half-profile of
+:meth:`pancoat.core.shapes.TabletGeometry.outline` revolved about body z, instanced
+once per particle by a glyph mapper oriented by the particle's quaternion (w, x, y, z,
+body -> world) and coloured by its speed.  The camera looks down the drum axis from +y
+(so a positive ``speed_rpm`` turns counter-clockwise on screen); the far end wall is a
+disc with marks that turn with the drum, the near rim is a ring, and the cylinder wall
+is drawn faintly, so the fill and its free surface are seen through the open end.
+
+Without a display (no DISPLAY or WAYLAND_DISPLAY) VTK >= 9.4 is told to use its EGL
+render window (Mesa's software EGL needs no X server); set VTK_DEFAULT_OPENGL_WINDOW
+to choose another (``vtkOSOpenGLRenderWindow`` for OSMesa).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import vtkmodules.vtkRenderingFreeType  # noqa: F401,E402  (text in the legend)
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401,E402  (the render-window factory)
+from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy  # noqa: E402
+from vtkmodules.vtkCommonCore import vtkLookupTable, vtkPoints  # noqa: E402
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData, vtkPolyLine  # noqa: E402
+from vtkmodules.vtkFiltersCore import vtkPolyDataNormals, vtkTriangleFilter  # noqa: E402
+from vtkmodules.vtkFiltersModeling import vtkRotationalExtrusionFilter  # noqa: E402
+from vtkmodules.vtkFiltersSources import (  # noqa: E402
+    vtkCylinderSource, vtkDiskSource, vtkLineSource, vtkRegularPolygonSource, vtkSphereSource)
+from vtkmodules.vtkIOImage import vtkPNGWriter  # noqa: E402
+from vtkmodules.vtkCommonDataModel import vtkImageData  # noqa: E402
+from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor  # noqa: E402
+from vtkmodules.vtkRenderingCore import (  # noqa: E402
+    vtkActor, vtkGlyph3DMapper, vtkPolyDataMapper, vtkRenderer, vtkRenderWindow, vtkTextActor,
+    vtkWindowToImageFilter)
+
+BACKGROUND = (0.11, 0.12, 0.14)
+#: marks on the far end wall that turn with the drum (so its rotation is visible)
+DRUM_MARKS = 8
+
+
+@dataclass(frozen=True)
+class DrumView:
+    """What stays fixed during a run: the drum and one particle's shape.
+
+    Attributes
+    ----------
+    drum_radius, drum_width : float [m]
+    outline : (r, z) lists [m] or None
+        A tablet's half-profile (``TabletGeometry.outline()``); None for spheres.
+    sphere_radius : float [m]
+        Used when ``outline`` is None.
+    """
+
+    drum_radius: float
+    drum_width: float
+    outline: tuple | None = None
+    sphere_radius: float = 0.0
+
+    @classmethod
+    def for_geometry(cls, geometry, drum_radius: float, drum_width: float) -> "DrumView":
+        """From a ``TabletGeometry`` or ``SphereGeometry`` (``scene.particles.geometry``)."""
+        if hasattr(geometry, "outline"):
+            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(8))))
+        return cls(drum_radius, drum_width, sphere_radius=geometry.radius)
+
+    @classmethod
+    def for_scene(cls, scene) -> "DrumView":
+        """From a Scene; a scene without a drum gets a frame around its bodies."""
+        if scene.drum is not None:
+            r, w = scene.drum.radius, scene.drum.width
+        else:
+            pts = np.array([b.position for b in scene.bodies]) if scene.bodies else np.zeros((1, 3))
+            rb = scene.particles.geometry.bounding_radius
+            r = float(np.max(np.hypot(pts[:, 0], pts[:, 2]))) + 4 * rb
+            w = float(np.ptp(pts[:, 1])) + 4 * rb
+        return cls.for_geometry(scene.particles.geometry, r, w)
+
+
+def _particle_source(view: DrumView):
+    """The glyph: the revolved tablet profile with a crease at the rims, or a sphere."""
+    if view.outline is None:
+        s = vtkSphereSource()
+        s.SetRadius(view.sphere_radius)
+        s.SetThetaResolution(16)
+        s.SetPhiResolution(12)
+        return s
+    r, z = view.outline
+    pts = vtkPoints()
+    line = vtkPolyLine()
+    line.GetPointIds().SetNumberOfIds(len(r))
+    for i, (ri, zi) in enumerate(zip(r, z)):
+        pts.InsertNextPoint(ri, 0.0, zi)
+        line.GetPointIds().SetId(i, i)
+    cells = vtkCellArray()
+    cells.InsertNextCell(line)
+    profile = vtkPolyData()
+    profile.SetPoints(pts)
+    profile.SetLines(cells)
+    rev = vtkRotationalExtrusionFilter()     # revolves about z: the tablet's symmetry axis
+    rev.SetInputData(profile)
+    rev.SetResolution(24)
+    rev.SetAngle(360.0)
+    rev.CappingOff()
+    tri = vtkTriangleFilter()
+    tri.SetInputConnection(rev.GetOutputPort())
+    normals = vtkPolyDataNormals()
+    normals.SetInputConnection(tri.GetOutputPort())
+    normals.SetFeatureAngle(20.0)           # the rim is a crease, not smoothed over
+    normals.SplittingOn()
+    normals.ConsistencyOn()
+    normals.AutoOrientNormalsOn()
+    return normals
+
+
+def speed_lookup_table(vmin: float, vmax: float) -> vtkLookupTable:
+    lut = vtkLookupTable()
+    lut.SetHueRange(0.667, 0.0)             # blue (slow) -> red (fast)
+    lut.SetSaturationRange(0.85, 0.85)
+    lut.SetValueRange(0.95, 0.95)
+    lut.SetNumberOfTableValues(256)
+    lut.SetTableRange(vmin, vmax)
+    lut.Build()
+    return lut
+
+
+class DrumRenderer:
+    """Keeps one off-screen VTK pipeline; each :meth:`render` returns a new image.
+
+    All calls must come from one thread (the one that made it): VTK's GL context
+    belongs to it.
+
+    Parameters
+    ----------
+    view : DrumView
+    size : (width, height) in pixels
+    """
+
+    def __init__(self, view: DrumView, size=(640, 480)):
+        self.view = view
+        self.azimuth = 0.0
+        self.elevation = 0.0
+        self.zoom = 1.0
+        self.ren = ren = vtkRenderer()
+        ren.SetBackground(*BACKGROUND)
+        self.win = win = vtkRenderWindow()
+        win.SetOffScreenRendering(1)
+        win.SetMultiSamples(0)
+        win.AddRenderer(ren)
+        win.SetSize(int(size[0]), int(size[1]))
+        self._build_drum()
+        self._build_particles()
+        self._build_annotations()
+        self._grab = vtkWindowToImageFilter()
+        self._grab.SetInput(win)
+        self._grab.ReadFrontBufferOff()
+        self._grab.SetInputBufferTypeToRGB()
+
+    # ------------------------------------------------------------------ scene parts
+    def _build_drum(self):
+        R, W = self.view.drum_radius, self.view.drum_width
+        plate = vtkDiskSource()
+        plate.SetInnerRadius(0.0)
+        plate.SetOuterRadius(R)
+        plate.SetCircumferentialResolution(96)
+        a = self._actor(plate, (0.30, 0.32, 0.36))
+        a.RotateX(90.0)                     # disc normal z -> -y: the far end wall
+        a.SetPosition(0.0, -W / 2, 0.0)
+        a.GetProperty().LightingOff()
+        # marks on the end wall, turned with the drum (drum_angle about +y)
+        self.marks = []
+        for k in range(DRUM_MARKS):
+            phi = 2 * math.pi * k / DRUM_MARKS
+            ln = vtkLineSource()
+            ln.SetPoint1(0.55 * R * math.cos(phi), 0.0, 0.55 * R * math.sin(phi))
+            ln.SetPoint2(0.97 * R * math.cos(phi), 0.0, 0.97 * R * math.sin(phi))
+            m = self._actor(ln, (0.55, 0.58, 0.64) if k else (0.95, 0.75, 0.25))
+            m.GetProperty().SetLineWidth(3.0 if k == 0 else 2.0)
+            m.GetProperty().LightingOff()
+            m.SetPosition(0.0, -W / 2 + 1e-4 * R, 0.0)
+            self.marks.append(m)
+        wall = vtkCylinderSource()             # axis along y, as the drum's
+        wall.SetRadius(R)
+        wall.SetHeight(W)
+        wall.SetResolution(96)
+        wall.CappingOff()
+        w = self._actor(wall, (0.6, 0.65, 0.7))
+        w.GetProperty().SetOpacity(0.18)
+        w.GetProperty().FrontfaceCullingOn()  # see the inside of the far wall only
+        for y, width in ((W / 2, 3.0), (-W / 2, 1.5)):
+            ring = vtkRegularPolygonSource()
+            ring.SetNumberOfSides(120)
+            ring.SetRadius(R)
+            ring.SetCenter(0.0, y, 0.0)
+            ring.SetNormal(0.0, 1.0, 0.0)
+            ring.GeneratePolygonOff()
+            r = self._actor(ring, (0.85, 0.88, 0.92))
+            r.GetProperty().SetLineWidth(width)
+            r.GetProperty().LightingOff()
+        self.surface_line = vtkLineSource()
+        self.surface_actor = self._actor(self.surface_line, (1.0, 0.9, 0.2))
+        self.surface_actor.GetProperty().SetLineWidth(2.0)
+        self.surface_actor.GetProperty().LightingOff()
+        self.surface_actor.VisibilityOff()
+
+    def _build_particles(self):
+        self.points = vtkPolyData()
+        self.glyphs = g = vtkGlyph3DMapper()
+        g.SetInputData(self.points)
+        self._source = _particle_source(self.view)   # keep it alive: the port does not
+        g.SetSourceConnection(self._source.GetOutputPort())
+        g.ScalingOff()
+        g.OrientOn()
+        g.SetOrientationModeToQuaternion()
+        g.SetOrientationArray("orientation")
+        g.SetScalarModeToUsePointData()
+        g.ScalarVisibilityOn()
+        self.lut = speed_lookup_table(0.0, 1.0)
+        g.SetLookupTable(self.lut)
+        g.UseLookupTableScalarRangeOn()
+        a = vtkActor()
+        a.SetMapper(g)
+        a.GetProperty().SetSpecular(0.25)
+        a.GetProperty().SetSpecularPower(20.0)
+        self.ren.AddActor(a)
+
+    def _build_annotations(self):
+        bar = vtkScalarBarActor()
+        bar.SetLookupTable(self.lut)
+        bar.SetTitle("speed [m/s]")
+        bar.SetNumberOfLabels(5)
+        bar.SetLabelFormat("%.3g")
+        bar.SetOrientationToVertical()
+        bar.SetPosition(0.87, 0.12)
+        bar.SetWidth(0.11)
+        bar.SetHeight(0.76)
+        bar.UnconstrainedFontSizeOn()
+        for tp in (bar.GetTitleTextProperty(), bar.GetLabelTextProperty()):
+            tp.SetColor(0.9, 0.9, 0.9)
+            tp.SetFontSize(13)
+            tp.ItalicOff()
+            tp.BoldOff()
+            tp.ShadowOff()
+        self.ren.AddViewProp(bar)
+        self.text = vtkTextActor()
+        self.text.GetTextProperty().SetFontSize(15)
+        self.text.GetTextProperty().SetColor(0.9, 0.9, 0.9)
+        self.text.SetPosition(10, 10)
+        self.ren.AddViewProp(self.text)
+
+    def _actor(self, source, color):
+        m = vtkPolyDataMapper()
+        m.SetInputConnection(source.GetOutputPort())
+        a = vtkActor()
+        a.SetMapper(m)
+        a.GetProperty().SetColor(*color)
+        self.ren.AddActor(a)
+        return a
+
+    # ------------------------------------------------------------------ view
+    @property
+    def size(self) -> tuple[int, int]:
+        return tuple(self.win.GetSize())
+
+    def resize(self, width: int, height: int) -> None:
+        self.win.SetSize(max(16, int(width)), max(16, int(height)))
+
+    def set_camera(self, azimuth: float | None = None, elevation: float | None = None,
+                   zoom: float | None = None) -> None:
+        """Orbit angles [deg] about the drum centre and a zoom factor (1 = drum fits)."""
+        if azimuth is not None:
+            self.azimuth = float(azimuth)
+        if elevation is not None:
+            self.elevation = max(-89.0, min(89.0, float(elevation)))
+        if zoom is not None:
+            self.zoom = max(0.2, min(20.0, float(zoom)))
+
+    def _place_camera(self):
+        R, W = self.view.drum_radius, self.view.drum_width
+        cam = self.ren.GetActiveCamera()
+        cam.SetViewAngle(20.0)      # narrow: little perspective between the end walls
+        w, h = self.size
+        aspect = w / h if h else 1.0
+        # the near rim (at y = W/2) fits the height, and the width left of the legend
+        # (which takes the right ~15 %: 0.72 of the half-width stays free)
+        dist = 1.06 * R / math.tan(math.radians(10.0)) / min(1.0, 0.72 * aspect) + W / 2
+        cam.SetFocalPoint(0.0, 0.0, 0.0)
+        cam.SetPosition(0.0, dist, 0.0)
+        cam.SetViewUp(0.0, 0.0, 1.0)
+        cam.Azimuth(self.azimuth)
+        cam.Elevation(self.elevation)
+        cam.OrthogonalizeViewUp()
+        cam.Zoom(self.zoom)
+        self.ren.ResetCameraClippingRange()
+
+    # ------------------------------------------------------------------ drawing
+    def render(self, position, orientation, speed, drum_angle: float = 0.0, *,
+               speed_range: tuple | None = None, surface=None, label: str = "") -> np.ndarray:
+        """Draw one frame.
+
+        Parameters
+        ----------
+        position : (N, 3) array [m]
+        orientation : (N, 4) array
+            Unit quaternions (w, x, y, z), body -> world.
+        speed : (N,) array [m/s]
+            Colours the particles.
+        drum_angle : float [rad]
+            How far the drum has turned about +y (turns the end-wall marks).
+        speed_range : (vmin, vmax), optional
+            The colour scale; default 0 to the frame's largest speed.
+        surface : ((x0, z0), (x1, z1)), optional
+            The free-surface chord to draw (from the analysis), or None.
+        label : str
+            Text in the lower-left corner (e.g. the time).
+
+        Returns
+        -------
+        numpy.ndarray
+            (height, width, 3) uint8, top row first.
+        """
+        pos = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
+        quat = np.ascontiguousarray(orientation, dtype=np.float64).reshape(-1, 4)
+        spd = np.ascontiguousarray(speed, dtype=np.float64).reshape(-1)
+        if not (len(pos) == len(quat) == len(spd)):
+            raise ValueError(f"position, orientation and speed differ in length "
+                             f"({len(pos)}, {len(quat)}, {len(spd)})")
+        pts = vtkPoints()
+        pts.SetData(numpy_to_vtk(pos, deep=True))
+        self.points = vtkPolyData()
+        self.points.SetPoints(pts)
+        q = numpy_to_vtk(quat, deep=True)
+        q.SetName("orientation")
+        self.points.GetPointData().AddArray(q)
+        s = numpy_to_vtk(spd, deep=True)
+        s.SetName("speed")
+        self.points.GetPointData().SetScalars(s)
+        self.glyphs.SetInputData(self.points)
+        if speed_range is None:
+            top = float(spd.max()) if len(spd) and np.isfinite(spd).all() else 1.0
+            speed_range = (0.0, top if top > 0 else 1.0)
+        self.lut.SetTableRange(float(speed_range[0]), float(speed_range[1]))
+        for m in self.marks:
+            m.SetOrientation(0.0, 0.0, 0.0)
+            m.RotateY(math.degrees(drum_angle))
+        if surface is not None:
+            (x0, z0), (x1, z1) = surface
+            y = self.view.drum_width / 2
+            self.surface_line.SetPoint1(float(x0), y, float(z0))
+            self.surface_line.SetPoint2(float(x1), y, float(z1))
+            self.surface_actor.VisibilityOn()
+        else:
+            self.surface_actor.VisibilityOff()
+        self.text.SetInput(label)
+        self._place_camera()
+        self.win.Render()
+        self._grab.Modified()
+        self._grab.Update()
+        out = self._grab.GetOutput()
+        w, h, _ = out.GetDimensions()
+        img = vtk_to_numpy(out.GetPointData().GetScalars()).reshape(h, w, -1)[::-1, :, :3]
+        return np.ascontiguousarray(img)
+
+    def close(self) -> None:
+        self.win.Finalize()
+
+
+def save_png(image: np.ndarray, path) -> None:
+    """Write an (H, W, 3) uint8 image as PNG (VTK's writer: no extra dependency)."""
+    img = np.ascontiguousarray(image[::-1], dtype=np.uint8)
+    h, w = img.shape[:2]
+    data = vtkImageData()
+    data.SetDimensions(w, h, 1)
+    arr = numpy_to_vtk(img.reshape(-1, img.shape[2]), deep=True)
+    data.GetPointData().SetScalars(arr)
+    writer = vtkPNGWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(data)
+    writer.Write()
+
+
+def render_run(path, frames_dir, every: int = 1, size=(960, 720), progress=None) -> list[str]:
+    """Write every ``every``-th frame of an HDF5 run as ``frame_00000.png`` in ``frames_dir``.
+
+    The colour scale is fixed for the whole run (0 to the 99th percentile of all speeds
+    drawn), so that frames of a video compare.  Returns the paths written.
+    """
+    import h5py
+    from pancoat.core.scene import load_scene
+
+    os.makedirs(frames_dir, exist_ok=True)
+    with h5py.File(path, "r") as f:
+        scene = load_scene(f.attrs["scene"])
+        view = DrumView.for_scene(scene)
+        fr = f["frames"]
+        idx = list(range(0, fr["time"].shape[0], max(1, int(every))))
+        if not idx:
+            return []
+        vel = fr["velocity"]
+        top = max(float(np.percentile(np.linalg.norm(vel[i], axis=1), 99)) if vel.shape[1] else 0.0
+                  for i in idx)
+        rng = (0.0, top if top > 0 else 1.0)
+        renderer = DrumRenderer(view, size)
+        written = []
+        try:
+            for k, i in enumerate(idx):
+                img = renderer.render(fr["position"][i], fr["orientation"][i],
+                                      np.linalg.norm(vel[i], axis=1), float(fr["drum_angle"][i]),
+                                      speed_range=rng, label=f"t = {fr['time'][i]:.3f} s")
+                out = os.path.join(frames_dir, f"frame_{k:05d}.png")
+                save_png(img, out)
+                written.append(out)
+                if progress is not None:
+                    progress(k + 1, len(idx))
+        finally:
+            renderer.close()
+    return written
