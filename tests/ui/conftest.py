@@ -1,0 +1,63 @@
+"""GUI tests run without a display: Qt's offscreen platform, VTK's EGL/OSMesa window."""
+import os
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+import pytest  # noqa: E402
+
+from pancoat.core.io import RunWriter  # noqa: E402
+from pancoat.core.runner import run_chunks  # noqa: E402
+from pancoat.core.scene import load_scene  # noqa: E402
+from pancoat.core.simulation import Simulation  # noqa: E402
+
+#: 70 soft 8 mm spheres in a 12 cm drum: a free surface the analysis can fit (it needs
+#: >= 50 particles) at ~0.4 s simulated per wall second on a shared machine.
+SPHERES = """
+[run]
+duration = {duration}
+output_interval = 0.02
+[material]
+loading_stiffness = 2000.0
+[particles]
+shape = "sphere"
+diameter = 0.008
+count = 70
+[drum]
+diameter = 0.12
+width = 0.025
+speed_rpm = 20
+"""
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SCREENSHOTS = os.path.join(REPO, "out", "screenshots")
+
+
+@pytest.fixture
+def sphere_scene_file(tmp_path):
+    p = tmp_path / "spheres.toml"
+    p.write_text(SPHERES.format(duration=30.0))
+    return p
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A complete 0.6 s run of the sphere scene, written through the core API."""
+    from pancoat import __version__
+    out = tmp_path_factory.mktemp("run") / "spheres.h5"
+    sim = Simulation(load_scene(SPHERES.format(duration=0.6)))
+    w = RunWriter(out, sim, __version__)
+    for _ in run_chunks(sim, w):
+        pass
+    w.close(complete=True)
+    return out
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    from pancoat.ui.main_window import MainWindow
+    win = MainWindow(output=str(tmp_path / "gui.h5"))
+    win.headless_exit = True          # errors go to the status line, not a modal dialog
+    qtbot.addWidget(win)
+    win.show()
+    yield win
+    win.close()

@@ -1,0 +1,178 @@
+"""The main window driven as a user would: fill the form, run, stop, replay, export."""
+import os
+import time
+
+import h5py
+import numpy as np
+import pytest
+from PySide6.QtCore import Qt
+
+from pancoat.core.io import read_run
+
+from conftest import SCREENSHOTS
+
+
+def fill_sphere_form(qtbot, win, duration=30.0):
+    """Type the sphere test scene into the form, field by field, in the shown units."""
+    f = win.form
+    f.shape.setCurrentText("sphere")
+    f.diameter.setValue(8.0)            # mm
+    f.drum_d.setValue(12.0)             # cm
+    f.drum_w.setValue(2.5)              # cm
+    f.rpm.setValue(20.0)                # rpm
+    f.fill_mode.setCurrentIndex(1)      # by particle count
+    f.count.setValue(70)
+    f.k1.setValue(2000.0)               # N/m
+    f.duration.setValue(duration)       # s
+    f.interval.setValue(20.0)           # ms
+    f.dt.auto.setChecked(True)
+    f.revalidate()
+    assert f.error is None, f.error
+    assert f.scene.particles.shape == "sphere" and f.scene.particle_count == 70
+    assert f.scene.drum.diameter == pytest.approx(0.12)
+    assert f.scene.material.loading_stiffness == 2000.0
+
+
+def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
+    win = window
+    fill_sphere_form(qtbot, win)
+    assert win.run_btn.isEnabled()
+    # the form reports the derived values from the core and the analysis module
+    assert "70 particles" in win.form.fill_info.text() and "cascading" in win.form.fill_info.text()
+    assert win.form.dt_info.text().startswith("dt = auto")
+    qtbot.mouseClick(win.run_btn, Qt.LeftButton)
+    assert win.run_state == "running" and not win.run_btn.isEnabled()
+    beat0 = win.heartbeat
+    # frames are drawn, and the profile, angle and energy plots fill while it runs
+    qtbot.waitUntil(lambda: win.images_shown >= 3 and len(win.plots.t_ke) >= 3
+                    and len(win.plots.t_angle) >= 2, timeout=30000)
+    assert win.plots.profile_now.getData()[0] is not None and len(win.plots.profile_now.getData()[0]) > 3
+    assert win.heartbeat - beat0 >= 10, "the event loop stalled during the run"
+    assert "steps/s" in win.status.text() and "ETA" in win.status.text()
+    assert 0 < win.progress.value() < 1000
+    img = win.view.image
+    assert img.shape[0] == win.view.height() and img.shape[1] == win.view.width()
+    os.makedirs(SCREENSHOTS, exist_ok=True)
+    shot = os.path.join(SCREENSHOTS, "main_window.png")
+    assert win.grab().save(shot, "PNG") and os.path.getsize(shot) > 10_000
+    # Stop takes effect within half a second (one chunk is ~0.2 s)
+    t0 = time.perf_counter()
+    qtbot.mouseClick(win.stop_btn, Qt.LeftButton)
+    qtbot.waitUntil(lambda: win.run_state == "idle", timeout=5000)
+    assert time.perf_counter() - t0 < 0.5 + 0.3     # + the test's polling and a shared machine
+    assert win.wait_for_worker(2000) and win.thread.isFinished()
+    assert win.last_status == "stopped" and win.run_btn.isEnabled()
+    with h5py.File(win.run_path, "r") as f:
+        assert bool(f.attrs["complete"]) is False
+        nf = f["frames/time"].shape[0]
+        assert nf >= 3 and f["frames/position"].shape == (nf, 70, 3)
+        assert np.isfinite(f["frames/position"][()]).all()
+    assert read_run(win.run_path)["frames"]["time"][-1] > 0
+
+
+def test_a_short_run_completes_with_steady_analysis_and_exports(qtbot, window, tmp_path):
+    win = window
+    fill_sphere_form(qtbot, win, duration=0.5)
+    win.start_run()
+    qtbot.waitUntil(lambda: win.run_state == "idle", timeout=30000)
+    assert win.last_status == "complete", win.last_error
+    with h5py.File(win.run_path, "r") as f:
+        assert bool(f.attrs["complete"]) is True
+        assert f["frames/time"][-1] == pytest.approx(0.5)
+    assert win.last_analysis is not None                      # from pancoat.core.analysis
+    qtbot.waitUntil(lambda: win.last_surface is not None and win.last_surface.ok, timeout=5000)
+    png, csv_path = tmp_path / "frame.png", tmp_path / "profile.csv"
+    assert win.export_png(png) and png.stat().st_size > 5000
+    assert win.export_csv(csv_path)
+    rows = csv_path.read_text().splitlines()
+    assert rows[0].startswith("x_chord,v_frame_m_per_s") and len(rows) == 21
+    # the scene saved from the form loads back to the same scene
+    from pancoat.core.scene import load_scene
+    win.save_scene(tmp_path / "s.toml")
+    assert load_scene(tmp_path / "s.toml") == win.form.scene
+
+
+def test_invalid_input_disables_run_and_names_the_field(qtbot, window):
+    win = window
+    f = win.form
+    f.shape.setCurrentText("tablet")
+    f.diameter.setValue(8.0)
+    f.center.setValue(5.1)
+    f.edge.setValue(6.0)                 # edge thicker than the centre: not a tablet
+    f.revalidate()
+    assert not win.run_btn.isEnabled()
+    assert f.error.key == "particles.edge_thickness"
+    assert f.edge.styleSheet() != "" and "at most" in f.edge.toolTip()
+    assert "particles.edge_thickness" in f.error_label.text()
+    f.edge.setValue(3.2)
+    f.revalidate()
+    assert win.run_btn.isEnabled() and f.edge.styleSheet() == "" and not f.error_label.isVisible()
+    # a cross-table rule of the loader lands on its own field too
+    f.drum_d.setValue(0.5)               # cm: smaller than the tablet
+    f.revalidate()
+    assert not win.run_btn.isEnabled() and f.error.key == "drum.diameter" and f.drum_d.styleSheet()
+    f.drum_d.setValue(29.0)
+    f.revalidate()
+    assert win.run_btn.isEnabled()
+    # the debounced path (typing) validates by itself
+    f.restitution.setValue(0.0)
+    qtbot.waitUntil(lambda: not win.run_btn.isEnabled(), timeout=2000)
+    assert f.error.key == "material.restitution"
+
+
+def test_numerical_failure_is_a_dialog_that_says_what_to_change(qtbot, window, monkeypatch):
+    from PySide6.QtWidgets import QMessageBox
+    shown = []
+    monkeypatch.setattr(QMessageBox, "warning", lambda parent, title, text: shown.append((title, text)))
+    win = window
+    win.headless_exit = False
+    fill_sphere_form(qtbot, win, duration=0.5)
+    f = win.form
+    f.dt.auto.setChecked(False)
+    f.dt.number.setValue(2000.0)         # µs: longer than the contact time (0.73 ms)
+    f.revalidate()
+    win.start_run()
+    qtbot.waitUntil(lambda: win.run_state == "idle", timeout=30000)
+    assert win.last_status == "failed"
+    assert len(shown) == 1
+    title, text = shown[0]
+    assert "lower run.dt" in text and "Traceback" not in text
+    with h5py.File(win.run_path, "r") as fh:
+        assert bool(fh.attrs["complete"]) is False and "failure" in fh.attrs
+
+
+def test_closing_mid_run_stops_the_worker_and_saves(qtbot, tmp_path):
+    from pancoat.ui.main_window import MainWindow
+    win = MainWindow(output=str(tmp_path / "closed.h5"))
+    win.headless_exit = True
+    qtbot.addWidget(win)
+    win.show()
+    fill_sphere_form(qtbot, win)
+    win.start_run()
+    qtbot.waitUntil(lambda: len(win.plots.t_ke) >= 2, timeout=30000)
+    thread = win.thread
+    t0 = time.perf_counter()
+    win.close()
+    assert thread.isFinished() and time.perf_counter() - t0 < 3.0
+    with h5py.File(tmp_path / "closed.h5", "r") as f:
+        assert bool(f.attrs["complete"]) is False and f["frames/time"].shape[0] >= 2
+
+
+def test_opening_a_run_and_moving_the_slider_changes_frame_and_plots(qtbot, window, finished_run):
+    win = window
+    assert win.open_path(finished_run)
+    assert win.slider.isEnabled() and win.slider.maximum() == 30        # 31 frames, 0 .. 0.6 s
+    assert len(win.plots.t_ke) == 31 and len(win.plots.t_angle) > 10
+    assert win.form.scene.particle_count == 70                          # the form shows its scene
+    qtbot.waitUntil(lambda: win.images_shown >= 1, timeout=10000)
+    n0 = win.images_shown
+    last = win.view.image.copy()
+    prof_last = np.array(win.plots.profile_now.getData()[1])
+    win.slider.setValue(5)
+    qtbot.waitUntil(lambda: win.images_shown > n0, timeout=10000)
+    early = win.view.image
+    assert early.shape == last.shape and np.mean(np.any(early != last, axis=2)) > 0.005
+    assert win.plots.cursors[0].value() == pytest.approx(0.1)
+    prof_early = win.plots.profile_now.getData()[1]
+    assert prof_early is None or len(prof_early) != len(prof_last) or not np.allclose(prof_early, prof_last)
+    assert "t = 0.100 s" in win.slider_label.text()

@@ -1,0 +1,503 @@
+"""The scene form: fields with units, derived values, and errors marked at the field.
+
+The form only converts units (mm -> m, cP -> Pa s, ...) and writes a raw TOML table;
+:func:`pancoat.core.scene.load_scene` checks it, exactly as for the CLI.  A
+:class:`SceneError` names its key (``SceneError.key``), which :attr:`SceneForm.fields`
+maps to the widget that shows it.  What the form shows beside the fields (volume, mass,
+particle count, Froude number and regime, the time step and why) comes from the core
+and the analysis module.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+from PySide6.QtCore import QPointF, QSize, Qt, QTimer, Signal
+from PySide6.QtGui import QColor, QPainter, QPainterPath, QPen
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox, QLabel,
+                               QLineEdit, QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
+
+from pancoat.core import analysis
+from pancoat.core.scene import SCHEMA, SceneError, _dump_toml, load_scene
+from pancoat.core.simulation import choose_dt
+
+#: factor from the shown unit to SI
+UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "rpm": 1.0, "%": 1e-2, "g/cm³": 1e3, "N/m": 1.0,
+         "cP": 1e-3, "mN/m": 1e-3, "deg": 1.0, "s": 1.0, "ms": 1e-3, "µs": 1e-6, "": 1.0}
+
+#: does this build's scene schema have a [liquid] table (the liquid-bridge issue)?
+HAS_LIQUID = any(r.key == "liquid" for r in SCHEMA.rows)
+
+ERROR_STYLE = "background: #5a1f1f; border: 1px solid #e05050;"
+
+REPO_SCENES = Path(__file__).resolve().parents[1] / "resources" / "scenes"
+DEFAULT_SCENE_TEXT = """\
+[run]
+duration = 2.0
+output_interval = 0.02
+[material]
+density = 1200.0
+[particles]
+shape = "tablet"
+edge_thickness = 3.2e-3
+center_thickness = 5.1e-3
+diameter = 8.0e-3
+count = 200
+[drum]
+diameter = 0.29
+width = 0.105
+speed_rpm = 6.0
+"""
+
+
+def default_scene_text() -> str:
+    p = REPO_SCENES / "default.toml"
+    return p.read_text(encoding="utf-8") if p.exists() else DEFAULT_SCENE_TEXT
+
+
+class Number(QDoubleSpinBox):
+    """A number in a shown unit; ``si()`` / ``set_si()`` convert."""
+
+    def __init__(self, unit: str, decimals: int, lo: float, hi: float, step: float | None = None):
+        super().__init__()
+        self.unit = unit
+        self.setDecimals(decimals)
+        self.setRange(lo, hi)
+        self.setSuffix(f" {unit}" if unit else "")
+        self.setSingleStep(step if step is not None else 10 ** -decimals * 10)
+        self.setKeyboardTracking(True)
+        self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Fixed)
+
+    def si(self) -> float:
+        return self.value() * UNITS[self.unit]
+
+    def set_si(self, v: float) -> None:
+        self.setValue(float(v) / UNITS[self.unit])
+
+
+class AutoNumber(QWidget):
+    """``"auto"`` or a number: a check box and a spin box."""
+
+    changed = Signal()
+
+    def __init__(self, unit: str, decimals: int, lo: float, hi: float, auto_text="auto"):
+        super().__init__()
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(2)
+        self.auto = QCheckBox(auto_text)
+        self.auto.setChecked(True)
+        self.number = Number(unit, decimals, lo, hi)
+        self.number.setEnabled(False)
+        lay.addWidget(self.auto)
+        lay.addWidget(self.number)
+        self.auto.toggled.connect(lambda on: (self.number.setEnabled(not on), self.changed.emit()))
+        self.number.valueChanged.connect(lambda _v: self.changed.emit())
+
+    def value(self):
+        return "auto" if self.auto.isChecked() else self.number.si()
+
+    def set_value(self, v) -> None:
+        if isinstance(v, str):
+            self.auto.setChecked(True)
+        else:
+            self.auto.setChecked(False)
+            self.number.set_si(v)
+
+
+class TabletSketch(QWidget):
+    """The tablet's side view, drawn to scale from ``TabletGeometry.outline()``."""
+
+    def __init__(self):
+        super().__init__()
+        self.outline = None
+        self.setMinimumSize(QSize(150, 70))
+        self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Fixed)
+
+    def set_geometry(self, geometry) -> None:
+        self.outline = geometry.outline(24) if hasattr(geometry, "outline") else None
+        self.radius = getattr(geometry, "radius", None)
+        self.update()
+
+    def paintEvent(self, _event):
+        p = QPainter(self)
+        p.setRenderHint(QPainter.Antialiasing)
+        p.fillRect(self.rect(), QColor(30, 32, 36))
+        if self.outline is None and self.radius is None:
+            p.setPen(QColor(200, 120, 120))
+            p.drawText(self.rect(), Qt.AlignCenter, "invalid shape")
+            return
+        if self.outline is not None:
+            r, z = self.outline
+            xs = list(r) + [-v for v in reversed(r)]
+            ys = list(z) + list(reversed(z))
+        else:
+            n = 64
+            xs = [self.radius * math.cos(2 * math.pi * k / n) for k in range(n)]
+            ys = [self.radius * math.sin(2 * math.pi * k / n) for k in range(n)]
+        w, h = self.width() - 16, self.height() - 16
+        span_x, span_y = 2 * max(abs(v) for v in xs), 2 * max(abs(v) for v in ys)
+        s = min(w / span_x, h / span_y)
+        cx, cy = self.width() / 2, self.height() / 2
+        path = QPainterPath()
+        path.moveTo(QPointF(cx + xs[0] * s, cy - ys[0] * s))
+        for x, y in zip(xs[1:], ys[1:]):
+            path.lineTo(QPointF(cx + x * s, cy - y * s))
+        path.closeSubpath()
+        p.setPen(QPen(QColor(230, 230, 235), 1.5))
+        p.setBrush(QColor(70, 130, 200))
+        p.drawPath(path)
+
+
+class SceneForm(QWidget):
+    """Edits a scene.  ``sceneChanged(scene_or_None)`` fires after each edit (debounced).
+
+    Attributes
+    ----------
+    fields : dict
+        Scene key path -> the widget that edits it (where SceneError keys point).
+    scene : Scene or None
+        The last valid scene; None while the form holds an error.
+    error : SceneError or None
+    """
+
+    sceneChanged = Signal(object)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.base: dict = tomllib.loads(default_scene_text())
+        self.scene = None
+        self.error = None
+        self.source_name = "default"
+        self._loading = True          # no validation while the widgets are being made
+        self._timer = QTimer(self)
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(120)
+        self._timer.timeout.connect(self.revalidate)
+        self.fields: dict = {}
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        self._build(lay)
+        self.error_label = QLabel("")
+        self.error_label.setWordWrap(True)
+        self.error_label.setObjectName("errorLabel")
+        self.error_label.setStyleSheet("color: #ff8080;")
+        lay.insertWidget(0, self.error_label)
+        lay.addStretch(1)
+        self.load_raw(self.base, "default")
+
+    # ------------------------------------------------------------------ building
+    def _group(self, lay, title):
+        g = QGroupBox(title)
+        f = QFormLayout(g)
+        f.setLabelAlignment(Qt.AlignRight)
+        f.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
+        lay.addWidget(g)
+        return g, f
+
+    def _add(self, form, key, label, widget, tip=""):
+        self.fields[key] = widget
+        widget.setToolTip(tip)
+        widget.setProperty("tip", tip)
+        form.addRow(label, widget)
+        sig = widget.changed if isinstance(widget, AutoNumber) else (
+            widget.valueChanged if isinstance(widget, (QDoubleSpinBox, QSpinBox)) else
+            widget.currentIndexChanged if isinstance(widget, QComboBox) else widget.textChanged)
+        sig.connect(self._edited)
+        return widget
+
+    def _build(self, lay):
+        g, f = self._group(lay, "Particles")
+        self.shape = self._add(f, "particles.shape", "shape", QComboBox(), "tablet (exact bi-convex) or sphere")
+        self.shape.addItems(["tablet", "sphere"])
+        self.diameter = self._add(f, "particles.diameter", "diameter L3", Number("mm", 3, 0, 1000, 0.1),
+                                  "rim diameter of a tablet, or the sphere diameter")
+        self.center = self._add(f, "particles.center_thickness", "centre thickness L2",
+                                Number("mm", 3, 0, 1000, 0.1), "overall thickness on the axis")
+        self.edge = self._add(f, "particles.edge_thickness", "edge thickness L1",
+                              Number("mm", 3, 0, 1000, 0.1), "band height at the rim (0 = lens)")
+        self.sketch = TabletSketch()
+        f.addRow(self.sketch)
+        self.shape_info = QLabel("")
+        f.addRow(self.shape_info)
+        self._shape_rows = f
+
+        g, f = self._group(lay, "Drum")
+        self.drum_group = g
+        self.drum_d = self._add(f, "drum.diameter", "diameter", Number("cm", 2, 0, 1000, 1), "inner diameter")
+        self.drum_w = self._add(f, "drum.width", "width", Number("cm", 2, 0, 1000, 0.5), "inner width along the axis")
+        self.rpm = self._add(f, "drum.speed_rpm", "speed", Number("rpm", 2, -1000, 1000, 1),
+                             "positive turns counter-clockwise seen from +y (as drawn)")
+        self.fill_mode = QComboBox()
+        self.fill_mode.addItems(["fill fraction", "particle count"])
+        self.fill_mode.currentIndexChanged.connect(self._fill_mode_changed)
+        f.addRow("fill by", self.fill_mode)
+        self.fill = self._add(f, "drum.fill_fraction", "fill", Number("%", 1, 0, 100, 1),
+                              "bed volume / drum volume (a loose bed of solid fraction 0.6)")
+        self.count = self._add(f, "particles.count", "count", QSpinBox(), "number of particles")
+        self.count.setRange(0, 10_000_000)
+        self.fill_info = QLabel("")
+        self.fill_info.setWordWrap(True)
+        f.addRow(self.fill_info)
+
+        g, f = self._group(lay, "Material")
+        self.density = self._add(f, "material.density", "density", Number("g/cm³", 3, 0, 100, 0.05), "")
+        self.friction = self._add(f, "material.friction", "friction μ", Number("", 3, 0, 10, 0.05),
+                                  "particle-particle Coulomb coefficient")
+        self.wall_friction = self._add(f, "material.wall_friction", "wall friction", Number("", 3, 0, 10, 0.05),
+                                       "particle-wall Coulomb coefficient")
+        self.restitution = self._add(f, "material.restitution", "restitution e", Number("", 3, 0, 1, 0.01),
+                                     "Walton-Braun: k2 = k1 / e²")
+        self.k1 = self._add(f, "material.loading_stiffness", "stiffness k1", Number("N/m", 0, 0, 1e12, 1000),
+                            "Walton-Braun loading stiffness")
+
+        g, f = self._group(lay, "Liquid bridges")
+        self.liquid_group = g
+        g.setCheckable(True)
+        g.setChecked(False)
+        g.toggled.connect(self._edited)
+        self.viscosity = self._add(f, "liquid.viscosity", "viscosity", Number("cP", 1, 0, 1e7, 10), "")
+        self.surface_tension = self._add(f, "liquid.surface_tension", "surface tension",
+                                         Number("mN/m", 2, 0, 1e4, 1), "")
+        self.bridge_ratio = self._add(f, "liquid.bridge_volume_ratio", "bridge volume ratio",
+                                      Number("", 4, 0, 1, 0.001), "bridge volume / particle volume")
+        self.contact_angle = self._add(f, "liquid.contact_angle_deg", "contact angle",
+                                       Number("deg", 1, 0, 180, 5), "")
+        self.s_c = self._add(f, "liquid.limiting_separation", "limiting separation S_c",
+                             AutoNumber("mm", 3, 0, 1000, "auto (Fig. 4.25 line)"),
+                             "S below which the viscous force stops growing")
+        self.rupture = self._add(f, "liquid.rupture_distance", "rupture distance",
+                                 AutoNumber("mm", 3, 0, 1000, "auto (from the bridge volume)"), "")
+        self.liquid_info = QLabel("")
+        self.liquid_info.setWordWrap(True)
+        f.addRow(self.liquid_info)
+        if not HAS_LIQUID:
+            g.setEnabled(False)
+            self.liquid_info.setText("This build's scene schema has no [liquid] table yet "
+                                     "(the liquid-bridge engine is not merged); dry runs only.")
+        self.viscosity.set_si(0.1)
+        self.surface_tension.set_si(0.07)
+        self.bridge_ratio.setValue(0.01)
+        self.contact_angle.setValue(0.0)
+
+        g, f = self._group(lay, "Run")
+        self.duration = self._add(f, "run.duration", "duration", Number("s", 3, 0, 1e6, 0.5), "simulated time")
+        self.dt = self._add(f, "run.dt", "time step", AutoNumber("µs", 3, 0, 1e6, "auto"), "")
+        self.interval = self._add(f, "run.output_interval", "frame every", Number("ms", 2, 0, 1e6, 5),
+                                  "time between recorded frames")
+        self.threads = self._add(f, "run.threads", "threads", QSpinBox(), "worker threads of the engine")
+        self.threads.setRange(0, 256)
+        self.dt_info = QLabel("")
+        self.dt_info.setWordWrap(True)
+        f.addRow(self.dt_info)
+
+    # ------------------------------------------------------------------ loading
+    def load_file(self, path) -> None:
+        """Read a scene file into the form (errors are shown, not raised)."""
+        text = Path(path).read_text(encoding="utf-8")
+        self.load_raw(tomllib.loads(text), Path(path).stem)
+
+    def load_scene_text(self, text: str, name: str) -> None:
+        self.load_raw(tomllib.loads(text), name)
+
+    def load_raw(self, raw: dict, name: str) -> None:
+        self.base = copy.deepcopy(raw)
+        self.source_name = name
+        self._loading = True
+        try:
+            p = raw.get("particles", {})
+            self.shape.setCurrentText(p.get("shape", "tablet"))
+            self._set(self.diameter, p.get("diameter", 8e-3))
+            self._set(self.center, p.get("center_thickness", 5.1e-3))
+            self._set(self.edge, p.get("edge_thickness", 3.2e-3))
+            d = raw.get("drum")
+            self.drum_group.setEnabled(d is not None)
+            d = d or {}
+            self._set(self.drum_d, d.get("diameter", 0.29))
+            self._set(self.drum_w, d.get("width", 0.105))
+            self._set(self.rpm, d.get("speed_rpm", 0.0))
+            bodies = raw.get("body") or []
+            if "fill_fraction" in d:
+                self.fill_mode.setCurrentIndex(0)
+                self._set(self.fill, d["fill_fraction"])
+            else:
+                self.fill_mode.setCurrentIndex(1)
+            self.count.setValue(int(p.get("count", len(bodies) or 0)) if isinstance(p.get("count", 0), int) else 0)
+            self.fill_mode.setEnabled(not bodies)
+            self.fill.setEnabled(not bodies)
+            self.count.setEnabled(not bodies)
+            m = raw.get("material", {})
+            self._set(self.density, m.get("density", 1100.0))
+            self._set(self.friction, m.get("friction", 0.4))
+            self._set(self.wall_friction, m.get("wall_friction", m.get("friction", 0.4)))
+            self._set(self.restitution, m.get("restitution", 0.707))
+            self._set(self.k1, m.get("loading_stiffness", 2.918e4))
+            liq = raw.get("liquid")
+            if HAS_LIQUID:
+                self.liquid_group.setChecked(liq is not None)
+            if liq:
+                for w, k in ((self.viscosity, "viscosity"), (self.surface_tension, "surface_tension"),
+                             (self.bridge_ratio, "bridge_volume_ratio"), (self.contact_angle, "contact_angle_deg")):
+                    if k in liq:
+                        self._set(w, liq[k])
+                self.s_c.set_value(liq.get("limiting_separation", "auto"))
+                self.rupture.set_value(liq.get("rupture_distance", "auto"))
+            r = raw.get("run", {})
+            self._set(self.duration, r.get("duration", 1.0))
+            self.dt.set_value(r.get("dt", "auto"))
+            self._set(self.interval, r.get("output_interval", 0.01))
+            self.threads.setValue(int(r.get("threads", 1)) if isinstance(r.get("threads", 1), int) else 1)
+            self._fill_mode_changed()
+            self._shape_rows_shown()
+        finally:
+            self._loading = False
+        self.revalidate()
+
+    @staticmethod
+    def _set(widget, value) -> None:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            widget.set_si(value)
+
+    # ------------------------------------------------------------------ editing
+    def _fill_mode_changed(self, *_):
+        by_fill = self.fill_mode.currentIndex() == 0
+        self.fill.setVisible(by_fill)
+        self._shape_rows_label(self.fill).setVisible(by_fill)
+        self.count.setVisible(not by_fill)
+        self._shape_rows_label(self.count).setVisible(not by_fill)
+        self._edited()
+
+    def _shape_rows_label(self, widget):
+        lay = widget.parentWidget().layout()
+        return lay.labelForField(widget)
+
+    def _edited(self, *_):
+        if self._loading:
+            return
+        self._shape_rows_shown()
+        self._timer.start()
+
+    def _shape_rows_shown(self):
+        tablet = self.shape.currentText() == "tablet"
+        for w in (self.center, self.edge):
+            self._shape_rows.setRowVisible(w, tablet)
+        self._shape_rows.labelForField(self.diameter).setText("diameter L3" if tablet else "diameter")
+
+    def raw(self) -> dict:
+        """The form as a raw scene table (SI units), on top of the loaded file's other keys."""
+        raw = copy.deepcopy(self.base)
+        tablet = self.shape.currentText() == "tablet"
+        bodies = raw.get("body") or []
+        p = {"shape": self.shape.currentText(), "diameter": self.diameter.si()}
+        if tablet:
+            p["center_thickness"] = self.center.si()
+            p["edge_thickness"] = self.edge.si()
+        by_fill = self.fill_mode.currentIndex() == 0
+        if bodies:
+            if "count" in raw.get("particles", {}):
+                p["count"] = raw["particles"]["count"]
+        elif not by_fill or "drum" not in raw:
+            p["count"] = self.count.value()
+        raw["particles"] = p
+        if "drum" in raw:
+            d = {k: v for k, v in raw["drum"].items() if k not in ("fill_fraction",)}
+            d.update(diameter=self.drum_d.si(), width=self.drum_w.si(), speed_rpm=self.rpm.value())
+            if by_fill and not bodies:
+                d["fill_fraction"] = self.fill.si()
+            raw["drum"] = d
+        m = dict(raw.get("material", {}))
+        m.update(density=self.density.si(), friction=self.friction.value(),
+                 wall_friction=self.wall_friction.value(), restitution=self.restitution.value(),
+                 loading_stiffness=self.k1.value())
+        raw["material"] = m
+        if HAS_LIQUID and self.liquid_group.isChecked():
+            liq = dict(raw.get("liquid", {}))
+            liq.update(viscosity=self.viscosity.si(), surface_tension=self.surface_tension.si(),
+                       bridge_volume_ratio=self.bridge_ratio.value(),
+                       contact_angle_deg=self.contact_angle.value(),
+                       limiting_separation=self.s_c.value(), rupture_distance=self.rupture.value())
+            raw["liquid"] = liq
+        else:
+            raw.pop("liquid", None)
+        r = dict(raw.get("run", {}))
+        r.update(duration=self.duration.si(), dt=self.dt.value(), output_interval=self.interval.si(),
+                 threads=self.threads.value())
+        raw["run"] = r
+        return raw
+
+    def toml_text(self) -> str:
+        return _dump_toml(self.raw())
+
+    def revalidate(self) -> None:
+        """Check the form with load_scene; mark the field its error names."""
+        self._timer.stop()
+        for key, w in self.fields.items():
+            w.setStyleSheet("")
+            w.setToolTip(w.property("tip") or "")
+        try:
+            scene = load_scene(self.toml_text())
+        except SceneError as e:
+            self.scene, self.error = None, e
+            self.mark_error(e)
+            self._update_info(None)
+            self.sceneChanged.emit(None)
+            return
+        self.scene, self.error = scene, None
+        self.error_label.setText("")
+        self.error_label.setVisible(False)
+        self._update_info(scene)
+        self.sceneChanged.emit(scene)
+
+    def widget_for(self, key: str):
+        """The widget that edits a key path, or None (e.g. body[2].position: file only)."""
+        return self.fields.get(key)
+
+    def mark_error(self, e: SceneError) -> None:
+        """Show a scene error at its field (red, tooltip) and above the form."""
+        w = self.widget_for(e.key)
+        text = e.message
+        if w is not None:
+            w.setStyleSheet(ERROR_STYLE)
+            w.setToolTip(text)
+        else:
+            text += "  (this key is not on the form: edit the scene file)"
+        self.error_label.setText("⚠ " + text)
+        self.error_label.setVisible(True)
+
+    def _update_info(self, scene) -> None:
+        if scene is None:
+            if self.error is not None and self.error.key.startswith("particles."):
+                self.sketch.set_geometry(object())
+                self.shape_info.setText("")
+            return
+        geom = scene.particles.geometry
+        rho = scene.material.density
+        self.sketch.set_geometry(geom)
+        self.shape_info.setText(f"volume {geom.volume * 1e9:.2f} mm³, mass {geom.mass(rho) * 1e6:.1f} mg"
+                                + (f", R2 = {geom.cap_radius * 1e3:.2f} mm"
+                                   if hasattr(geom, "cap_radius") and math.isfinite(geom.cap_radius) else ""))
+        drum = scene.drum
+        if drum is not None:
+            g = math.sqrt(sum(c * c for c in scene.gravity))
+            fr = analysis.froude(drum.radius, drum.omega, g) if g > 0 else math.inf
+            regime = analysis.flow_regime(fr)
+            self.fill_info.setText(f"{scene.particle_count} particles; Froude ω²R/g = {fr:.3g} ({regime})")
+        else:
+            self.fill_info.setText(f"{scene.particle_count} bodies; no drum in this scene")
+        try:
+            self.dt_info.setText(choose_dt(scene).reason)
+        except (ValueError, ZeroDivisionError) as e:
+            self.dt_info.setText(str(e))
+        if HAS_LIQUID and getattr(scene, "liquid", None) is not None:
+            self.liquid_info.setText(_liquid_note(scene.liquid))
+
+
+def _liquid_note(liquid) -> str:
+    """What the liquid table resolves to, in the words the liquid module provides."""
+    for name in ("limiting_separation_note", "describe", "explain"):
+        v = getattr(liquid, name, None)
+        if v is not None:
+            return v() if callable(v) else str(v)
+    return ""

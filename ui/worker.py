@@ -1,0 +1,262 @@
+"""The two background workers: the simulation and the renderer, each on its own QThread.
+
+SimWorker drives :func:`pancoat.core.runner.run_chunks` (the CLI's loop; each chunk is
+about 0.2 s of wall time with the GIL released), writes the HDF5 file through
+:class:`~pancoat.core.io.RunWriter`, and between chunks honours Pause and Stop.  It
+hands each chunk's state to the GUI and to a :class:`LatestFrame` slot; it never waits
+for anyone.
+
+RenderWorker owns the VTK renderer (VTK's GL context stays in its thread).  A timer
+looks at the slot at most 20 times a second and draws only the newest frame: frames
+that arrive faster are dropped, never queued.  It also runs the analysis module's
+per-frame surface fit for the profile plot.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from PySide6.QtCore import QObject, QTimer, Signal, Slot
+
+from pancoat.core import analysis
+from pancoat.core.io import RunWriter
+from pancoat.core.runner import run_chunks
+from pancoat.core.scene import SceneError
+from pancoat.core.simulation import NumericalFailure, Simulation
+
+#: the steady-state check re-reads the whole file, so it runs at most this often [s wall] ...
+ANALYSE_EVERY = 1.0
+#: ... and never takes more than this share of the wall time
+ANALYSE_SHARE = 0.1
+
+
+class SimWorker(QObject):
+    """Runs one scene to its duration in the thread it is moved to.
+
+    Signals
+    -------
+    started(sim_info: dict)        n, dt and its reason, after the Simulation is built
+    progressed(progress, frame)    after each chunk: runner.Progress and Simulation.frame()
+    analysed(RunAnalysis)          the analysis module's view of the frames so far
+    finished(status, message)      status: "complete", "stopped" or "failed"; the file is closed
+    """
+
+    started = Signal(object)
+    progressed = Signal(object, object)
+    analysed = Signal(object)
+    finished = Signal(str, str)
+
+    def __init__(self, scene, out_path: str, slot: "LatestFrame | None" = None):
+        super().__init__()
+        self.scene, self.out_path, self.slot = scene, out_path, slot
+        self._stop = threading.Event()
+        self._running = threading.Event()
+        self._running.set()
+        self.sim = None
+
+    # called from the GUI thread: plain flags, no queued calls (the worker is busy)
+    def stop(self) -> None:
+        self._stop.set()
+        self._running.set()
+
+    def pause(self, paused: bool) -> None:
+        if paused:
+            self._running.clear()
+        else:
+            self._running.set()
+
+    @property
+    def paused(self) -> bool:
+        return not self._running.is_set()
+
+    @Slot()
+    def run(self) -> None:
+        from pancoat import __version__
+        try:
+            sim = Simulation(self.scene)
+        except SceneError as e:
+            self.finished.emit("failed", str(e))
+            return
+        self.sim = sim
+        self.started.emit(dict(n=sim.n, dt=sim.dt, reason=sim.timestep.reason,
+                               size=_particle_size(self.scene)))
+        try:
+            writer = RunWriter(self.out_path, sim, __version__)
+        except OSError as e:
+            self.finished.emit("failed", f"cannot write {self.out_path}: {e}. Choose another output file.")
+            return
+        status, message = "stopped", ""
+        last_analysis, analysis_cost = 0.0, 0.0
+        try:
+            if self.slot is not None:
+                self.slot.put(sim.frame())
+            for p in run_chunks(sim, writer):
+                frame = sim.frame()
+                if self.slot is not None:
+                    self.slot.put(frame)
+                self.progressed.emit(p, frame)
+                now = time.perf_counter()
+                if (self.scene.drum is not None and now - last_analysis > max(ANALYSE_EVERY, analysis_cost / ANALYSE_SHARE)):
+                    last_analysis = now
+                    ra = _analyse_open(writer)
+                    analysis_cost = time.perf_counter() - now
+                    if ra is not None:
+                        self.analysed.emit(ra)
+                while not self._running.is_set():
+                    self._running.wait(0.05)
+                if self._stop.is_set():
+                    break
+            else:
+                status = "complete"
+        except NumericalFailure as e:
+            status, message = "failed", str(e)
+        finally:
+            writer.close(complete=status == "complete", failure=message or None)
+        if status != "failed" and self.scene.drum is not None:
+            ra = _analyse_path(self.out_path)
+            if ra is not None:
+                self.analysed.emit(ra)
+        if status == "failed":
+            message = (f"{message}\n\nThe {writer.frames} frames before it are kept in {self.out_path}.")
+        self.finished.emit(status, message)
+
+
+def _particle_size(scene) -> float:
+    """The analysis module's length scale: the equal-volume sphere diameter."""
+    geom = scene.particles.geometry
+    return (6.0 * geom.volume / math.pi) ** (1.0 / 3.0)
+
+
+def _analyse_open(writer):
+    try:
+        return analysis.analyze(writer.f)
+    except (analysis.AnalysisError, ValueError, KeyError):
+        return None
+
+
+def _analyse_path(path):
+    try:
+        return analysis.analyze(path)
+    except (analysis.AnalysisError, ValueError, KeyError, OSError):
+        return None
+
+
+class LatestFrame:
+    """A one-place mailbox: ``put`` replaces what is there; ``take`` empties it."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._item = None
+        self.dropped = 0
+        self.put_count = 0
+
+    def put(self, item) -> None:
+        with self._lock:
+            if self._item is not None:
+                self.dropped += 1
+            self._item = item
+            self.put_count += 1
+
+    def take(self):
+        with self._lock:
+            item, self._item = self._item, None
+            return item
+
+
+class RenderWorker(QObject):
+    """Draws the newest frame of its slot, at most ``fps`` times a second.
+
+    Signals
+    -------
+    rendered(image, surface, time)   (H, W, 3) uint8, FrameSurface or None, frame time [s]
+    """
+
+    rendered = Signal(object, object, float)
+
+    def __init__(self, slot: LatestFrame, fps: float = 20.0):
+        super().__init__()
+        self.slot = slot
+        self.interval_ms = int(1000 / fps)
+        self._lock = threading.Lock()
+        self._view = None            # (DrumView, drum radius, width, omega, size, speed range)
+        self._camera = None
+        self._size = (640, 480)
+        self._dirty = False
+        self._last = None
+        self.renderer = None
+        self.frames_drawn = 0
+        self.timer = None
+
+    # ---- from the GUI thread
+    def configure(self, view, omega: float, particle_size: float, speed_range) -> None:
+        with self._lock:
+            self._view = (view, omega, particle_size, speed_range)
+            self._last = None
+            self._dirty = True
+
+    def set_camera(self, azimuth, elevation, zoom) -> None:
+        with self._lock:
+            self._camera = (azimuth, elevation, zoom)
+            self._dirty = True
+
+    def set_size(self, w: int, h: int) -> None:
+        with self._lock:
+            self._size = (max(64, int(w)), max(64, int(h)))
+            self._dirty = True
+
+    # ---- in the render thread
+    @Slot()
+    def start(self) -> None:
+        self.timer = QTimer()
+        self.timer.setInterval(self.interval_ms)
+        self.timer.timeout.connect(self.tick)
+        self.timer.start()
+
+    @Slot()
+    def shutdown(self) -> None:
+        if self.timer is not None:
+            self.timer.stop()
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    @Slot()
+    def tick(self) -> None:
+        frame = self.slot.take()
+        with self._lock:
+            cfg, cam, size, dirty = self._view, self._camera, self._size, self._dirty
+            self._dirty = False
+        if cfg is None:
+            return
+        if frame is None:
+            if not dirty or self._last is None:
+                return
+            frame = self._last
+        self._last = frame
+        from pancoat.ui.render import DrumRenderer
+        view, omega, psize, speed_range = cfg
+        if self.renderer is None or self.renderer.view != view:
+            if self.renderer is not None:
+                self.renderer.close()
+            self.renderer = DrumRenderer(view, size)
+        if self.renderer.size != size:
+            self.renderer.resize(*size)
+        if cam is not None:
+            self.renderer.set_camera(*cam)
+        pos, vel = frame["position"], frame["velocity"]
+        surface = None
+        if view.drum_radius > psize > 0 and len(pos):
+            try:
+                surface = analysis.surface_frame(pos, vel, view.drum_radius, psize,
+                                                 width=view.drum_width, omega=omega)
+            except ValueError:
+                surface = None
+        chord = tuple(map(tuple, surface.chord)) if surface is not None and surface.ok else None
+        speed = np.linalg.norm(vel, axis=1) if len(vel) else np.zeros(0)
+        img = self.renderer.render(pos, frame["orientation"], speed, frame.get("drum_angle", 0.0),
+                                   speed_range=speed_range, surface=chord,
+                                   label=f"t = {frame['time']:.3f} s")
+        self.frames_drawn += 1
+        self.rendered.emit(img, surface, float(frame["time"]))
