@@ -27,15 +27,18 @@ def main(path=None, run_for=None, screenshot=None, output=None) -> int:
     if path is not None:
         if not os.path.exists(path):
             print(f"pancoat gui: {path}: no such file", file=sys.stderr)
+            win.shutdown()
             return 2
-        if not win.open_path(path):
-            print(f"pancoat gui: {win.last_error}", file=sys.stderr)
+        if not win.open_path(path) and headless:
+            print(f"pancoat gui: {win.last_error.splitlines()[0]}", file=sys.stderr)
+            win.shutdown()
             return 2
     win.show()
     if not headless:
         return app.exec()
     if win.form.scene is None and win.replay is None:
         print(f"pancoat gui: {win.form.error}", file=sys.stderr)
+        win.shutdown()
         return 2
     result = {"code": 0}
     if win.replay is None and run_for:

@@ -313,8 +313,14 @@ class MainWindow(QMainWindow):
         path = str(path)
         if path.endswith(".h5") or path.endswith(".hdf5"):
             return self.open_run(path)
+        # the file is checked as the CLI checks it; an invalid one is refused with the
+        # reason (the form could not hold a wrong value, e.g. a string, to mark it)
         try:
+            load_scene(path)
             self.form.load_file(path)
+        except SceneError as e:
+            self._error("Cannot open the scene", f"{e.message}\n\nFix this key in {path} and open it again.")
+            return False
         except (OSError, UnicodeDecodeError, ValueError) as e:
             self._error("Cannot open the scene", f"{path}: {e}")
             return False
@@ -601,7 +607,13 @@ class MainWindow(QMainWindow):
         QMessageBox.warning(self, title, text)
 
     def closeEvent(self, e):
+        self.shutdown()
+        super().closeEvent(e)
+
+    def shutdown(self):
         """Stop a running worker (it closes the file with complete = false) and the renderer."""
+        if not self.render_thread.isRunning():
+            return
         if self.worker is not None:
             self.worker.stop()
         if self.thread is not None:
@@ -611,4 +623,3 @@ class MainWindow(QMainWindow):
         QMetaObject.invokeMethod(self.renderer, "shutdown", Qt.BlockingQueuedConnection)
         self.render_thread.quit()
         self.render_thread.wait(5000)
-        super().closeEvent(e)

@@ -176,3 +176,47 @@ def test_opening_a_run_and_moving_the_slider_changes_frame_and_plots(qtbot, wind
     prof_early = win.plots.profile_now.getData()[1]
     assert prof_early is None or len(prof_early) != len(prof_last) or not np.allclose(prof_early, prof_last)
     assert "t = 0.100 s" in win.slider_label.text()
+
+
+def test_mouse_orbit_and_zoom_re_render_the_frame(qtbot, window, finished_run):
+    from PySide6.QtCore import QPoint
+    win = window
+    assert win.open_path(finished_run)
+    qtbot.waitUntil(lambda: win.images_shown >= 1, timeout=10000)
+    before, n0 = win.view.image.copy(), win.images_shown
+    centre = win.view.rect().center()
+    qtbot.mousePress(win.view, Qt.LeftButton, pos=centre)
+    qtbot.mouseMove(win.view, centre + QPoint(80, 40))
+    qtbot.mouseRelease(win.view, Qt.LeftButton, pos=centre + QPoint(80, 40))
+    assert win.view.azimuth != 0 and win.view.elevation != 0
+    qtbot.waitUntil(lambda: win.images_shown > n0, timeout=10000)
+    orbited = win.view.image.copy()
+    assert changed_share(before, orbited) > 0.05
+    n1 = win.images_shown
+    win.view.zoom = 2.0
+    win.view.cameraChanged.emit(win.view.azimuth, win.view.elevation, win.view.zoom)
+    qtbot.waitUntil(lambda: win.images_shown > n1, timeout=10000)
+    assert changed_share(orbited, win.view.image) > 0.05
+
+
+def changed_share(a, b):
+    return float(np.mean(np.any(a != b, axis=2)))
+
+
+def test_pancoat_gui_run_for_screenshot_headless(sphere_scene_file, tmp_path):
+    import subprocess
+    import sys
+    shot, out = tmp_path / "shot.png", tmp_path / "cli.h5"
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    r = subprocess.run([sys.executable, "-m", "pancoat", "gui", str(sphere_scene_file), "--run-for", "1.0",
+                        "--screenshot", str(shot), "-o", str(out)], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000
+    with h5py.File(out, "r") as f:                  # exiting mid-run kept the frames
+        assert bool(f.attrs["complete"]) is False and f["frames/time"].shape[0] >= 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text(sphere_scene_file.read_text().replace("speed_rpm = 20", "speed_rpm = \"fast\""))
+    r = subprocess.run([sys.executable, "-m", "pancoat", "gui", str(bad), "--run-for", "1",
+                        "--screenshot", str(shot)], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 2 and "drum.speed_rpm" in r.stderr and "Traceback" not in r.stderr
