@@ -15,7 +15,7 @@ Schema (SI units throughout)::
     [particles]  shape, diameter, center_thickness, edge_thickness, count   (required)
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
-    [drum]       diameter, width, speed_rpm, fill_fraction
+    [drum]       diameter, width, speed_rpm, fill_fraction, settle_time
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -34,6 +34,10 @@ Conventions
 - With [drum] and no [[body]], ``particles.count`` or ``drum.fill_fraction`` asks for a
   random fill inside the drum.  With [drum] and [[body]] both present the bodies are
   placed as given inside the drum (no random fill).
+- ``drum.settle_time`` [s]: the drum stands still this long first (the bed settles
+  under gravity), then turns for ``run.duration`` (the thesis's "rotation time").
+  "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
+  lattice), rounded up to whole output intervals, and does not settle placed bodies.
 - A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
 - The tablet shape rules live in :func:`pancoat.core.shapes.validate_tablet` only.
 """
@@ -63,10 +67,32 @@ __all__ = [
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
+    "WALL_LAYER",
+    "bed_solid_fraction",
 ]
 
 #: Solid fraction of a random loose bed, used to turn a drum fill fraction into a count.
 DEFAULT_PACKING_FRACTION = 0.6
+#: A bed is looser along its boundaries (drum wall, end walls, free surface): its solid
+#: fraction is DEFAULT_PACKING_FRACTION (1 - WALL_LAYER d S / V), S the boundary area, V
+#: the bed volume, d the equal-volume diameter.  Fitted to pancoat's own settled sphere
+#: beds (c = 0.226-0.255 for d S / V = 0.67-0.78; README, Drum analysis).
+WALL_LAYER = 0.24
+
+
+def bed_solid_fraction(fill: float, radius: float, width: float, size: float,
+                       packing_fraction: float = DEFAULT_PACKING_FRACTION) -> float:
+    """Solid fraction of a settled bed filling ``fill`` of a drum (see WALL_LAYER)."""
+    lo, hi = 0.0, math.pi           # half-angle of the bed's segment: (t - sin t cos t) / pi = fill
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if (mid - math.sin(mid) * math.cos(mid)) / math.pi < fill:
+            lo = mid
+        else:
+            hi = mid
+    area = fill * math.pi * radius**2
+    boundary = 2.0 * area + (2.0 * lo * radius + 2.0 * radius * math.sin(lo)) * width
+    return packing_fraction * max(0.5, 1.0 - WALL_LAYER * size * boundary / (area * width))
 
 
 # ---------------------------------------------------------------------------- errors
@@ -581,12 +607,15 @@ class Drum:
         Positive turns counter-clockwise seen from +y (angular velocity +y).
     fill_fraction : float or None
         Bed volume / drum volume for a random fill.
+    settle_time : float [s] or "auto"
+        Time the drum stands still before it turns (the bed settles under gravity).
     """
 
     diameter: float
     width: float
     speed_rpm: float
     fill_fraction: float | None
+    settle_time: Any = "auto"
 
     @property
     def radius(self) -> float:
@@ -608,16 +637,21 @@ class Drum:
         return self.omega**2 * self.radius / g
 
     def particle_count_for_fill(self, particle_volume: float,
-                                packing_fraction: float = DEFAULT_PACKING_FRACTION) -> int:
-        """Number of particles whose bed fills ``fill_fraction`` of the drum.
+                                packing_fraction: float = DEFAULT_PACKING_FRACTION,
+                                wall_layer: bool = True) -> int:
+        """Number of particles whose settled bed fills ``fill_fraction`` of the drum.
 
-        count = round(fill_fraction * drum volume * packing_fraction / particle_volume).
-        The bed (particles plus voids) is assumed to be a random loose packing of solid
-        fraction 0.6 unless another ``packing_fraction`` is given.
+        count = round(fill_fraction * drum volume * phi / particle_volume), with phi the
+        random loose packing ``packing_fraction`` (0.6) made looser along the bed's
+        boundaries (:func:`bed_solid_fraction`) unless ``wall_layer`` is False.
         """
         if self.fill_fraction is None:
             raise ValueError("drum.fill_fraction is not set")
-        return int(round(self.fill_fraction * self.volume * packing_fraction / particle_volume))
+        phi = packing_fraction
+        if wall_layer:
+            size = (6.0 * particle_volume / math.pi) ** (1.0 / 3.0)
+            phi = bed_solid_fraction(self.fill_fraction, self.radius, self.width, size, packing_fraction)
+        return int(round(self.fill_fraction * self.volume * phi / particle_volume))
 
 
 @dataclass(frozen=True)
@@ -797,6 +831,8 @@ DRUM = Table("drum", (
     Row("width", Real(0, lo_open=True), REQUIRED, "inner width along y [m]"),
     Row("speed_rpm", Real(), 0.0, "rev/min, positive = +y"),
     Row("fill_fraction", Real(0, 1, lo_open=True, hi_open=True), None, "bed volume / drum volume"),
+    Row("settle_time", ChoiceOrReal(Choice("auto"), Real(0)), "auto",
+        'still-drum settling before rotation [s] or "auto"'),
 ), build=lambda v: Drum(**v))
 
 
