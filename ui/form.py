@@ -204,7 +204,8 @@ class SceneForm(QWidget):
         form.addRow(label, widget)
         sig = widget.changed if isinstance(widget, AutoNumber) else (
             widget.valueChanged if isinstance(widget, (QDoubleSpinBox, QSpinBox)) else
-            widget.currentIndexChanged if isinstance(widget, QComboBox) else widget.textChanged)
+            widget.currentIndexChanged if isinstance(widget, QComboBox) else
+            widget.toggled if isinstance(widget, QCheckBox) else widget.textChanged)
         sig.connect(self._edited)
         return widget
 
@@ -230,6 +231,9 @@ class SceneForm(QWidget):
         self.drum_w = self._add(f, "drum.width", "width", Number("cm", 2, 0, 1000, 0.5), "inner width along the axis")
         self.rpm = self._add(f, "drum.speed_rpm", "speed", Number("rpm", 2, -1000, 1000, 1),
                              "positive turns counter-clockwise seen from +y (as drawn)")
+        self.settle = self._add(f, "drum.settle_time", "settle first", AutoNumber("s", 3, 0, 1e4, "auto"),
+                                "the drum stands still this long before it turns (auto: long enough for "
+                                "the fill to come to rest); run duration counts rotation only")
         self.fill_mode = QComboBox()
         self.fill_mode.addItems(["fill fraction", "particle count"])
         self.fill_mode.currentIndexChanged.connect(self._fill_mode_changed)
@@ -262,7 +266,8 @@ class SceneForm(QWidget):
         self.surface_tension = self._add(f, "liquid.surface_tension", "surface tension",
                                          Number("mN/m", 2, 0, 1e4, 1), "")
         self.bridge_ratio = self._add(f, "liquid.bridge_volume_ratio", "bridge volume ratio",
-                                      Number("", 4, 0, 1, 0.001), "bridge volume / particle volume")
+                                      Number("", 6, 0, 1, 1e-5), "bridge volume / particle volume "
+                                      "(1.1e-4 in Sec. 4.5)")
         self.contact_angle = self._add(f, "liquid.contact_angle_deg", "contact angle",
                                        Number("deg", 1, 0, 180, 5), "")
         self.s_c = self._add(f, "liquid.limiting_separation", "limiting separation S_c",
@@ -270,6 +275,8 @@ class SceneForm(QWidget):
                              "S below which the viscous force stops growing")
         self.rupture = self._add(f, "liquid.rupture_distance", "rupture distance",
                                  AutoNumber("mm", 3, 0, 1000, "auto (from the bridge volume)"), "")
+        self.wet_walls = self._add(f, "liquid.wet_walls", "walls wetted", QCheckBox(),
+                                   "particle-wall contacts form bridges too")
         self.liquid_info = QLabel("")
         self.liquid_info.setWordWrap(True)
         f.addRow(self.liquid_info)
@@ -279,7 +286,7 @@ class SceneForm(QWidget):
                                      "(the liquid-bridge engine is not merged); dry runs only.")
         self.viscosity.set_si(0.1)
         self.surface_tension.set_si(0.07)
-        self.bridge_ratio.setValue(0.01)
+        self.bridge_ratio.setValue(1.1e-4)
         self.contact_angle.setValue(0.0)
 
         g, f = self._group(lay, "Run")
@@ -318,6 +325,7 @@ class SceneForm(QWidget):
             self._set(self.drum_d, d.get("diameter", 0.29))
             self._set(self.drum_w, d.get("width", 0.105))
             self._set(self.rpm, d.get("speed_rpm", 0.0))
+            self.settle.set_value(d.get("settle_time", "auto"))
             bodies = raw.get("body") or []
             if "fill_fraction" in d:
                 self.fill_mode.setCurrentIndex(0)
@@ -343,6 +351,7 @@ class SceneForm(QWidget):
                     if k in liq:
                         self._set(w, liq[k])
                 self.s_c.set_value(liq.get("limiting_separation", "auto"))
+                self.wet_walls.setChecked(bool(liq.get("wet_walls", False)))
                 self.rupture.set_value(liq.get("rupture_distance", "auto"))
             r = raw.get("run", {})
             self._set(self.duration, r.get("duration", 1.0))
@@ -403,7 +412,8 @@ class SceneForm(QWidget):
         raw["particles"] = p
         if "drum" in raw:
             d = {k: v for k, v in raw["drum"].items() if k not in ("fill_fraction",)}
-            d.update(diameter=self.drum_d.si(), width=self.drum_w.si(), speed_rpm=self.rpm.value())
+            d.update(diameter=self.drum_d.si(), width=self.drum_w.si(), speed_rpm=self.rpm.value(),
+                     settle_time=self.settle.value())
             if by_fill and not bodies:
                 d["fill_fraction"] = self.fill.si()
             raw["drum"] = d
@@ -417,7 +427,8 @@ class SceneForm(QWidget):
             liq.update(viscosity=self.viscosity.si(), surface_tension=self.surface_tension.si(),
                        bridge_volume_ratio=self.bridge_ratio.value(),
                        contact_angle_deg=self.contact_angle.value(),
-                       limiting_separation=self.s_c.value(), rupture_distance=self.rupture.value())
+                       limiting_separation=self.s_c.value(), rupture_distance=self.rupture.value(),
+                       wet_walls=self.wet_walls.isChecked())
             raw["liquid"] = liq
         else:
             raw.pop("liquid", None)
@@ -490,14 +501,20 @@ class SceneForm(QWidget):
             self.dt_info.setText(choose_dt(scene).reason)
         except (ValueError, ZeroDivisionError) as e:
             self.dt_info.setText(str(e))
-        if HAS_LIQUID and getattr(scene, "liquid", None) is not None:
-            self.liquid_info.setText(_liquid_note(scene.liquid))
+        if HAS_LIQUID:
+            liquid = getattr(scene, "liquid", None)
+            self.liquid_info.setText("dry: no liquid code runs" if liquid is None
+                                     else _liquid_note(liquid, geom.volume))
 
 
-def _liquid_note(liquid) -> str:
-    """What the liquid table resolves to, in the words the liquid module provides."""
-    for name in ("limiting_separation_note", "describe", "explain"):
-        v = getattr(liquid, name, None)
-        if v is not None:
-            return v() if callable(v) else str(v)
-    return ""
+def _liquid_note(liquid, particle_volume: float) -> str:
+    """S_c and the rupture gap the [liquid] table resolves to, and whether S_c is set,
+    within the measured Fig. 4.25 range or extrapolated (the words are the core's)."""
+    parts = []
+    if hasattr(liquid, "limiting_separation_value"):
+        parts.append(f"S_c = {liquid.limiting_separation_value * 1e3:.3g} mm "
+                     f"({getattr(liquid, 'limiting_separation_source', '')})")
+    if hasattr(liquid, "rupture_distance_value"):
+        parts.append(f"rupture gap {liquid.rupture_distance_value(particle_volume) * 1e3:.3g} mm")
+    warns = liquid.warnings() if hasattr(liquid, "warnings") else []
+    return "; ".join(parts) + "".join(f"\n⚠ {w}" for w in warns)

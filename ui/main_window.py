@@ -448,7 +448,10 @@ class MainWindow(QMainWindow):
         self.progress.setValue(int(1000 * p.fraction))
         self.progress.setFormat(f"{100 * p.fraction:.0f} %  ETA {fmt_eta(p.eta_seconds)}")
         ra = self.last_analysis
-        if ra is None:
+        settle_end = (self.sim_info or {}).get("rotation_start", 0.0)
+        if p.time < settle_end - 1e-12:
+            steady = f"settling with the drum still until t = {settle_end:.3g} s"
+        elif ra is None:
             steady = "steady: not yet known"
         elif ra.steady:
             steady = f"steady since t = {ra.rotation_start + ra.steady_time:.3g} s"

@@ -13,7 +13,6 @@ per-frame surface fit for the profile plot.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -81,7 +80,7 @@ class SimWorker(QObject):
             return
         self.sim = sim
         self.started.emit(dict(n=sim.n, dt=sim.dt, reason=sim.timestep.reason,
-                               size=_particle_size(self.scene)))
+                               rotation_start=float(getattr(sim, "rotation_start", 0.0))))
         try:
             writer = RunWriter(self.out_path, sim, __version__)
         except OSError as e:
@@ -121,12 +120,6 @@ class SimWorker(QObject):
         if status == "failed":
             message = (f"{message}\n\nThe {writer.frames} frames before it are kept in {self.out_path}.")
         self.finished.emit(status, message)
-
-
-def _particle_size(scene) -> float:
-    """The analysis module's length scale: the equal-volume sphere diameter."""
-    geom = scene.particles.geometry
-    return (6.0 * geom.volume / math.pi) ** (1.0 / 3.0)
 
 
 def _analyse_open(writer):

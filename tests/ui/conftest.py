@@ -26,6 +26,7 @@ count = 70
 diameter = 0.12
 width = 0.025
 speed_rpm = 20
+settle_time = 0.1
 """
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -41,7 +42,7 @@ def sphere_scene_file(tmp_path):
 
 @pytest.fixture(scope="session")
 def finished_run(tmp_path_factory):
-    """A complete 0.6 s run of the sphere scene, written through the core API."""
+    """A complete run (0.1 s settling, 0.6 s turning) of the sphere scene, written through the core API."""
     from pancoat import __version__
     out = tmp_path_factory.mktemp("run") / "spheres.h5"
     sim = Simulation(load_scene(SPHERES.format(duration=0.6)))

@@ -26,6 +26,8 @@ def fill_sphere_form(qtbot, win, duration=30.0):
     f.duration.setValue(duration)       # s
     f.interval.setValue(20.0)           # ms
     f.dt.auto.setChecked(True)
+    f.settle.auto.setChecked(False)
+    f.settle.number.setValue(0.1)       # s with the drum still before it turns
     f.revalidate()
     assert f.error is None, f.error
     assert f.scene.particles.shape == "sphere" and f.scene.particle_count == 70
@@ -78,7 +80,7 @@ def test_a_short_run_completes_with_steady_analysis_and_exports(qtbot, window, t
     assert win.last_status == "complete", win.last_error
     with h5py.File(win.run_path, "r") as f:
         assert bool(f.attrs["complete"]) is True
-        assert f["frames/time"][-1] == pytest.approx(0.5)
+        assert f["frames/time"][-1] == pytest.approx(0.1 + 0.5)         # settling + turning
     assert win.last_analysis is not None                      # from pancoat.core.analysis
     qtbot.waitUntil(lambda: win.last_surface is not None and win.last_surface.ok, timeout=5000)
     png, csv_path = tmp_path / "frame.png", tmp_path / "profile.csv"
@@ -161,8 +163,8 @@ def test_closing_mid_run_stops_the_worker_and_saves(qtbot, tmp_path):
 def test_opening_a_run_and_moving_the_slider_changes_frame_and_plots(qtbot, window, finished_run):
     win = window
     assert win.open_path(finished_run)
-    assert win.slider.isEnabled() and win.slider.maximum() == 30        # 31 frames, 0 .. 0.6 s
-    assert len(win.plots.t_ke) == 31 and len(win.plots.t_angle) > 10
+    assert win.slider.isEnabled() and win.slider.maximum() == 35        # 36 frames, 0 .. 0.7 s
+    assert len(win.plots.t_ke) == 36 and len(win.plots.t_angle) > 10
     assert win.form.scene.particle_count == 70                          # the form shows its scene
     qtbot.waitUntil(lambda: win.images_shown >= 1, timeout=10000)
     n0 = win.images_shown
