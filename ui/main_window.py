@@ -472,6 +472,8 @@ class MainWindow(QMainWindow):
         wall = time.perf_counter() - self.t_run
         if status == "failed":
             self.last_error = message
+            if self.worker is not None and self.worker.scene_error is not None:
+                self.form.mark_error(self.worker.scene_error)
             self.status.setText(f"stopped by an error after {wall:.1f} s wall")
             if not getattr(self, "headless_exit", False):
                 self._error("The run stopped", message)

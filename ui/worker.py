@@ -54,6 +54,7 @@ class SimWorker(QObject):
         self._running = threading.Event()
         self._running.set()
         self.sim = None
+        self.scene_error = None
 
     # called from the GUI thread: plain flags, no queued calls (the worker is busy)
     def stop(self) -> None:
@@ -75,8 +76,9 @@ class SimWorker(QObject):
         from pancoat import __version__
         try:
             sim = Simulation(self.scene)
-        except SceneError as e:
-            self.finished.emit("failed", str(e))
+        except SceneError as e:       # e.g. more particles than fit in the drum
+            self.scene_error = e
+            self.finished.emit("failed", f"{e.message}\n\nChange this field and run again.")
             return
         self.sim = sim
         self.started.emit(dict(n=sim.n, dt=sim.dt, reason=sim.timestep.reason,

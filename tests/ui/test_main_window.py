@@ -222,3 +222,23 @@ def test_pancoat_gui_run_for_screenshot_headless(sphere_scene_file, tmp_path):
     r = subprocess.run([sys.executable, "-m", "pancoat", "gui", str(bad), "--run-for", "1",
                         "--screenshot", str(shot)], capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 2 and "drum.speed_rpm" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_scene_error_found_at_run_start_is_marked_at_its_field(qtbot, window):
+    win = window
+    fill_sphere_form(qtbot, win)
+    win.form.count.setValue(5000)        # valid to the loader, but cannot be placed in this drum
+    win.form.revalidate()
+    assert win.run_btn.isEnabled()
+    win.start_run()
+    qtbot.waitUntil(lambda: win.run_state == "idle", timeout=10000)
+    assert win.last_status == "failed" and "particles.count" in win.last_error
+    assert "Traceback" not in win.last_error and win.form.count.styleSheet() != ""
+
+
+def test_latest_frame_slot_drops_instead_of_queueing():
+    from pancoat.ui.worker import LatestFrame
+    slot = LatestFrame()
+    for k in range(5):
+        slot.put({"time": k})
+    assert slot.take() == {"time": 4} and slot.take() is None and slot.dropped == 4
