@@ -55,9 +55,12 @@ class SimWorker(QObject):
         self._running.set()
         self.sim = None
         self.scene_error = None
+        self.stop_requested_at = self.stopped_at = None     # perf_counter() [s]
 
     # called from the GUI thread: plain flags, no queued calls (the worker is busy)
     def stop(self) -> None:
+        if self.stop_requested_at is None:
+            self.stop_requested_at = time.perf_counter()
         self._stop.set()
         self._running.set()
 
@@ -108,6 +111,7 @@ class SimWorker(QObject):
                 while not self._running.is_set():
                     self._running.wait(0.05)
                 if self._stop.is_set():
+                    self.stopped_at = time.perf_counter()
                     break
             else:
                 status = "complete"

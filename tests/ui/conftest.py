@@ -29,9 +29,6 @@ speed_rpm = 20
 settle_time = 0.1
 """
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SCREENSHOTS = os.path.join(REPO, "out", "screenshots")
-
 
 @pytest.fixture
 def sphere_scene_file(tmp_path):

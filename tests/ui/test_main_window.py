@@ -9,7 +9,8 @@ from PySide6.QtCore import Qt
 
 from pancoat.core.io import read_run
 
-from conftest import SCREENSHOTS
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SCREENSHOTS = os.path.join(REPO, "out", "screenshots")
 
 
 def fill_sphere_form(qtbot, win, duration=30.0):
@@ -57,11 +58,21 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
     os.makedirs(SCREENSHOTS, exist_ok=True)
     shot = os.path.join(SCREENSHOTS, "main_window.png")
     assert win.grab().save(shot, "PNG") and os.path.getsize(shot) > 10_000
+    # Pause holds the simulated time between chunks; Resume goes on
+    qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
+    assert win.run_state == "paused" and win.pause_btn.text() == "Resume"
+    qtbot.wait(400)                                  # the chunk under way ends
+    t_paused = win.plots.t_ke[-1]
+    qtbot.wait(400)
+    assert win.plots.t_ke[-1] == t_paused
+    qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
+    qtbot.waitUntil(lambda: win.plots.t_ke[-1] > t_paused, timeout=5000)
     # Stop takes effect within half a second (one chunk is ~0.2 s)
-    t0 = time.perf_counter()
+    worker = win.worker
     qtbot.mouseClick(win.stop_btn, Qt.LeftButton)
     qtbot.waitUntil(lambda: win.run_state == "idle", timeout=5000)
-    assert time.perf_counter() - t0 < 0.5 + 0.3     # + the test's polling and a shared machine
+    # the simulation left its loop within half a second of the click
+    assert worker.stopped_at - worker.stop_requested_at < 0.5
     assert win.wait_for_worker(2000) and win.thread.isFinished()
     assert win.last_status == "stopped" and win.run_btn.isEnabled()
     with h5py.File(win.run_path, "r") as f:
