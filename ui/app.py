@@ -46,8 +46,8 @@ def main(path=None, run_for=None, screenshot=None, output=None) -> int:
     t_end = time.monotonic() + (run_for or 0.0)
 
     def finish():
-        # wait for the requested time and for at least one drawn frame (up to 20 s more)
-        if (time.monotonic() < t_end or win.images_shown == 0) and time.monotonic() < t_end + 20:
+        # wait for the requested time and for a frame drawn at the view's size (up to 20 s more)
+        if (time.monotonic() < t_end or not win.view.fits) and time.monotonic() < t_end + 20:
             QTimer.singleShot(100, finish)
             return
         if screenshot:

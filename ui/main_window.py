@@ -33,6 +33,17 @@ def fmt_eta(s: float) -> str:
     return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
 
 
+def free_path(path: str) -> str:
+    """``path``, or ``stem_2.h5``, ``stem_3.h5`` ... if it exists: a run never overwrites one."""
+    if not os.path.exists(path):
+        return path
+    stem, ext = os.path.splitext(path)
+    k = 2
+    while os.path.exists(f"{stem}_{k}{ext}"):
+        k += 1
+    return f"{stem}_{k}{ext}"
+
+
 def particle_size(geometry) -> float:
     """The analysis module's length scale: equal-volume sphere diameter (tablets)."""
     return equal_volume_sphere_diameter(geometry) if hasattr(geometry, "outline") else geometry.diameter
@@ -59,7 +70,16 @@ class DrumViewLabel(QLabel):
         self.image = img
         h, w, _ = img.shape
         q = QImage(img.data, w, h, 3 * w, QImage.Format_RGB888).copy()
-        self.setPixmap(QPixmap.fromImage(q))
+        pix = QPixmap.fromImage(q)
+        if (w, h) != (self.width(), self.height()):
+            # drawn for an older size (the next frame will fit): scale it, never crop it
+            pix = pix.scaled(self.size(), Qt.KeepAspectRatio, Qt.SmoothTransformation)
+        self.setPixmap(pix)
+
+    @property
+    def fits(self) -> bool:
+        """The last image was drawn at the label's current size."""
+        return self.image is not None and self.image.shape[:2] == (self.height(), self.width())
 
     def mousePressEvent(self, e):
         self._drag = (e.position().x(), e.position().y(), self.azimuth, self.elevation)
@@ -381,7 +401,8 @@ class MainWindow(QMainWindow):
         scene = self.form.scene
         if scene is None or self.run_state != "idle":
             return
-        out = self.out_edit.text().strip() or self._default_output()
+        out = free_path(self.out_edit.text().strip() or self._default_output())
+        self.out_edit.setText(out)
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
         self._close_replay()
         self.plots.clear()
@@ -517,6 +538,7 @@ class MainWindow(QMainWindow):
             return False
         self._close_replay()
         self.form.load_scene_text(f.attrs["scene"], Path(path).stem)
+        self.out_edit.setText(self._default_output())
         self.replay = f
         self.replay_path = path
         self.plots.clear()
