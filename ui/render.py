@@ -64,25 +64,27 @@ class DrumView:
     drum_width: float
     outline: tuple | None = None
     sphere_radius: float = 0.0
+    drum: bool = True                 # False: no drum is drawn; the radius only frames the view
+    floor: tuple | None = None        # (point, normal) of a [floor] plane to draw
 
     @classmethod
-    def for_geometry(cls, geometry, drum_radius: float, drum_width: float) -> "DrumView":
+    def for_geometry(cls, geometry, drum_radius: float, drum_width: float, **kw) -> "DrumView":
         """From a ``TabletGeometry`` or ``SphereGeometry`` (``scene.particles.geometry``)."""
         if hasattr(geometry, "outline"):
-            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(8))))
-        return cls(drum_radius, drum_width, sphere_radius=geometry.radius)
+            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(8))), **kw)
+        return cls(drum_radius, drum_width, sphere_radius=geometry.radius, **kw)
 
     @classmethod
     def for_scene(cls, scene) -> "DrumView":
         """From a Scene; a scene without a drum gets a frame around its bodies."""
         if scene.drum is not None:
-            r, w = scene.drum.radius, scene.drum.width
-        else:
-            pts = np.array([b.position for b in scene.bodies]) if scene.bodies else np.zeros((1, 3))
-            rb = scene.particles.geometry.bounding_radius
-            r = float(np.max(np.hypot(pts[:, 0], pts[:, 2]))) + 4 * rb
-            w = float(np.ptp(pts[:, 1])) + 4 * rb
-        return cls.for_geometry(scene.particles.geometry, r, w)
+            return cls.for_geometry(scene.particles.geometry, scene.drum.radius, scene.drum.width)
+        pts = np.array([b.position for b in scene.bodies]) if scene.bodies else np.zeros((1, 3))
+        rb = scene.particles.geometry.bounding_radius
+        r = float(np.max(np.hypot(pts[:, 0], pts[:, 2]))) + 4 * rb
+        w = float(np.ptp(pts[:, 1])) + 4 * rb
+        floor = None if scene.floor is None else (tuple(scene.floor.point), tuple(scene.floor.normal))
+        return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor)
 
 
 def _particle_source(view: DrumView):
@@ -147,7 +149,7 @@ class DrumRenderer:
     def __init__(self, view: DrumView, size=(640, 480)):
         self.view = view
         self.azimuth = 0.0
-        self.elevation = 0.0
+        self.elevation = 0.0 if view.drum else 25.0     # a floor is seen from above, not edge-on
         self.zoom = 1.0
         self.ren = ren = vtkRenderer()
         ren.SetBackground(*BACKGROUND)
@@ -165,7 +167,31 @@ class DrumRenderer:
         self._grab.SetInputBufferTypeToRGB()
 
     # ------------------------------------------------------------------ scene parts
+    def _build_floor(self):
+        from vtkmodules.vtkFiltersSources import vtkPlaneSource
+        (p, n), R = self.view.floor, self.view.drum_radius
+        plane = vtkPlaneSource()
+        plane.SetCenter(*p)
+        plane.SetNormal(*n)
+        plane.SetXResolution(8)
+        plane.SetYResolution(8)
+        a = self._actor(plane, (0.45, 0.47, 0.5))
+        a.SetScale(4 * R, 4 * R, 4 * R)
+        a.SetOrigin(*p)
+        a.GetProperty().EdgeVisibilityOn()
+        a.GetProperty().SetEdgeColor(0.6, 0.62, 0.66)
+
     def _build_drum(self):
+        self.marks = []
+        self.surface_line = vtkLineSource()
+        self.surface_actor = self._actor(self.surface_line, (1.0, 0.9, 0.2))
+        self.surface_actor.GetProperty().SetLineWidth(2.0)
+        self.surface_actor.GetProperty().LightingOff()
+        self.surface_actor.VisibilityOff()
+        if self.view.floor is not None:
+            self._build_floor()
+        if not self.view.drum:
+            return
         R, W = self.view.drum_radius, self.view.drum_width
         plate = vtkDiskSource()
         plate.SetInnerRadius(0.0)
@@ -176,7 +202,6 @@ class DrumRenderer:
         a.SetPosition(0.0, -W / 2, 0.0)
         a.GetProperty().LightingOff()
         # marks on the end wall, turned with the drum (drum_angle about +y)
-        self.marks = []
         for k in range(DRUM_MARKS):
             phi = 2 * math.pi * k / DRUM_MARKS
             ln = vtkLineSource()
@@ -205,11 +230,6 @@ class DrumRenderer:
             r = self._actor(ring, (0.85, 0.88, 0.92))
             r.GetProperty().SetLineWidth(width)
             r.GetProperty().LightingOff()
-        self.surface_line = vtkLineSource()
-        self.surface_actor = self._actor(self.surface_line, (1.0, 0.9, 0.2))
-        self.surface_actor.GetProperty().SetLineWidth(2.0)
-        self.surface_actor.GetProperty().LightingOff()
-        self.surface_actor.VisibilityOff()
 
     def _build_particles(self):
         self.points = vtkPolyData()
