@@ -14,11 +14,17 @@ def main(path=None, run_for=None, screenshot=None, output=None) -> int:
     with QT_QPA_PLATFORM=offscreen.  Exit status: 0, or 2 when the file or the scene
     is invalid (the reason is printed), 3 when the run failed numerically.
     """
-    from PySide6.QtCore import QTimer
+    from PySide6.QtCore import QTimer, qInstallMessageHandler
     from PySide6.QtWidgets import QApplication
 
     from pancoat.ui.main_window import MainWindow
 
+    def qt_messages(kind, context, message):
+        # the offscreen platform's notice that it has no window manager is not news
+        if "propagateSizeHints" not in message:
+            print(f"qt: {message}", file=sys.stderr)
+
+    qInstallMessageHandler(qt_messages)
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("pancoat")
     win = MainWindow(output=output)
