@@ -332,7 +332,8 @@ class SceneForm(QWidget):
                 self._set(self.fill, d["fill_fraction"])
             else:
                 self.fill_mode.setCurrentIndex(1)
-            self.count.setValue(int(p.get("count", len(bodies) or 0)) if isinstance(p.get("count", 0), int) else 0)
+            count = p.get("count")
+            self.count.setValue(count if isinstance(count, int) and not isinstance(count, bool) else len(bodies))
             self.fill_mode.setEnabled(not bodies)
             self.fill.setEnabled(not bodies)
             self.count.setEnabled(not bodies)
@@ -357,7 +358,8 @@ class SceneForm(QWidget):
             self._set(self.duration, r.get("duration", 1.0))
             self.dt.set_value(r.get("dt", "auto"))
             self._set(self.interval, r.get("output_interval", 0.01))
-            self.threads.setValue(int(r.get("threads", 1)) if isinstance(r.get("threads", 1), int) else 1)
+            threads = r.get("threads", 1)
+            self.threads.setValue(threads if isinstance(threads, int) and not isinstance(threads, bool) else 1)
             self._fill_mode_changed()
             self._shape_rows_shown()
         finally:
@@ -373,12 +375,12 @@ class SceneForm(QWidget):
     def _fill_mode_changed(self, *_):
         by_fill = self.fill_mode.currentIndex() == 0
         self.fill.setVisible(by_fill)
-        self._shape_rows_label(self.fill).setVisible(by_fill)
+        self._label_of(self.fill).setVisible(by_fill)
         self.count.setVisible(not by_fill)
-        self._shape_rows_label(self.count).setVisible(not by_fill)
+        self._label_of(self.count).setVisible(not by_fill)
         self._edited()
 
-    def _shape_rows_label(self, widget):
+    def _label_of(self, widget):
         lay = widget.parentWidget().layout()
         return lay.labelForField(widget)
 
