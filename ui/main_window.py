@@ -118,7 +118,8 @@ class Plots(QWidget):
         self.profile = pg.PlotWidget(title="surface velocity along the chord")
         self.profile.setLabel("bottom", "chord distance x (0 = top)")
         self.profile.setLabel("left", "velocity downhill", units="m/s")
-        self.profile.addLegend(offset=(-10, 10))
+        # bottom right on a dark backing: the profile's values can be anywhere
+        self.profile.addLegend(offset=(-10, -10), brush=(30, 32, 36, 210))
         self.profile_now = self.profile.plot([], [], pen=pg.mkPen((90, 170, 255), width=2), symbol="o",
                                              symbolSize=5, symbolBrush=(90, 170, 255), name="this frame")
         self.profile_mean = self.profile.plot([], [], pen=pg.mkPen((255, 190, 60), width=2),
