@@ -71,7 +71,7 @@ class DrumView:
     def for_geometry(cls, geometry, drum_radius: float, drum_width: float, **kw) -> "DrumView":
         """From a ``TabletGeometry`` or ``SphereGeometry`` (``scene.particles.geometry``)."""
         if hasattr(geometry, "outline"):
-            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(8))), **kw)
+            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(6))), **kw)
         return cls(drum_radius, drum_width, sphere_radius=geometry.radius, **kw)
 
     @classmethod
@@ -109,7 +109,7 @@ def _particle_source(view: DrumView):
     profile.SetLines(cells)
     rev = vtkRotationalExtrusionFilter()     # revolves about z: the tablet's symmetry axis
     rev.SetInputData(profile)
-    rev.SetResolution(24)
+    rev.SetResolution(20)              # ~700 triangles a tablet: smooth at drum scale, cheap on software GL
     rev.SetAngle(360.0)
     rev.CappingOff()
     tri = vtkTriangleFilter()
