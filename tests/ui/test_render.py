@@ -80,3 +80,33 @@ def test_pancoat_render_writes_png_frames(finished_run, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "pancoat", "render", str(finished_run), "--frames",
                           str(out), "--every", "0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--every" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_rendering_releases_the_gil(tablet_renderer):
+    """VTK draws without holding the GIL, so the simulation thread (and the GUI) keep
+    running while a frame is drawn on the render thread."""
+    import threading
+    import time
+    pos, q, v = bed(400, seed=1)
+    ticks, stop = [0], threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ticks[0] += 1
+            time.sleep(0.0005)
+
+    th = threading.Thread(target=spin)
+    th.start()
+    time.sleep(0.2)
+    t0, c0 = time.perf_counter(), ticks[0]
+    n = 0
+    while time.perf_counter() - t0 < 0.5 or n == 0:
+        tablet_renderer.render(pos, q, v, 0.1 * n, speed_range=(0, 0.2))
+        n += 1
+    busy = (ticks[0] - c0) / (time.perf_counter() - t0)
+    t1, c1 = time.perf_counter(), ticks[0]
+    time.sleep(0.3)
+    idle = (ticks[0] - c1) / (time.perf_counter() - t1)
+    stop.set()
+    th.join()
+    assert busy > 0.3 * idle, f"{busy:.0f} ticks/s while rendering vs {idle:.0f} idle"
