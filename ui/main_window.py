@@ -233,6 +233,7 @@ class MainWindow(QMainWindow):
         self.sim_info = None
         self.last_error = ""
         self.heartbeat = 0               # counts event-loop turns during a run (tests)
+        self._closing = False
 
         self.form = SceneForm()
         self.form.sceneChanged.connect(self._scene_changed)
@@ -433,6 +434,8 @@ class MainWindow(QMainWindow):
         paused = self.run_state == "running"
         self.worker.pause(paused)
         self.run_state = "paused" if paused else "running"
+        if paused:
+            self.status.setText(self.status.text() + "   (paused)")
         self._update_buttons()
 
     def stop_run(self):
@@ -501,9 +504,14 @@ class MainWindow(QMainWindow):
                 self._error("The run stopped", message)
         else:
             self.progress.setValue(1000 if status == "complete" else self.progress.value())
-            self.status.setText(f"{status}: {self.run_path} ({wall:.1f} s wall)"
-                                + ("" if status == "complete" else ", complete = false"))
         self.worker = None
+        if status != "failed" and not self._closing and os.path.exists(self.run_path):
+            # the finished (or stopped) run is there to scrub through at once
+            self.open_run(self.run_path)
+        if status != "failed":
+            self.status.setText(f"{status}: {self.run_path} ({wall:.1f} s wall"
+                                + ("" if status == "complete" else ", complete = false")
+                                + "); drag the slider to scrub through it")
 
     def _rendered(self, img, surface, t):
         self.view.show_image(img)
@@ -640,6 +648,7 @@ class MainWindow(QMainWindow):
 
     def shutdown(self):
         """Stop a running worker (it closes the file with complete = false) and the renderer."""
+        self._closing = True
         if not self.render_thread.isRunning():
             return
         if self.worker is not None:

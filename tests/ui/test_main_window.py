@@ -81,6 +81,8 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
         assert nf >= 3 and f["frames/position"].shape == (nf, 70, 3)
         assert np.isfinite(f["frames/position"][()]).all()
     assert read_run(win.run_path)["frames"]["time"][-1] > 0
+    # the stopped run opens for scrubbing at once
+    assert win.slider.isEnabled() and win.slider.maximum() == nf - 1
 
 
 def test_a_short_run_completes_with_steady_analysis_and_exports(qtbot, window, tmp_path):
