@@ -76,6 +76,13 @@ class SimWorker(QObject):
 
     @Slot()
     def run(self) -> None:
+        try:
+            self._run()
+        except Exception as e:          # a bug, not the user's input: say so, never hang the GUI
+            self.finished.emit("failed", f"internal error ({type(e).__name__}: {e}). The frames so far "
+                                         f"are kept in {self.out_path}; please report this.")
+
+    def _run(self) -> None:
         from pancoat import __version__
         try:
             sim = Simulation(self.scene)
@@ -128,17 +135,19 @@ class SimWorker(QObject):
         self.finished.emit(status, message)
 
 
+# The steady-state analysis is an extra during a run: when it cannot be made (too few
+# frames yet, no drum, or a failure in it) the run goes on without it.
 def _analyse_open(writer):
     try:
         return analysis.analyze(writer.f)
-    except (analysis.AnalysisError, ValueError, KeyError):
+    except Exception:
         return None
 
 
 def _analyse_path(path):
     try:
         return analysis.analyze(path)
-    except (analysis.AnalysisError, ValueError, KeyError, OSError):
+    except Exception:
         return None
 
 
