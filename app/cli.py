@@ -205,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
     s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")
     s.set_defaults(func=cmd_study)
+    from pancoat import gui_cmd        # gui and render: their Qt/VTK imports are inside
+    gui_cmd.add_parsers(sub)
     return ap
 
 
