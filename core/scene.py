@@ -16,6 +16,8 @@ Schema (SI units throughout)::
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
     [drum]       diameter, width, speed_rpm, fill_fraction
+    [liquid]     viscosity, surface_tension, bridge_volume_ratio, contact_angle_deg,
+                 limiting_separation, rupture_distance, wet_walls      (optional)
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -60,6 +62,7 @@ __all__ = [
     "Body",
     "Floor",
     "Drum",
+    "Liquid",
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
@@ -620,6 +623,97 @@ class Drum:
         return int(round(self.fill_fraction * self.volume * packing_fraction / particle_volume))
 
 
+#: Fig. 4.25: limiting separation S_c [mm] found for five silicone oils [cP].
+FIG_4_25_VISCOSITY_CP = (100.0, 200.0, 350.0, 500.0, 1000.0)
+FIG_4_25_LIMITING_SEPARATION_MM = (0.88, 1.86, 2.63, 3.34, 6.36)
+
+
+def _least_squares_line(xs, ys) -> tuple[float, float]:
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+    return slope, my - slope * mx
+
+
+#: S_c [mm] = slope * mu [cP] + intercept, the least-squares line through Fig. 4.25
+#: (0.00588 and 0.484, R^2 = 0.995; physics.md §4).
+FIG_4_25_SLOPE_MM_PER_CP, FIG_4_25_INTERCEPT_MM = _least_squares_line(
+    FIG_4_25_VISCOSITY_CP, FIG_4_25_LIMITING_SEPARATION_MM)
+
+
+def limiting_separation_fit(viscosity: float) -> tuple[float, bool]:
+    """S_c [m] from the Fig. 4.25 line for a viscosity [Pa s], and whether that
+    extrapolates (the oils measured span 100-1000 cP)."""
+    cp = viscosity * 1e3
+    s_c = (FIG_4_25_SLOPE_MM_PER_CP * cp + FIG_4_25_INTERCEPT_MM) * 1e-3
+    return s_c, not (FIG_4_25_VISCOSITY_CP[0] <= cp <= FIG_4_25_VISCOSITY_CP[-1])
+
+
+@dataclass(frozen=True)
+class Liquid:
+    """``[liquid]``: liquid bridges between touching surfaces (physics.md §4).
+
+    Attributes
+    ----------
+    viscosity : float [Pa s]
+        mu of Eq. 2.55 and 2.57 (1 cP = 1e-3 Pa s).
+    surface_tension : float [N/m]
+        gamma of Fisher's toroidal bridge, Eq. 2.54.
+    bridge_volume_ratio : float
+        Bridge volume / particle volume (1.1e-4 in Sec. 4.5).
+    contact_angle_deg : float [deg]
+    limiting_separation : float [m] or "auto"
+        S_c: S in Eq. 2.55/2.57 is replaced by max(S, S_c).  "auto" takes the
+        least-squares line through Fig. 4.25 (measured for 100-1000 cP).
+    rupture_distance : float [m] or "auto"
+        Gap at which a bridge breaks; "auto" is Lian et al. (1993):
+        (1 + theta/2) V^(1/3), theta in rad, V the bridge volume.
+    wet_walls : bool
+        Whether particle-wall contacts form bridges too.
+    """
+
+    viscosity: float
+    surface_tension: float
+    bridge_volume_ratio: float
+    contact_angle_deg: float
+    limiting_separation: Any
+    rupture_distance: Any
+    wet_walls: bool
+
+    @property
+    def limiting_separation_value(self) -> float:
+        """S_c [m], as set or from the Fig. 4.25 line."""
+        if self.limiting_separation == "auto":
+            return limiting_separation_fit(self.viscosity)[0]
+        return float(self.limiting_separation)
+
+    @property
+    def limiting_separation_source(self) -> str:
+        """"set", "Fig. 4.25 fit" or "Fig. 4.25 fit, extrapolated" (outside 100-1000 cP)."""
+        if self.limiting_separation != "auto":
+            return "set"
+        return "Fig. 4.25 fit, extrapolated" if limiting_separation_fit(self.viscosity)[1] else "Fig. 4.25 fit"
+
+    def bridge_volume(self, particle_volume: float) -> float:
+        """V [m^3] of one bridge."""
+        return self.bridge_volume_ratio * particle_volume
+
+    def rupture_distance_value(self, particle_volume: float) -> float:
+        """Rupture gap [m], as set or (1 + theta/2) V^(1/3) (Lian et al. 1993)."""
+        if self.rupture_distance != "auto":
+            return float(self.rupture_distance)
+        theta = math.radians(self.contact_angle_deg)
+        return (1.0 + 0.5 * theta) * self.bridge_volume(particle_volume) ** (1.0 / 3.0)
+
+    def warnings(self) -> list[str]:
+        """One-line warnings about this table (the Fig. 4.25 fit used outside its data)."""
+        if self.limiting_separation == "auto" and limiting_separation_fit(self.viscosity)[1]:
+            return [f"liquid.limiting_separation = \"auto\" extrapolates the Fig. 4.25 line "
+                    f"(measured for 100-1000 cP) to {self.viscosity * 1e3:g} cP: "
+                    f"S_c = {self.limiting_separation_value * 1e3:.3g} mm"]
+        return []
+
+
 @dataclass(frozen=True)
 class Scene:
     """A validated scene; build it with :func:`load_scene`.
@@ -633,6 +727,8 @@ class Scene:
     floor : Floor or None
     drum : Drum or None
     gravity : tuple of float [m/s^2]
+    liquid : Liquid or None
+        Liquid bridges; None = a dry scene (no liquid code runs).
     source_path : pathlib.Path or None
         The file it came from (not part of equality).
     """
@@ -644,6 +740,7 @@ class Scene:
     floor: Floor | None
     drum: Drum | None
     gravity: tuple
+    liquid: Liquid | None = None
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -700,6 +797,12 @@ def _check_particles(v, path):
             raise SceneError(str(e), key=e.field) from None
 
 
+def _check_liquid(v, path):
+    if v["contact_angle_deg"] >= 90.0:
+        raise _err("liquid.contact_angle_deg", v["contact_angle_deg"],
+                   "must be < 90 (a non-wetting liquid forms no attractive bridge)")
+
+
 def _check_scene(v, path):
     """Rules across tables."""
     mat, part, bodies, drum = v["material"], v["particles"], v["body"], v["drum"]
@@ -720,6 +823,12 @@ def _check_scene(v, path):
     if count and drum is None and not bodies:
         raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
                    "or explicit [[body]] entries")
+    liquid = v["liquid"]
+    if liquid is not None and liquid.rupture_distance != "auto":
+        rb = part.geometry.bounding_radius
+        if liquid.rupture_distance > 2.0 * rb:
+            raise _err("liquid.rupture_distance", liquid.rupture_distance,
+                       f"must be <= the particle bounding diameter {2 * rb:.6g} m")
     if drum is not None:
         rb = part.geometry.bounding_radius
         if rb >= drum.radius:
@@ -800,9 +909,22 @@ DRUM = Table("drum", (
 ), build=lambda v: Drum(**v))
 
 
+LIQUID = Table("liquid", (
+    Row("viscosity", Real(0), REQUIRED, "mu [Pa s] (1 cP = 1e-3 Pa s)"),
+    Row("surface_tension", Real(0), REQUIRED, "gamma [N/m]"),
+    Row("bridge_volume_ratio", Real(0, 0.5, lo_open=True), REQUIRED, "bridge volume / particle volume"),
+    Row("contact_angle_deg", Real(0), 0.0, "theta [deg], < 90"),
+    Row("limiting_separation", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto",
+        'S_c [m] or "auto" (Fig. 4.25 line, 100-1000 cP)'),
+    Row("rupture_distance", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto",
+        'gap at which a bridge breaks [m] or "auto" ((1 + theta/2) V^(1/3))'),
+    Row("wet_walls", Boolean(), False, "particle-wall contacts form bridges too"),
+), build=lambda v: Liquid(**v), checks=(_check_liquid,))
+
+
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
-                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"])
+                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"], liquid=v["liquid"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -814,6 +936,7 @@ SCHEMA = Table("", (
     Row("body", ArrayOfTables(BODY), (), attr="bodies"),
     Row("floor", SubTable(FLOOR), None),
     Row("drum", SubTable(DRUM), None),
+    Row("liquid", SubTable(LIQUID), None),
 ), build=_build_scene, checks=(_check_scene,))
 
 
