@@ -9,6 +9,9 @@ Step order (written down once; `Simulation.run` calls `Engine.advance` in chunks
   4. integration: leapfrog translation (Eq. 2.3-2.4), body-frame Euler equations with
      the predictor-corrector of Eq. 2.8-2.16, quaternion update by the body-frame
      rotation of angle |w| dt (Eq. 2.50-2.52, increment on the right), renormalised;
+  3b. liquid bridges (only when the scene has [liquid]; `liquid_on` is decided once at
+     construction): the viscous dashpots of all bridges, integrated exactly per pair
+     against the forces of steps 2-3 (core/_liquid.pxd), then added to them;
   5. the drum turns; the run-time guard (non-finite state, runaway overlap, runaway
      speed) is folded into the loops above, so it costs a compare per particle.
 State is structure-of-arrays numpy memory owned by the Python `Simulation`.
@@ -24,6 +27,8 @@ from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet, tablet_plane, tablet_drum
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core._laws cimport *
+from pancoat.core._liquid cimport *
+from pancoat.core.contact._tablet cimport tablet_tablet_ex, tablet_drum_ex, _tb_dot, _tb_h, _tb_feat, _tb_offset, _tb_feat_radius, _tb_pair_class
 
 cdef enum:
     SHAPE_SPHERE = 0
@@ -132,6 +137,21 @@ cdef class Engine:
     cdef public int fail_status, fail_particle
     cdef public double fail_value
     cdef int need_rebuild
+    # --- liquid bridges: allocated only when the scene has [liquid] (liquid_on, fixed
+    # at construction); a dry engine holds empty arrays and never calls the liquid code
+    cdef public bint liquid_on, liquid_walls
+    cdef LiquidLaw liquid
+    cdef public double liquid_reach          # rupture gap added to the list cutoff; 0 dry
+    cdef public long long liquid_stage_runs  # steps in which stage 3b ran
+    cdef public int liquid_capacity          # pair slots of bridge state (0 dry)
+    cdef signed char[::1] l_on, lo_on        # bridge alive, per pair (+ rebuild spare)
+    cdef double[:, ::1] l_hint, lo_hint      # gap-search warm start (the dry hint stays untouched)
+    cdef double[:, ::1] l_geo                # this step: normal(3), point(3), c_n, c_t
+    cdef signed char[:, ::1] lw_on           # wall bridges (N, nwalls)
+    cdef double[:, :, ::1] lw_geo
+    cdef double[:, :, ::1] lq_ft             # dashpot forces per thread (nthreads, N, 6)
+    cdef int[::1] lq_k                       # bridges per particle (mass split)
+    cdef double[::1] lq_diss_t               # energy taken by bridges, per thread [J]
 
     def __init__(self, dict p):
         """Engine from a plain dict of arrays and numbers built by `Simulation`."""
@@ -183,6 +203,12 @@ cdef class Engine:
         self.inv_inertia = 1.0 / np.asarray(s["inertia"], dtype=float) if self.n else np.zeros((0, 3))
         self.mass = s["mass"]; self.inv_mass = s["inv_mass"]; self.fixed = s["fixed"]
         self.pos_built = np.zeros((self.n, 3))
+        self.liquid_on = p.get("liquid") is not None
+        self.liquid_walls = 0
+        self.liquid_reach = 0.0
+        self.liquid_capacity = 0
+        if self.liquid_on:
+            self._init_liquid(p["liquid"])
         self.set_threads(self.nthreads)
         nw = max(self.nwalls, 1)
         self.w_dmax = np.zeros((max(self.n, 1), nw)); self.w_tstar = np.zeros((max(self.n, 1), nw))
@@ -204,6 +230,9 @@ cdef class Engine:
         self.maxdepth_t = np.zeros(self.nthreads)
         self.maxdisp_t = np.zeros(self.nthreads)
         self.bad_t = np.full(self.nthreads, -1, dtype=np.int32)
+        if self.liquid_on:
+            self.lq_ft = np.zeros((self.nthreads, max(self.n, 1), 6))
+            self.lq_diss_t = np.zeros(self.nthreads)
 
     cdef void _set_tangent(self, int which, dict d):
         cdef TangentLaw* law = &self.pair_tangent if which == 0 else &self.wall_tangent
@@ -230,6 +259,8 @@ cdef class Engine:
         self.o_dir = np.zeros(capacity, np.int8)
         self.capacity = capacity
         self.npairs = m
+        if self.liquid_on:
+            self._allocate_liquid_pairs(capacity, m)
 
     # ------------------------------------------------------------------ broad phase
     cdef void _keep_pairs(self, int count, bint save) noexcept nogil:
@@ -243,6 +274,11 @@ cdef class Engine:
                 self.o_dir[p] = self.h_dir[p]
                 for k in range(3):
                     self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
+            if self.liquid_on:
+                for p in range(count):
+                    self.lo_on[p] = self.l_on[p]
+                    for k in range(3):
+                        self.lo_hint[p, k] = self.l_hint[p, k]
         else:
             for p in range(count):
                 self.pair_i[p] = self.old_i[p]; self.pair_j[p] = self.old_j[p]
@@ -250,6 +286,11 @@ cdef class Engine:
                 self.h_dir[p] = self.o_dir[p]
                 for k in range(3):
                     self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
+            if self.liquid_on:
+                for p in range(count):
+                    self.l_on[p] = self.lo_on[p]
+                    for k in range(3):
+                        self.l_hint[p, k] = self.lo_hint[p, k]
 
     cdef int _rebuild(self) noexcept nogil:
         """Cell list -> sorted Verlet pair list; history carried over by a merge on (i, j)."""
@@ -270,7 +311,7 @@ cdef class Engine:
             for k in range(3):
                 if self.pos[i, k] < lo[k]: lo[k] = self.pos[i, k]
                 if self.pos[i, k] > hi[k]: hi[k] = self.pos[i, k]
-        cut = 2.0 * self.bound_radius + self.skin
+        cut = 2.0 * self.bound_radius + self.skin + self.liquid_reach
         cs = cut
         nx = <int>((hi[0] - lo[0]) / cs) + 1
         ny = <int>((hi[1] - lo[1]) / cs) + 1
@@ -346,10 +387,18 @@ cdef class Engine:
                     self.h_dir[a] = self.o_dir[q]
                     for k in range(3):
                         self.h_T[a, k] = self.o_T[q, k]; self.h_hint[a, k] = self.o_hint[q, k]
+                    if self.liquid_on:
+                        self.l_on[a] = self.lo_on[q]
+                        for k in range(3):
+                            self.l_hint[a, k] = self.lo_hint[q, k]
                 else:
                     self.h_dmax[a] = 0.0; self.h_tstar[a] = 0.0; self.h_dir[a] = 0
                     for k in range(3):
                         self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
+                    if self.liquid_on:
+                        self.l_on[a] = 0
+                        for k in range(3):
+                            self.l_hint[a, k] = 0.0
         self.npairs = m
         for i in range(n):
             for k in range(3):
@@ -406,6 +455,8 @@ cdef class Engine:
             else:
                 touching = sphere_sphere(self.sphere_radius, &self.pos[i, 0],
                                          self.sphere_radius, &self.pos[j, 0], &c)
+        if self.liquid_on:
+            self._pair_liquid(k, tid, touching, &c)
         if not touching:
             if self.h_dmax[k] != 0.0:
                 self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
@@ -468,6 +519,8 @@ cdef class Engine:
                         touching = sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, &c)
                 # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
                 r_star = 1.0 / (1.0 / self.sphere_radius - 1.0 / self.drum_radius) if self.sphere_radius > 0 else 0.0
+            if self.liquid_walls:
+                self._wall_liquid(i, w, tid, touching, &c)
             if not touching:
                 if self.w_dmax[i, w] != 0.0:
                     self.w_dmax[i, w] = 0.0; self.w_tstar[i, w] = 0.0; self.w_dir[i, w] = 0
@@ -491,6 +544,372 @@ cdef class Engine:
             f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
             f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
             self._accumulate(tid, i, f, c.point)
+
+    # ------------------------------------------------------------------ liquid bridges
+    # Everything below runs only when liquid_on (the scene has [liquid]); the model itself
+    # (bridge life, R*, Eq. 2.54/2.55/2.57, the exact dashpot) is in core/_liquid.pxd.
+    def _init_liquid(self, dict d):
+        self.liquid.viscosity = d["viscosity"]
+        self.liquid.surface_tension = d["surface_tension"]
+        self.liquid.volume = d["volume"]
+        self.liquid.cos_theta = d["cos_theta"]
+        self.liquid.sin_theta = d["sin_theta"]
+        self.liquid.s_c = d["limiting_separation"]
+        self.liquid.rupture = d["rupture_distance"]
+        self.liquid.face_radius = d.get("face_radius", 0.0)
+        self.liquid_walls = 1 if d.get("wet_walls", False) else 0
+        self.liquid_reach = self.liquid.rupture
+        self.liquid_stage_runs = 0
+        nw = max(self.nwalls, 1)
+        self.lq_k = np.zeros(max(self.n, 1), np.int32)
+        self.lw_on = np.zeros((max(self.n, 1), nw), np.int8)
+        self.lw_geo = np.zeros((max(self.n, 1), nw, 8))
+
+    def _allocate_liquid_pairs(self, int capacity, int m):
+        """Bridge state beside the pair history, keeping the first m pairs'."""
+        on = np.zeros(capacity, np.int8); hint = np.zeros((capacity, 3))
+        if m > 0 and self.liquid_capacity > 0:
+            on[:m] = self.l_on[:m]; hint[:m] = self.l_hint[:m]
+        self.l_on = on; self.l_hint = hint
+        self.l_geo = np.zeros((capacity, 8))
+        self.lo_on = np.zeros(capacity, np.int8); self.lo_hint = np.zeros((capacity, 3))
+        self.liquid_capacity = capacity
+
+    cdef inline void _bridge_setup(self, int tid, int ia, int ib, const Contact* g, double gap,
+                                   double* geo, double u_sep) noexcept nogil:
+        """Coefficients of a live bridge into geo (normal, point, c_n, c_t); its capillary
+        force (attractive: +F n on A, -F n on B) straight into the step's forces.  ib < 0
+        is a wall."""
+        cdef double s_eff = limited_separation(gap, &self.liquid)
+        cdef double r_star = bridge_r_star(g.radius_a, g.radius_b, s_eff, &self.liquid)
+        cdef double fc
+        cdef double f[3]
+        viscous_coefficients(r_star, s_eff, &self.liquid, &geo[6], &geo[7])
+        geo[0] = g.normal[0]; geo[1] = g.normal[1]; geo[2] = g.normal[2]
+        geo[3] = g.point[0]; geo[4] = g.point[1]; geo[5] = g.point[2]
+        fc = capillary_force(r_star, gap, &self.liquid)
+        if fc > 0.0:
+            f[0] = fc * g.normal[0]; f[1] = fc * g.normal[1]; f[2] = fc * g.normal[2]
+            self._accumulate(tid, ia, f, g.point)
+            if ib >= 0:
+                f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
+                self._accumulate(tid, ib, f, g.point)
+            # the attraction takes energy while the surfaces part (u_sep > 0)
+            self.lq_diss_t[tid] += fc * u_sep * self.dt
+
+    cdef inline double _separation_speed(self, int ia, int ib, const double* n, const double* p,
+                                         int wall) noexcept nogil:
+        """(v_B - v_A) . n at p; a wall B (ib < 0) moves with the drum when it turns."""
+        cdef double va[3]
+        cdef double vb[3]
+        self._surface_velocity(ia, p, va)
+        if ib >= 0:
+            self._surface_velocity(ib, p, vb)
+        elif self.wall_moves[wall]:
+            vb[0] = self.omega * p[2]; vb[1] = 0.0; vb[2] = -self.omega * p[0]
+        else:
+            vb[0] = 0.0; vb[1] = 0.0; vb[2] = 0.0
+        return (vb[0] - va[0]) * n[0] + (vb[1] - va[1]) * n[1] + (vb[2] - va[2]) * n[2]
+
+    cdef void _pair_liquid(self, int k, int tid, int touching, Contact* c) noexcept nogil:
+        """Bridge of pair k: forms on touch (c is then the dry contact), else, while alive,
+        its gap and geometry come from the same exact kernels searched up to the rupture
+        gap (warm-started from the bridge's own hint, so the dry history is untouched)."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        cdef Contact g
+        cdef double gap, dx, dy, dz, q, rr
+        cdef int found = 0
+        if touching:
+            self.l_on[k] = 1
+            self.l_hint[k, 0] = c.normal[0]; self.l_hint[k, 1] = c.normal[1]; self.l_hint[k, 2] = c.normal[2]
+            self._bridge_setup(tid, i, j, c, 0.0, &self.l_geo[k, 0],
+                               self._separation_speed(i, j, c.normal, c.point, 0))
+            return
+        if not self.l_on[k]:
+            return
+        dx = self.pos[j, 0] - self.pos[i, 0]
+        dy = self.pos[j, 1] - self.pos[i, 1]
+        dz = self.pos[j, 2] - self.pos[i, 2]
+        q = sqrt(dx * dx + dy * dy + dz * dz)
+        if self.shape_kind == SHAPE_TABLET:
+            rr = 2.0 * self.bound_radius + self.liquid.rupture
+            if q < rr:
+                tablet_tablet_ex(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                 &self.pos[j, 0], &self.rot[j, 0], &self.l_hint[k, 0], &g,
+                                 self.liquid.rupture)
+                found = g.depth >= -self.liquid.rupture
+        elif q > 0.0:
+            g.depth = 2.0 * self.sphere_radius - q
+            g.normal[0] = dx / q; g.normal[1] = dy / q; g.normal[2] = dz / q
+            rr = self.sphere_radius - 0.5 * g.depth
+            g.point[0] = self.pos[i, 0] + rr * g.normal[0]
+            g.point[1] = self.pos[i, 1] + rr * g.normal[1]
+            g.point[2] = self.pos[i, 2] + rr * g.normal[2]
+            g.radius_a = self.sphere_radius; g.radius_b = self.sphere_radius
+            found = 1
+        gap = -g.depth if found else 1e300
+        if not bridge_alive(1, 0, gap, &self.liquid):
+            self.l_on[k] = 0
+            return
+        self._bridge_setup(tid, i, j, &g, gap, &self.l_geo[k, 0],
+                           self._separation_speed(i, j, g.normal, g.point, 0))
+
+    cdef void _wall_liquid(self, int i, int w, int tid, int touching, Contact* c) noexcept nogil:
+        """Bridge between particle i and wall w (scene liquid.wet_walls = true)."""
+        cdef Contact g
+        cdef double gap, h, ca, q
+        cdef double a[3]
+        cdef double pt[3]
+        cdef int f
+        if touching:
+            self.lw_on[i, w] = 1
+            self._bridge_setup(tid, i, -1, c, 0.0, &self.lw_geo[i, w, 0],
+                               self._separation_speed(i, -1, c.normal, c.point, w))
+            return
+        if not self.lw_on[i, w]:
+            return
+        if self.wall_kind[w] == WALL_PLANE:
+            # signed distance of the support point along -n_wall (exact for the convex body)
+            g.normal[0] = -self.wall_normal[w][0]; g.normal[1] = -self.wall_normal[w][1]
+            g.normal[2] = -self.wall_normal[w][2]
+            h = (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
+                (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
+                (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2]
+            if self.shape_kind == SHAPE_TABLET:
+                a[0] = self.rot[i, 2]; a[1] = self.rot[i, 5]; a[2] = self.rot[i, 8]
+                ca = _tb_dot(g.normal, a)
+                g.depth = _tb_h(&self.tshape, ca) - h
+                f = _tb_feat(&self.tshape, ca)
+                _tb_offset(&self.tshape, a, g.normal, ca, f, pt)
+                g.radius_a = _tb_feat_radius(&self.tshape, f)
+            else:
+                g.depth = self.sphere_radius - h
+                pt[0] = self.sphere_radius * g.normal[0]; pt[1] = self.sphere_radius * g.normal[1]
+                pt[2] = self.sphere_radius * g.normal[2]
+                g.radius_a = self.sphere_radius
+            g.radius_b = 1e300
+            for f in range(3):
+                g.point[f] = self.pos[i, f] + pt[f] - 0.5 * g.depth * g.normal[f]
+            gap = -g.depth
+        else:
+            if self.shape_kind == SHAPE_TABLET:
+                tablet_drum_ex(&self.tshape, &self.pos[i, 0], &self.rot[i, 0], self.drum_radius, &g,
+                               self.liquid.rupture)
+                gap = -g.depth
+            else:
+                q = sqrt(self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2])
+                g.depth = q + self.sphere_radius - self.drum_radius
+                g.normal[0] = self.pos[i, 0] / q if q > 0.0 else 1.0
+                g.normal[1] = 0.0
+                g.normal[2] = self.pos[i, 2] / q if q > 0.0 else 0.0
+                h = self.sphere_radius - 0.5 * g.depth
+                g.point[0] = self.pos[i, 0] + h * g.normal[0]; g.point[1] = self.pos[i, 1]
+                g.point[2] = self.pos[i, 2] + h * g.normal[2]
+                g.radius_a = self.sphere_radius; g.radius_b = -self.drum_radius
+                gap = -g.depth
+        if not bridge_alive(1, 0, gap, &self.liquid):
+            self.lw_on[i, w] = 0
+            return
+        self._bridge_setup(tid, i, -1, &g, gap, &self.lw_geo[i, w, 0],
+                           self._separation_speed(i, -1, g.normal, g.point, w))
+
+    cdef inline void _point_kinematics(self, int i, const double* p, double* v, double* acc,
+                                       double* r) noexcept nogil:
+        """Velocity and acceleration (by this step's forces, before the dashpots) of body
+        i's material point at p; r = p - x_i.  Fixed bodies do not move."""
+        cdef double tau[3]
+        cdef double al[3]
+        cdef double* o = &self.ft[i, 0]
+        cdef double im = self.inv_mass[i]
+        r[0] = p[0] - self.pos[i, 0]; r[1] = p[1] - self.pos[i, 1]; r[2] = p[2] - self.pos[i, 2]
+        self._surface_velocity(i, p, v)
+        if self.fixed[i]:
+            acc[0] = 0.0; acc[1] = 0.0; acc[2] = 0.0
+            return
+        tau[0] = o[3]; tau[1] = o[4]; tau[2] = o[5]
+        self._inv_inertia_world(i, tau, al)
+        acc[0] = o[0] * im + self.gravity[0] + al[1] * r[2] - al[2] * r[1]
+        acc[1] = o[1] * im + self.gravity[1] + al[2] * r[0] - al[0] * r[2]
+        acc[2] = o[2] * im + self.gravity[2] + al[0] * r[1] - al[1] * r[0]
+
+    cdef inline void _inv_inertia_world(self, int i, const double* x, double* out) noexcept nogil:
+        """out = I^-1 x in the world frame: R diag(1/I) R^T x (tablets), x / I (spheres)."""
+        cdef double* R
+        cdef double bx, by, bz
+        if self.shape_kind == SHAPE_SPHERE:
+            out[0] = x[0] * self.inv_inertia[i, 0]; out[1] = x[1] * self.inv_inertia[i, 0]
+            out[2] = x[2] * self.inv_inertia[i, 0]
+            return
+        R = &self.rot[i, 0]
+        bx = (R[0] * x[0] + R[3] * x[1] + R[6] * x[2]) * self.inv_inertia[i, 0]
+        by = (R[1] * x[0] + R[4] * x[1] + R[7] * x[2]) * self.inv_inertia[i, 1]
+        bz = (R[2] * x[0] + R[5] * x[1] + R[8] * x[2]) * self.inv_inertia[i, 2]
+        out[0] = R[0] * bx + R[1] * by + R[2] * bz
+        out[1] = R[3] * bx + R[4] * by + R[5] * bz
+        out[2] = R[6] * bx + R[7] * by + R[8] * bz
+
+    cdef inline void _response(self, int i, const double* r, const double* d, double share,
+                               double* out) noexcept nogil:
+        """out += share * (change of body i's point velocity at r per unit impulse along d):
+        d/m + (I^-1 (r x d)) x r.  share = the bridges on i (the mass split)."""
+        cdef double rd[3]
+        cdef double al[3]
+        if self.fixed[i]:
+            return
+        rd[0] = r[1] * d[2] - r[2] * d[1]; rd[1] = r[2] * d[0] - r[0] * d[2]; rd[2] = r[0] * d[1] - r[1] * d[0]
+        self._inv_inertia_world(i, rd, al)
+        out[0] += share * (d[0] * self.inv_mass[i] + al[1] * r[2] - al[2] * r[1])
+        out[1] += share * (d[1] * self.inv_mass[i] + al[2] * r[0] - al[0] * r[2])
+        out[2] += share * (d[2] * self.inv_mass[i] + al[0] * r[1] - al[1] * r[0])
+
+    cdef void _dashpot(self, int tid, int ia, int ib, int wall, const double* geo) noexcept nogil:
+        """Viscous normal (Eq. 2.55) and tangential (Eq. 2.57) dashpots of one bridge, each
+        integrated exactly over the step (dashpot_impulse) for the relative motion of the
+        two surface points.  The inverse effective mass w includes both bodies' rotation
+        at the contact point.  Bridges are solved side by side (each sees the forces of
+        steps 2-3, not the other bridges' dashpots); a body with k bridges lends each of
+        them 1/k of its mass and inertia, so that the new velocity of each body is the mean
+        of k dissipative two-body updates: with any number of stiff bridges a step can
+        only take kinetic energy (convexity), never overshoot.  The normal dashpot is
+        applied first and the tangential one sees its result."""
+        cdef double va[3]
+        cdef double vb[3]
+        cdef double aa[3]
+        cdef double ab[3]
+        cdef double ra[3]
+        cdef double rb[3]
+        cdef double vrel[3]
+        cdef double arel[3]
+        cdef double resp[3]
+        cdef double t[3]
+        cdef double f[3]
+        cdef double n0 = geo[0], n1 = geo[1], n2 = geo[2], c_n = geo[6], c_t = geo[7]
+        cdef double ka = <double>self.lq_k[ia], kb = 0.0, u, an, wn, jn, jt, u_end, s, at, wt
+        cdef double dt = self.dt, nrm
+        cdef const double* p = &geo[3]
+        cdef int m
+        self._point_kinematics(ia, p, va, aa, ra)
+        if ib >= 0:
+            kb = <double>self.lq_k[ib]
+            self._point_kinematics(ib, p, vb, ab, rb)
+        else:
+            if self.wall_moves[wall]:
+                vb[0] = self.omega * p[2]; vb[1] = 0.0; vb[2] = -self.omega * p[0]
+            else:
+                vb[0] = 0.0; vb[1] = 0.0; vb[2] = 0.0
+            ab[0] = 0.0; ab[1] = 0.0; ab[2] = 0.0     # a wall turning steadily: no tangential acceleration
+        for m in range(3):
+            vrel[m] = vb[m] - va[m]; arel[m] = ab[m] - aa[m]
+        # normal
+        u = vrel[0] * n0 + vrel[1] * n1 + vrel[2] * n2
+        an = arel[0] * n0 + arel[1] * n1 + arel[2] * n2
+        resp[0] = 0.0; resp[1] = 0.0; resp[2] = 0.0
+        self._response(ia, ra, geo, ka, resp)
+        if ib >= 0:
+            self._response(ib, rb, geo, kb, resp)
+        wn = resp[0] * n0 + resp[1] * n1 + resp[2] * n2
+        jn = 0.0
+        if c_n > 0.0 and wn > 0.0:
+            jn = dashpot_impulse(u, an, c_n, wn, dt, &u_end)
+            self.lq_diss_t[tid] += jn * 0.5 * (u + u_end)
+            for m in range(3):
+                vrel[m] -= jn * resp[m]
+        # tangential, along the relative slip (or, at rest, the way the forces push it)
+        jt = 0.0
+        if c_t > 0.0:
+            u = vrel[0] * n0 + vrel[1] * n1 + vrel[2] * n2
+            t[0] = vrel[0] - u * n0; t[1] = vrel[1] - u * n1; t[2] = vrel[2] - u * n2
+            s = sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
+            if s == 0.0:
+                an = arel[0] * n0 + arel[1] * n1 + arel[2] * n2
+                t[0] = arel[0] - an * n0; t[1] = arel[1] - an * n1; t[2] = arel[2] - an * n2
+                s = sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
+                nrm = 0.0
+            else:
+                nrm = s
+            if s > 0.0:
+                t[0] /= s; t[1] /= s; t[2] /= s
+                at = arel[0] * t[0] + arel[1] * t[1] + arel[2] * t[2]
+                resp[0] = 0.0; resp[1] = 0.0; resp[2] = 0.0
+                self._response(ia, ra, t, ka, resp)
+                if ib >= 0:
+                    self._response(ib, rb, t, kb, resp)
+                wt = resp[0] * t[0] + resp[1] * t[1] + resp[2] * t[2]
+                if wt > 0.0:
+                    jt = dashpot_impulse(nrm, at, c_t, wt, dt, &u_end)
+                    self.lq_diss_t[tid] += jt * 0.5 * (nrm + u_end)
+        if jn == 0.0 and jt == 0.0:
+            return
+        # impulse J along n and t on A (toward B's motion), -J on B, as forces over dt
+        f[0] = (jn * n0 + jt * t[0]) / dt
+        f[1] = (jn * n1 + jt * t[1]) / dt
+        f[2] = (jn * n2 + jt * t[2]) / dt
+        self._accumulate_liquid(tid, ia, f, ra)
+        if ib >= 0:
+            f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
+            self._accumulate_liquid(tid, ib, f, rb)
+
+    cdef inline void _accumulate_liquid(self, int tid, int i, const double* f, const double* r) noexcept nogil:
+        cdef double* o = &self.lq_ft[tid, i, 0]
+        o[0] += f[0]; o[1] += f[1]; o[2] += f[2]
+        o[3] += r[1] * f[2] - r[2] * f[1]
+        o[4] += r[2] * f[0] - r[0] * f[2]
+        o[5] += r[0] * f[1] - r[1] * f[0]
+
+    cdef void _liquid_dashpots(self) noexcept nogil:
+        """Stage 3b: every live bridge's dashpots against the step's other forces."""
+        cdef int n = self.n, nth = self.nthreads, i, k, t, w, m, live = 0, kp, ip
+        if nth > 1:
+            # the totals of steps 2-3, summed in the integrator's order
+            for ip in prange(n, num_threads=nth, schedule="static"):
+                for t in range(nth - 1):
+                    for m in range(6):
+                        self.ft[ip, m] += self.ft_extra[t, ip, m]
+                        self.ft_extra[t, ip, m] = 0.0
+        for i in range(n):
+            self.lq_k[i] = 0
+        for k in range(self.npairs):
+            if self.l_on[k] and (self.l_geo[k, 6] > 0.0 or self.l_geo[k, 7] > 0.0):
+                self.lq_k[self.pair_i[k]] += 1
+                self.lq_k[self.pair_j[k]] += 1
+                live += 1
+        if self.liquid_walls:
+            for i in range(n):
+                for w in range(self.nwalls):
+                    if self.lw_on[i, w] and (self.lw_geo[i, w, 6] > 0.0 or self.lw_geo[i, w, 7] > 0.0):
+                        self.lq_k[i] += 1
+                        live += 1
+        self.liquid_stage_runs += 1
+        if live == 0:
+            return
+        for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+            if self.l_on[kp] and (self.l_geo[kp, 6] > 0.0 or self.l_geo[kp, 7] > 0.0):
+                self._dashpot(threadid(), self.pair_i[kp], self.pair_j[kp], 0, &self.l_geo[kp, 0])
+        if self.liquid_walls:
+            for ip in prange(n, num_threads=nth, schedule="static"):
+                for w in range(self.nwalls):
+                    if self.lw_on[ip, w] and (self.lw_geo[ip, w, 6] > 0.0 or self.lw_geo[ip, w, 7] > 0.0):
+                        self._dashpot(threadid(), ip, -1, w, &self.lw_geo[ip, w, 0])
+        for ip in prange(n, num_threads=nth, schedule="static"):
+            for t in range(nth):
+                for m in range(6):
+                    self.ft[ip, m] += self.lq_ft[t, ip, m]
+                    self.lq_ft[t, ip, m] = 0.0
+
+    def bridge_count(self):
+        """Live bridges now: (particle-particle, particle-wall)."""
+        if not self.liquid_on:
+            return 0, 0
+        pp = int(np.count_nonzero(np.asarray(self.l_on[:self.npairs])))
+        pw = int(np.count_nonzero(np.asarray(self.lw_on))) if self.liquid_walls else 0
+        return pp, pw
+
+    @property
+    def bridge_dissipation(self):
+        """Energy taken by the bridges so far [J]: viscous (J (u + u_end)/2 per dashpot
+        and step) plus the capillary force's work while surfaces part."""
+        return float(np.sum(np.asarray(self.lq_diss_t))) if self.liquid_on else 0.0
+
 
     # ------------------------------------------------------------------ integration
     cdef void _integrate(self, int i, int tid) noexcept nogil:
@@ -631,6 +1050,8 @@ cdef class Engine:
                 self.fail_status = ST_OVERLAP
                 self.fail_value = md
                 return ST_OVERLAP
+            if self.liquid_on:
+                self._liquid_dashpots()
             for ip in prange(n, num_threads=nth, schedule="static"):
                 self._integrate(ip, threadid())
             self.step += 1
@@ -709,5 +1130,6 @@ cdef class Engine:
 
     @property
     def cutoff(self):
-        """Centre distance below which a pair is listed [m]: 2 bounding radii + skin."""
-        return 2.0 * self.bound_radius + self.skin
+        """Centre distance below which a pair is listed [m]: 2 bounding radii + skin, plus
+        the rupture gap when the scene has [liquid] (a bridge outlives the touch)."""
+        return 2.0 * self.bound_radius + self.skin + self.liquid_reach

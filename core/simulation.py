@@ -10,6 +10,7 @@ at the last completed step.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,69 @@ def contact_time(scene: Scene) -> tuple[float, str]:
     return t_c, f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg)"
 
 
+class LiquidExtrapolationWarning(UserWarning):
+    """liquid.limiting_separation = "auto" used outside the oils of Fig. 4.25."""
+
+
+@dataclass(frozen=True)
+class LiquidStiffness:
+    c: float                     # stiffest viscous dashpot 6 pi mu R*^2 / S_c [N s/m]
+    m_eff: float                 # its effective mass [kg]
+    r_star: float                # its R* [m]
+    where: str                   # which surfaces
+
+    @property
+    def explicit_limit(self) -> float:
+        """Largest dt an explicit dashpot update would survive, 2 m_eff / c [s]."""
+        return 2.0 * self.m_eff / self.c if self.c > 0 else math.inf
+
+
+def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
+    """The stiffest bridge dashpot the scene can form (Eq. 2.55 at S = S_c), or None dry.
+
+    The largest R* is that of the two flattest touching features: cap on cap (R2/2) for
+    tablets, cap on a wetted plane (R2); flat faces use the disc equivalent a^2/(2 S_c)
+    of core/_liquid.pxd; spheres r/2 (r on a wetted plane).  m_eff is m/2 between two
+    free bodies, m against a wall or a fixed body."""
+    liq = scene.liquid
+    if liq is None:
+        return None
+    geom, mat = scene.particles.geometry, scene.material
+    s_c = liq.limiting_separation_value
+    m = geom.mass(mat.density)
+    if scene.particles.shape == "tablet":
+        r = (geom.rim_radius ** 2 / (2.0 * s_c)) if geom.is_flat else geom.cap_radius
+        feature = "flat face" if geom.is_flat else "cap"
+    else:
+        r, feature = geom.radius, "sphere"
+    cands = [(r if geom.is_flat and scene.particles.shape == "tablet" else r / 2.0,
+              m / 2.0 if _body_count(scene) >= 2 and not any(b.fixed for b in scene.bodies) else m,
+              f"{feature}-{feature}")]
+    if liq.wet_walls and (scene.floor is not None or scene.drum is not None):
+        cands.append((r, m, f"{feature}-wall"))
+    best = None
+    for r_star, m_eff, where in cands:
+        c = 6.0 * math.pi * liq.viscosity * r_star ** 2 / s_c
+        if best is None or c / m_eff > best.c / best.m_eff:
+            best = LiquidStiffness(c, m_eff, r_star, where)
+    return best
+
+
+def _liquid_dt_note(scene: Scene, dt: float) -> str:
+    ls = liquid_stiffness(scene)
+    if ls is None or ls.c == 0.0:
+        return ""
+    lam = ls.c * dt / ls.m_eff
+    return (f"; liquid dashpot c = {ls.c:.3g} N s/m ({ls.where}) gives c dt/m_eff = {lam:.3g}"
+            f" (explicit would need dt < 2 m_eff/c = {ls.explicit_limit:.3g} s): integrated exactly "
+            f"per bridge, so it sets no limit on dt")
+
+
 def choose_dt(scene: Scene) -> TimeStep:
+    """dt = "auto": a fraction of the shortest contact time.  With [liquid] the rule is
+    the same: the viscous dashpots are integrated exactly per bridge (core/_liquid.pxd,
+    dashpot_impulse), unconditionally stable for any c dt / m_eff, so they do not shrink
+    dt; the reason line says how stiff they are and what explicit steps would need."""
     t_c, why = contact_time(scene)
     if scene.run.dt == "auto":
         frac = AUTO_DT_FRACTION_OF_RAYLEIGH if scene.material.normal_model == "hertz" else AUTO_DT_FRACTION_OF_CONTACT
@@ -71,9 +134,10 @@ def choose_dt(scene: Scene) -> TimeStep:
         # frames fall on exact times
         per_frame = math.ceil(scene.run.output_interval / (t_c * frac) - 1e-9)
         dt = scene.run.output_interval / per_frame
-        return TimeStep(dt, True, t_c, f"dt = auto = {dt:.3g} s <= {why} x {frac:g}")
+        return TimeStep(dt, True, t_c, f"dt = auto = {dt:.3g} s <= {why} x {frac:g}" + _liquid_dt_note(scene, dt))
     dt = float(scene.run.dt)
-    return TimeStep(dt, False, t_c, f"dt = {dt:.3g} s as set ({t_c / dt:.1f} steps per contact; {why})")
+    return TimeStep(dt, False, t_c, f"dt = {dt:.3g} s as set ({t_c / dt:.1f} steps per contact; {why})"
+                    + _liquid_dt_note(scene, dt))
 
 
 def _body_count(scene: Scene) -> int:
@@ -202,6 +266,17 @@ class Simulation:
             params["tablet"] = geom.kernel_params()
         else:
             params["sphere_radius"] = geom.radius
+        liq = scene.liquid
+        if liq is not None:
+            for text in liq.warnings():
+                warnings.warn(text, LiquidExtrapolationWarning, stacklevel=2)
+            theta = math.radians(liq.contact_angle_deg)
+            params["liquid"] = dict(
+                viscosity=liq.viscosity, surface_tension=liq.surface_tension,
+                volume=liq.bridge_volume(geom.volume), cos_theta=math.cos(theta), sin_theta=math.sin(theta),
+                limiting_separation=liq.limiting_separation_value,
+                rupture_distance=liq.rupture_distance_value(geom.volume), wet_walls=liq.wet_walls,
+                face_radius=geom.rim_radius if self.is_tablet else 0.0)
         self.engine = Engine(params)
         self.count_columns = (COUNT_COLUMNS if self.is_tablet
                               else (COUNT_COLUMNS[0], COUNT_COLUMNS[3]))
@@ -324,7 +399,9 @@ class Simulation:
         lines = [f"scene: {self.n} {s.particles.shape}s, {self.timestep.reason}"]
         lines.append("stages, in step order:")
         lines.append(f"  1 neighbour list   cell list + Verlet skin {self.skin * 1e3:.3g} mm "
-                     f"(rebuilt when a particle has moved {self.skin * 5e2:.3g} mm)")
+                     f"(rebuilt when a particle has moved {self.skin * 5e2:.3g} mm)"
+                     + (f"; cutoff {self.engine.cutoff * 1e3:.4g} mm includes the rupture gap"
+                        if s.liquid is not None else ""))
         kern = "tablet_tablet (exact bi-convex: 3 sphere patches, 2 rims)" if self.is_tablet else "sphere_sphere"
         tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
                 if isinstance(mat.tangential_stiffness, str) else f"{mat.tangential_stiffness:g} N/m")
@@ -338,6 +415,23 @@ class Simulation:
             else:
                 wall_k.append(f"{shape}_plane (normal {tuple(round(c, 3) for c in normal)}{', turning' if moves else ''})")
         lines.append("  3 particle-wall     " + ("; ".join(wall_k) if wall_k else "none (no [floor], no [drum])"))
+        liq = s.liquid
+        if liq is not None:
+            vol = geom.volume
+            lines.append(
+                f"  3b liquid bridges   form on touch, break at gap {liq.rupture_distance_value(vol) * 1e3:.3g} mm"
+                f" ({'set' if liq.rupture_distance != 'auto' else '(1 + theta/2) V^(1/3)'}); "
+                f"mu = {liq.viscosity * 1e3:g} cP, gamma = {liq.surface_tension:g} N/m, "
+                f"V = {liq.bridge_volume(vol) * 1e9:.3g} mm^3; "
+                f"S_c = {liq.limiting_separation_value * 1e3:.3g} mm ({liq.limiting_separation_source}); "
+                f"walls {'wetted' if liq.wet_walls else 'dry'}")
+            lines.append("     viscous Eq. 2.55/2.57 as exact per-bridge dashpots (exponential response, "
+                         "stable at any dt); capillary Eq. 2.54 (toroidal, closed form)")
+            ls = liquid_stiffness(s)
+            if ls is not None and ls.c > 0:
+                lines.append(f"     stiffest dashpot c = {ls.c:.3g} N s/m ({ls.where}): c dt/m_eff = "
+                             f"{ls.c * self.dt / ls.m_eff:.3g}; an explicit update would need dt < "
+                             f"{ls.explicit_limit:.3g} s. dt rule: the contact-time fraction only")
         if self.is_tablet:
             lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); body-frame Euler predictor-corrector "
                          "(Eq. 2.8-2.16); quaternion, body increment on the right")
@@ -352,7 +446,11 @@ class Simulation:
         lines.append("per-pair history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
         if self.walls:
             lines.append(f"per-wall history: N x {len(self.walls)} (delta_max, T, T*, slip sense)")
-        left = ["liquid bridges (no [liquid] table)"]
+        if s.liquid is not None:
+            lines.append("per-pair bridge state (sized to the neighbour list): alive, gap-search hint; "
+                         "per step: normal, point, c_n, c_t"
+                         + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else ""))
+        left = [] if s.liquid is not None else ["liquid bridges (no [liquid] table)"]
         if not self.is_tablet:
             left.append("tablet geometry (spheres)")
         if s.drum is None:
@@ -361,7 +459,7 @@ class Simulation:
             left.append("floor plane (no [floor])")
         if mat.friction == 0 and mat.wall_friction == 0:
             left.append("tangential forces (friction = 0)")
-        lines.append("not run: " + ", ".join(left))
+        lines.append("not run: " + (", ".join(left) if left else "nothing left out"))
         return "\n".join(lines)
 
 
