@@ -717,17 +717,23 @@ cdef class Engine:
                                        double* r) noexcept nogil:
         """Velocity and acceleration (by this step's forces, before the dashpots) of body
         i's material point at p; r = p - x_i.  Fixed bodies do not move."""
-        cdef double tau[3]
+        cdef double o[6]
         cdef double al[3]
-        cdef double* o = &self.ft[i, 0]
         cdef double im = self.inv_mass[i]
+        cdef int t, m
         r[0] = p[0] - self.pos[i, 0]; r[1] = p[1] - self.pos[i, 1]; r[2] = p[2] - self.pos[i, 2]
         self._surface_velocity(i, p, v)
         if self.fixed[i]:
             acc[0] = 0.0; acc[1] = 0.0; acc[2] = 0.0
             return
-        tau[0] = o[3]; tau[1] = o[4]; tau[2] = o[5]
-        self._inv_inertia_world(i, tau, al)
+        # the step's force and torque so far: thread 0's buffer plus the others' (read only
+        # here; the integrator folds them as usual)
+        for m in range(6):
+            o[m] = self.ft[i, m]
+        for t in range(self.nthreads - 1):
+            for m in range(6):
+                o[m] += self.ft_extra[t, i, m]
+        self._inv_inertia_world(i, &o[3], al)
         acc[0] = o[0] * im + self.gravity[0] + al[1] * r[2] - al[2] * r[1]
         acc[1] = o[1] * im + self.gravity[1] + al[2] * r[0] - al[0] * r[2]
         acc[2] = o[2] * im + self.gravity[2] + al[0] * r[1] - al[1] * r[0]
@@ -859,13 +865,7 @@ cdef class Engine:
     cdef void _liquid_dashpots(self) noexcept nogil:
         """Stage 3b: every live bridge's dashpots against the step's other forces."""
         cdef int n = self.n, nth = self.nthreads, i, k, t, w, m, live = 0, kp, ip
-        if nth > 1:
-            # the totals of steps 2-3, summed in the integrator's order
-            for ip in prange(n, num_threads=nth, schedule="static"):
-                for t in range(nth - 1):
-                    for m in range(6):
-                        self.ft[ip, m] += self.ft_extra[t, ip, m]
-                        self.ft_extra[t, ip, m] = 0.0
+        cdef int npairs = self.npairs, nitems = self.npairs + (self.n if self.liquid_walls else 0)
         for i in range(n):
             self.lq_k[i] = 0
         for k in range(self.npairs):
@@ -882,14 +882,16 @@ cdef class Engine:
         self.liquid_stage_runs += 1
         if live == 0:
             return
-        for kp in prange(self.npairs, num_threads=nth, schedule="static"):
-            if self.l_on[kp] and (self.l_geo[kp, 6] > 0.0 or self.l_geo[kp, 7] > 0.0):
-                self._dashpot(threadid(), self.pair_i[kp], self.pair_j[kp], 0, &self.l_geo[kp, 0])
-        if self.liquid_walls:
-            for ip in prange(n, num_threads=nth, schedule="static"):
+        # one parallel region for pair and wall bridges (items >= npairs are particles)
+        for kp in prange(nitems, num_threads=nth, schedule="static"):
+            if kp < npairs:
+                if self.l_on[kp] and (self.l_geo[kp, 6] > 0.0 or self.l_geo[kp, 7] > 0.0):
+                    self._dashpot(threadid(), self.pair_i[kp], self.pair_j[kp], 0, &self.l_geo[kp, 0])
+            else:
                 for w in range(self.nwalls):
-                    if self.lw_on[ip, w] and (self.lw_geo[ip, w, 6] > 0.0 or self.lw_geo[ip, w, 7] > 0.0):
-                        self._dashpot(threadid(), ip, -1, w, &self.lw_geo[ip, w, 0])
+                    if self.lw_on[kp - npairs, w] and (self.lw_geo[kp - npairs, w, 6] > 0.0
+                                                      or self.lw_geo[kp - npairs, w, 7] > 0.0):
+                        self._dashpot(threadid(), kp - npairs, -1, w, &self.lw_geo[kp - npairs, w, 0])
         for ip in prange(n, num_threads=nth, schedule="static"):
             for t in range(nth):
                 for m in range(6):
