@@ -138,7 +138,7 @@ def run_table(dt=1e-6) -> dict:
                 rows=rows, wall_seconds=time.perf_counter() - t0)
 
 
-def critical_height(viscosity_cp: float, s_c: float, dt=1e-6, lo=2e-3, hi=0.5, tol=5e-4) -> dict:
+def critical_height(viscosity_cp: float, s_c: float, dt=1e-6, lo=5e-4, hi=0.5, tol=1e-4) -> dict:
     """Bisection on the drop height for the boundary between sticking and rebounding."""
     t0 = time.perf_counter()
     liq = liquid_table(viscosity_cp, OIL_SURFACE_TENSION, s_c)
@@ -212,7 +212,7 @@ def main_sticking(args) -> int:
         print()
         return 0
     print("Fig. 4.25: critical drop height (below it the tablet does not rebound), the thesis's S_c,")
-    print("gamma = 0.021 N/m, bridge volume 1.1e-4 tablet volumes; bisection to 0.05 cm, dt = 1e-6 s")
+    print("gamma = 0.021 N/m, bridge volume 1.1e-4 tablet volumes; bisection to 0.01 cm, dt = 1e-6 s")
     print(f"  {'mu cP':>6} {'S_c mm':>7} {'measured cm':>12} {'pancoat cm':>11} {'drops':>6} {'wall s':>7}")
     for r in res["rows"]:
         h = r["critical_height"]

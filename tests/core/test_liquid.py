@@ -215,3 +215,35 @@ def test_many_stiff_bridges_on_one_body_stay_stable():
     assert sim.energy()[0] < 1e-6 * e0
     pp, pw = sim.engine.bridge_count()
     assert pp == 2 and pw == 1
+
+
+def test_bridges_survive_neighbour_list_rebuilds_and_growth_bit_for_bit(monkeypatch):
+    """Bridge state is carried across rebuilds like the dry history: forcing extra
+    rebuilds, or starting with a list far too small (grown mid-run), must not change
+    the trajectory of a wet, settling bed."""
+    text = ('[run]\nduration = 1.0\n[particles]\nshape = "tablet"\ndiameter = 0.008\n'
+            'center_thickness = 0.0051\nedge_thickness = 0.0032\ncount = 40\n'
+            '[drum]\ndiameter = 0.06\nwidth = 0.03\nspeed_rpm = 20\n' +
+            liquid_text(0.2, 0.021, 1e-4, "wet_walls = true\n"))
+
+    def run(extra_rebuilds=False):
+        sim = Simulation(load_scene(text))
+        bridged = 0
+        for _ in range(40):
+            sim.run(500)
+            if extra_rebuilds:
+                sim.engine.neighbour_pairs()
+            bridged = max(bridged, sum(sim.engine.bridge_count()))
+        return sim, bridged
+
+    ref, bridged = run()
+    assert bridged > 10
+    forced, _ = run(extra_rebuilds=True)
+    monkeypatch.setattr(Simulation, "PAIRS_PER_PARTICLE", 0)     # start at 16 pairs
+    small, _ = run()
+    assert small.engine.capacity > 16 and small.engine.capacity < ref.engine.capacity
+    assert forced.engine.rebuilds > ref.engine.rebuilds
+    for sim in (forced, small):
+        assert sim.engine.bridge_count() == ref.engine.bridge_count()
+        for k in ("position", "orientation", "velocity", "omega_world"):
+            assert np.array_equal(ref.state[k], sim.state[k]), k
