@@ -575,8 +575,8 @@ cdef class Engine:
         self.lo_on = np.zeros(capacity, np.int8); self.lo_hint = np.zeros((capacity, 3))
         self.liquid_capacity = capacity
 
-    cdef inline void _bridge_setup(self, int tid, int ia, int ib, const Contact* g, double gap,
-                                   double* geo, double u_sep) noexcept nogil:
+    cdef inline void _bridge_setup(self, int tid, int ia, int ib, int wall, const Contact* g, double gap,
+                                   double* geo) noexcept nogil:
         """Coefficients of a live bridge into geo (normal, point, c_n, c_t); its capillary
         force (attractive: +F n on A, -F n on B) straight into the step's forces.  ib < 0
         is a wall."""
@@ -594,8 +594,8 @@ cdef class Engine:
             if ib >= 0:
                 f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
                 self._accumulate(tid, ib, f, g.point)
-            # the attraction takes energy while the surfaces part (u_sep > 0)
-            self.lq_diss_t[tid] += fc * u_sep * self.dt
+            # the attraction takes energy while the surfaces part (separation speed > 0)
+            self.lq_diss_t[tid] += fc * self._separation_speed(ia, ib, g.normal, g.point, wall) * self.dt
 
     cdef inline double _separation_speed(self, int ia, int ib, const double* n, const double* p,
                                          int wall) noexcept nogil:
@@ -622,8 +622,7 @@ cdef class Engine:
         if touching:
             self.l_on[k] = 1
             self.l_hint[k, 0] = c.normal[0]; self.l_hint[k, 1] = c.normal[1]; self.l_hint[k, 2] = c.normal[2]
-            self._bridge_setup(tid, i, j, c, 0.0, &self.l_geo[k, 0],
-                               self._separation_speed(i, j, c.normal, c.point, 0))
+            self._bridge_setup(tid, i, j, 0, c, 0.0, &self.l_geo[k, 0])
             return
         if not self.l_on[k]:
             return
@@ -651,8 +650,7 @@ cdef class Engine:
         if not bridge_alive(1, 0, gap, &self.liquid):
             self.l_on[k] = 0
             return
-        self._bridge_setup(tid, i, j, &g, gap, &self.l_geo[k, 0],
-                           self._separation_speed(i, j, g.normal, g.point, 0))
+        self._bridge_setup(tid, i, j, 0, &g, gap, &self.l_geo[k, 0])
 
     cdef void _wall_liquid(self, int i, int w, int tid, int touching, Contact* c) noexcept nogil:
         """Bridge between particle i and wall w (scene liquid.wet_walls = true)."""
@@ -663,8 +661,7 @@ cdef class Engine:
         cdef int f
         if touching:
             self.lw_on[i, w] = 1
-            self._bridge_setup(tid, i, -1, c, 0.0, &self.lw_geo[i, w, 0],
-                               self._separation_speed(i, -1, c.normal, c.point, w))
+            self._bridge_setup(tid, i, -1, w, c, 0.0, &self.lw_geo[i, w, 0])
             return
         if not self.lw_on[i, w]:
             return
@@ -710,8 +707,7 @@ cdef class Engine:
         if not bridge_alive(1, 0, gap, &self.liquid):
             self.lw_on[i, w] = 0
             return
-        self._bridge_setup(tid, i, -1, &g, gap, &self.lw_geo[i, w, 0],
-                           self._separation_speed(i, -1, g.normal, g.point, w))
+        self._bridge_setup(tid, i, -1, w, &g, gap, &self.lw_geo[i, w, 0])
 
     cdef inline void _point_kinematics(self, int i, const double* p, double* v, double* acc,
                                        double* r) noexcept nogil:

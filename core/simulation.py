@@ -94,13 +94,15 @@ def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
     geom, mat = scene.particles.geometry, scene.material
     s_c = liq.limiting_separation_value
     m = geom.mass(mat.density)
-    if scene.particles.shape == "tablet":
-        r = (geom.rim_radius ** 2 / (2.0 * s_c)) if geom.is_flat else geom.cap_radius
-        feature = "flat face" if geom.is_flat else "cap"
+    flat = scene.particles.shape == "tablet" and geom.is_flat
+    if flat:
+        r, feature = geom.rim_radius ** 2 / (2.0 * s_c), "flat face"   # disc squeeze film: no halving
+    elif scene.particles.shape == "tablet":
+        r, feature = geom.cap_radius, "cap"
     else:
         r, feature = geom.radius, "sphere"
-    cands = [(r if geom.is_flat and scene.particles.shape == "tablet" else r / 2.0,
-              m / 2.0 if _body_count(scene) >= 2 and not any(b.fixed for b in scene.bodies) else m,
+    fixed_partner = any(b.fixed for b in scene.bodies)
+    cands = [(r if flat else r / 2.0, m if fixed_partner or _body_count(scene) < 2 else m / 2.0,
               f"{feature}-{feature}")]
     if liq.wet_walls and (scene.floor is not None or scene.drum is not None):
         cands.append((r, m, f"{feature}-wall"))

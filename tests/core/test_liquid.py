@@ -247,3 +247,25 @@ def test_bridges_survive_neighbour_list_rebuilds_and_growth_bit_for_bit(monkeypa
         assert sim.engine.bridge_count() == ref.engine.bridge_count()
         for k in ("position", "orientation", "velocity", "omega_world"):
             assert np.array_equal(ref.state[k], sim.state[k]), k
+
+
+def _sphere_pair(liquid="", threads=1):
+    return load_scene(f'[run]\nduration = 1.0\nthreads = {threads}\n[particles]\nshape = "sphere"\ndiameter = 0.008\n'
+                      '[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n'
+                      '[[body]]\nposition = [0, 0, 0.0041]\nvelocity = [0, 0, -0.5]\n'
+                      '[[body]]\nposition = [0.001, 0, 0.0125]\nvelocity = [0, 0, -1.0]\n' + liquid)
+
+
+def test_spheres_zero_liquid_is_dry_and_threads_agree():
+    dry = Simulation(_sphere_pair())
+    zero = Simulation(_sphere_pair(liquid_text(0.0, 0.0, 1e-4, "wet_walls = true\n")))
+    wet1 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n")))
+    wet2 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n"), threads=2))
+    for sim in (dry, zero, wet1, wet2):
+        sim.run(6000)
+    for k in ("position", "velocity", "omega_world"):
+        assert np.array_equal(dry.state[k], zero.state[k]), k
+        assert np.allclose(wet1.state[k], wet2.state[k], rtol=1e-9, atol=1e-12), k
+    assert wet1.engine.bridge_dissipation > 0.0
+    assert wet1.engine.bridge_dissipation == pytest.approx(wet2.engine.bridge_dissipation, rel=1e-9)
+    assert not np.allclose(dry.state["velocity"], wet1.state["velocity"])
