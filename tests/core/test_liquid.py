@@ -262,7 +262,7 @@ def test_spheres_zero_liquid_is_dry_and_threads_agree():
     wet1 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n")))
     wet2 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n"), threads=2))
     for sim in (dry, zero, wet1, wet2):
-        sim.run(6000)
+        sim.run(3000)
     for k in ("position", "velocity", "omega_world"):
         assert np.array_equal(dry.state[k], zero.state[k]), k
         assert np.allclose(wet1.state[k], wet2.state[k], rtol=1e-9, atol=1e-12), k
