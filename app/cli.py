@@ -164,6 +164,9 @@ def cmd_convergence(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    if args.case in ("liquid", "sticking"):
+        from pancoat import validate_liquid
+        return validate_liquid.main_liquid(args) if args.case == "liquid" else validate_liquid.main_sticking(args)
     from pancoat import validate
     return validate.main(args)
 
@@ -171,6 +174,16 @@ def cmd_validate(args) -> int:
 def cmd_bench(args) -> int:
     from pancoat import bench
     return bench.main(args)
+
+
+def cmd_analyze(args) -> int:
+    from pancoat import analyze
+    return analyze.main(args)
+
+
+def cmd_study(args) -> int:
+    from pancoat import study
+    return study.main(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -210,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
-    v.add_argument("case", choices=["collisions"])
+    v.add_argument("case", choices=["collisions", "liquid", "sticking"])
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")
@@ -224,6 +237,23 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--guard", action="store_true",
                    help="time the run-time guard: the same steps with it and with a guard-free engine build")
     b.set_defaults(func=cmd_bench)
+    a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
+    a.add_argument("file", help="output file of pancoat run (.h5)")
+    a.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    a.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    a.add_argument("--bins", type=int, default=20, help="bins of the chord distance x in [0, 1]")
+    a.set_defaults(func=cmd_analyze)
+    s = sub.add_parser("study", help="reproduce a study of the dissertation (runs many scenes)")
+    s.add_argument("name", choices=["thesis-drum"])
+    s.add_argument("--quick", action="store_true",
+                   help="narrower drums, shorter rotation, softer polystyrene (labelled in the report)")
+    s.add_argument("-o", "--output", default="out/thesis-drum", help="directory for runs and the report")
+    s.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores)")
+    s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
+    s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")
+    s.set_defaults(func=cmd_study)
+    from pancoat import gui_cmd        # gui and render: their Qt/VTK imports are inside
+    gui_cmd.add_parsers(sub)
     return ap
 
 

@@ -15,7 +15,9 @@ Schema (SI units throughout)::
     [particles]  shape, diameter, center_thickness, edge_thickness, count   (required)
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
-    [drum]       diameter, width, speed_rpm, fill_fraction
+    [drum]       diameter, width, speed_rpm, fill_fraction, settle_time
+    [liquid]     viscosity, surface_tension, bridge_volume_ratio, contact_angle_deg,
+                 limiting_separation, rupture_distance, wet_walls      (optional)
     [output]     fields, interval   (which frame fields to write, and how often)
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
@@ -35,6 +37,10 @@ Conventions
 - With [drum] and no [[body]], ``particles.count`` or ``drum.fill_fraction`` asks for a
   random fill inside the drum.  With [drum] and [[body]] both present the bodies are
   placed as given inside the drum (no random fill).
+- ``drum.settle_time`` [s]: the drum stands still this long first (the bed settles
+  under gravity), then turns for ``run.duration`` (the thesis's "rotation time").
+  "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
+  lattice), rounded up to whole output intervals, and does not settle placed bodies.
 - A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
 - The tablet shape rules live in :func:`pancoat.core.shapes.validate_tablet` only.
 """
@@ -63,13 +69,36 @@ __all__ = [
     "Drum",
     "Output",
     "FRAME_FIELDS",
+    "Liquid",
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
+    "WALL_LAYER",
+    "bed_solid_fraction",
 ]
 
 #: Solid fraction of a random loose bed, used to turn a drum fill fraction into a count.
 DEFAULT_PACKING_FRACTION = 0.6
+#: A bed is looser along its boundaries (drum wall, end walls, free surface): its solid
+#: fraction is DEFAULT_PACKING_FRACTION (1 - WALL_LAYER d S / V), S the boundary area, V
+#: the bed volume, d the equal-volume diameter.  Fitted to pancoat's own settled sphere
+#: beds (c = 0.226-0.255 for d S / V = 0.67-0.78; README, Drum analysis).
+WALL_LAYER = 0.24
+
+
+def bed_solid_fraction(fill: float, radius: float, width: float, size: float,
+                       packing_fraction: float = DEFAULT_PACKING_FRACTION) -> float:
+    """Solid fraction of a settled bed filling ``fill`` of a drum (see WALL_LAYER)."""
+    lo, hi = 0.0, math.pi           # half-angle of the bed's segment: (t - sin t cos t) / pi = fill
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if (mid - math.sin(mid) * math.cos(mid)) / math.pi < fill:
+            lo = mid
+        else:
+            hi = mid
+    area = fill * math.pi * radius**2
+    boundary = 2.0 * area + (2.0 * lo * radius + 2.0 * radius * math.sin(lo)) * width
+    return packing_fraction * max(0.5, 1.0 - WALL_LAYER * size * boundary / (area * width))
 
 
 # ---------------------------------------------------------------------------- errors
@@ -634,12 +663,15 @@ class Drum:
         Positive turns counter-clockwise seen from +y (angular velocity +y).
     fill_fraction : float or None
         Bed volume / drum volume for a random fill.
+    settle_time : float [s] or "auto"
+        Time the drum stands still before it turns (the bed settles under gravity).
     """
 
     diameter: float
     width: float
     speed_rpm: float
     fill_fraction: float | None
+    settle_time: Any = "auto"
 
     @property
     def radius(self) -> float:
@@ -661,16 +693,112 @@ class Drum:
         return self.omega**2 * self.radius / g
 
     def particle_count_for_fill(self, particle_volume: float,
-                                packing_fraction: float = DEFAULT_PACKING_FRACTION) -> int:
-        """Number of particles whose bed fills ``fill_fraction`` of the drum.
+                                packing_fraction: float = DEFAULT_PACKING_FRACTION,
+                                wall_layer: bool = True) -> int:
+        """Number of particles whose settled bed fills ``fill_fraction`` of the drum.
 
-        count = round(fill_fraction * drum volume * packing_fraction / particle_volume).
-        The bed (particles plus voids) is assumed to be a random loose packing of solid
-        fraction 0.6 unless another ``packing_fraction`` is given.
+        count = round(fill_fraction * drum volume * phi / particle_volume), with phi the
+        random loose packing ``packing_fraction`` (0.6) made looser along the bed's
+        boundaries (:func:`bed_solid_fraction`) unless ``wall_layer`` is False.
         """
         if self.fill_fraction is None:
             raise ValueError("drum.fill_fraction is not set")
-        return int(round(self.fill_fraction * self.volume * packing_fraction / particle_volume))
+        phi = packing_fraction
+        if wall_layer:
+            size = (6.0 * particle_volume / math.pi) ** (1.0 / 3.0)
+            phi = bed_solid_fraction(self.fill_fraction, self.radius, self.width, size, packing_fraction)
+        return int(round(self.fill_fraction * self.volume * phi / particle_volume))
+
+
+#: Fig. 4.25: limiting separation S_c [mm] found for five silicone oils [cP].
+FIG_4_25_VISCOSITY_CP = (100.0, 200.0, 350.0, 500.0, 1000.0)
+FIG_4_25_LIMITING_SEPARATION_MM = (0.88, 1.86, 2.63, 3.34, 6.36)
+
+
+def _least_squares_line(xs, ys) -> tuple[float, float]:
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+    return slope, my - slope * mx
+
+
+#: S_c [mm] = slope * mu [cP] + intercept, the least-squares line through Fig. 4.25
+#: (0.00588 and 0.484, R^2 = 0.995; physics.md §4).
+FIG_4_25_SLOPE_MM_PER_CP, FIG_4_25_INTERCEPT_MM = _least_squares_line(
+    FIG_4_25_VISCOSITY_CP, FIG_4_25_LIMITING_SEPARATION_MM)
+
+
+def limiting_separation_fit(viscosity: float) -> tuple[float, bool]:
+    """S_c [m] from the Fig. 4.25 line for a viscosity [Pa s], and whether that
+    extrapolates (the oils measured span 100-1000 cP)."""
+    cp = viscosity * 1e3
+    s_c = (FIG_4_25_SLOPE_MM_PER_CP * cp + FIG_4_25_INTERCEPT_MM) * 1e-3
+    return s_c, not (FIG_4_25_VISCOSITY_CP[0] <= cp <= FIG_4_25_VISCOSITY_CP[-1])
+
+
+@dataclass(frozen=True)
+class Liquid:
+    """``[liquid]``: liquid bridges between touching surfaces (physics.md §4).
+
+    Attributes
+    ----------
+    viscosity : float [Pa s]
+        mu of Eq. 2.55 and 2.57 (1 cP = 1e-3 Pa s).
+    surface_tension : float [N/m]
+        gamma of Fisher's toroidal bridge, Eq. 2.54.
+    bridge_volume_ratio : float
+        Bridge volume / particle volume (1.1e-4 in Sec. 4.5).
+    contact_angle_deg : float [deg]
+    limiting_separation : float [m] or "auto"
+        S_c: S in Eq. 2.55/2.57 is replaced by max(S, S_c).  "auto" takes the
+        least-squares line through Fig. 4.25 (measured for 100-1000 cP).
+    rupture_distance : float [m] or "auto"
+        Gap at which a bridge breaks; "auto" is Lian et al. (1993):
+        (1 + theta/2) V^(1/3), theta in rad, V the bridge volume.
+    wet_walls : bool
+        Whether particle-wall contacts form bridges too.
+    """
+
+    viscosity: float
+    surface_tension: float
+    bridge_volume_ratio: float
+    contact_angle_deg: float
+    limiting_separation: Any
+    rupture_distance: Any
+    wet_walls: bool
+
+    @property
+    def limiting_separation_value(self) -> float:
+        """S_c [m], as set or from the Fig. 4.25 line."""
+        if self.limiting_separation == "auto":
+            return limiting_separation_fit(self.viscosity)[0]
+        return float(self.limiting_separation)
+
+    @property
+    def limiting_separation_source(self) -> str:
+        """"set", "Fig. 4.25 fit" or "Fig. 4.25 fit, extrapolated" (outside 100-1000 cP)."""
+        if self.limiting_separation != "auto":
+            return "set"
+        return "Fig. 4.25 fit, extrapolated" if limiting_separation_fit(self.viscosity)[1] else "Fig. 4.25 fit"
+
+    def bridge_volume(self, particle_volume: float) -> float:
+        """V [m^3] of one bridge."""
+        return self.bridge_volume_ratio * particle_volume
+
+    def rupture_distance_value(self, particle_volume: float) -> float:
+        """Rupture gap [m], as set or (1 + theta/2) V^(1/3) (Lian et al. 1993)."""
+        if self.rupture_distance != "auto":
+            return float(self.rupture_distance)
+        theta = math.radians(self.contact_angle_deg)
+        return (1.0 + 0.5 * theta) * self.bridge_volume(particle_volume) ** (1.0 / 3.0)
+
+    def warnings(self) -> list[str]:
+        """One-line warnings about this table (the Fig. 4.25 fit used outside its data)."""
+        if self.limiting_separation == "auto" and limiting_separation_fit(self.viscosity)[1]:
+            return [f"liquid.limiting_separation = \"auto\" extrapolates the Fig. 4.25 line "
+                    f"(measured for 100-1000 cP) to {self.viscosity * 1e3:g} cP: "
+                    f"S_c = {self.limiting_separation_value * 1e3:.3g} mm"]
+        return []
 
 
 @dataclass(frozen=True)
@@ -686,6 +814,8 @@ class Scene:
     floor : Floor or None
     drum : Drum or None
     gravity : tuple of float [m/s^2]
+    liquid : Liquid or None
+        Liquid bridges; None = a dry scene (no liquid code runs).
     source_path : pathlib.Path or None
         The file it came from (not part of equality).
     """
@@ -697,6 +827,7 @@ class Scene:
     floor: Floor | None
     drum: Drum | None
     gravity: tuple
+    liquid: Liquid | None = None
     output: Output = field(default_factory=lambda: Output(FRAME_FIELDS, None))
     source_path: Path | None = field(default=None, compare=False)
 
@@ -754,6 +885,12 @@ def _check_particles(v, path):
             raise SceneError(str(e), key=e.field) from None
 
 
+def _check_liquid(v, path):
+    if v["contact_angle_deg"] >= 90.0:
+        raise _err("liquid.contact_angle_deg", v["contact_angle_deg"],
+                   "must be < 90 (a non-wetting liquid forms no attractive bridge)")
+
+
 def _check_scene(v, path):
     """Rules across tables."""
     mat, part, bodies, drum = v["material"], v["particles"], v["body"], v["drum"]
@@ -774,6 +911,12 @@ def _check_scene(v, path):
     if count and drum is None and not bodies:
         raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
                    "or explicit [[body]] entries")
+    liquid = v["liquid"]
+    if liquid is not None and liquid.rupture_distance != "auto":
+        rb = part.geometry.bounding_radius
+        if liquid.rupture_distance > 2.0 * rb:
+            raise _err("liquid.rupture_distance", liquid.rupture_distance,
+                       f"must be <= the particle bounding diameter {2 * rb:.6g} m")
     if len(bodies) >= 2:
         _check_bodies_apart(bodies, part)
     out, run = v["output"], v["run"]
@@ -891,7 +1034,22 @@ DRUM = Table("drum", (
     Row("width", Real(0, lo_open=True), REQUIRED, "inner width along y [m]"),
     Row("speed_rpm", Real(), 0.0, "rev/min, positive = +y"),
     Row("fill_fraction", Real(0, 1, lo_open=True, hi_open=True), None, "bed volume / drum volume"),
+    Row("settle_time", ChoiceOrReal(Choice("auto"), Real(0)), "auto",
+        'still-drum settling before rotation [s] or "auto"'),
 ), build=lambda v: Drum(**v))
+
+
+LIQUID = Table("liquid", (
+    Row("viscosity", Real(0), REQUIRED, "mu [Pa s] (1 cP = 1e-3 Pa s)"),
+    Row("surface_tension", Real(0), REQUIRED, "gamma [N/m]"),
+    Row("bridge_volume_ratio", Real(0, 0.5, lo_open=True), REQUIRED, "bridge volume / particle volume"),
+    Row("contact_angle_deg", Real(0), 0.0, "theta [deg], < 90"),
+    Row("limiting_separation", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto",
+        'S_c [m] or "auto" (Fig. 4.25 line, 100-1000 cP)'),
+    Row("rupture_distance", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto",
+        'gap at which a bridge breaks [m] or "auto" ((1 + theta/2) V^(1/3))'),
+    Row("wet_walls", Boolean(), False, "particle-wall contacts form bridges too"),
+), build=lambda v: Liquid(**v), checks=(_check_liquid,))
 
 
 OUTPUT = Table("output", (
@@ -902,7 +1060,8 @@ OUTPUT = Table("output", (
 
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
-                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"], output=v["output"])
+                 floor=v["floor"], drum=v["drum"], gravity=v["gravity"], liquid=v["liquid"],
+                 output=v["output"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -914,6 +1073,7 @@ SCHEMA = Table("", (
     Row("body", ArrayOfTables(BODY), (), attr="bodies"),
     Row("floor", SubTable(FLOOR), None),
     Row("drum", SubTable(DRUM), None),
+    Row("liquid", SubTable(LIQUID), None),
     Row("output", SubTable(OUTPUT), {}),
 ), build=_build_scene, checks=(_check_scene,))
 

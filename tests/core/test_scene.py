@@ -93,7 +93,9 @@ def test_geometry():
         (TABLET + "[run]\ndtt = 1e-6\n", "run.dtt", "did you mean dt?"),
         (TABLET + "gravty = [0, 0, -9.81]\n", "particles.gravty", None),  # after a table: inside it
         ("gravty = [0, 0, -9.81]\n" + TABLET, "gravty", "did you mean gravity?"),
-        (TABLET + "[liquid]\nviscosity = 1\n", "liquid", None),
+        (TABLET + "[coating]\nviscosity = 1\n", "coating", None),
+        (TABLET + "[liquid]\nviscosity = 0.1\nsurface_tension = 0.02\nbridge_volume_ratio = 1e-4\nwet_wall = true\n",
+         "liquid.wet_wall", "did you mean wet_walls?"),
         (TABLET + "[[body]]\nposition = [0, 0, 0]\nvelocty = [0, 0, 0]\n", "body[0].velocty", "did you mean velocity?"),
         (TABLET + "[[body]]\nposition = [0, 0, 0]\norientation = {axis = [0, 0, 1], angle_deg = 0, angel = 1}\n",
          "body[0].orientation.angel", None),
@@ -107,8 +109,8 @@ def test_unknown_keys(text, key, hint):
 
 
 def test_unknown_table_lists_allowed():
-    msg = fails_at("liquid", TABLET + "[liquid]\nviscosity = 1\n")
-    assert "allowed: gravity, run, material, particles, body, floor, drum" in msg
+    msg = fails_at("coating", TABLET + "[coating]\nviscosity = 1\n")
+    assert "allowed: gravity, run, material, particles, body, floor, drum, liquid" in msg
 
 
 # --------------------------------------------------------------------------- types
@@ -327,9 +329,11 @@ def test_fill_fraction_range(value):
 def test_fill_fraction_sets_count():
     s = load_scene(TABLET + DRUM + "fill_fraction = 0.25\n")
     d, v = s.drum, s.particles.geometry.volume
-    expected = round(0.25 * math.pi * 0.145**2 * 0.105 * 0.6 / v)
-    assert s.particle_count == expected == d.particle_count_for_fill(v)
-    assert d.particle_count_for_fill(v, packing_fraction=0.5) == round(0.25 * d.volume * 0.5 / v)
+    # the bed is looser along its boundaries (drum.fill: WALL_LAYER), so fewer than at 0.6
+    loose = round(0.25 * math.pi * 0.145**2 * 0.105 * 0.6 / v)
+    assert s.particle_count == d.particle_count_for_fill(v) < loose
+    assert d.particle_count_for_fill(v, wall_layer=False) == loose
+    assert d.particle_count_for_fill(v, packing_fraction=0.5, wall_layer=False) == round(0.25 * d.volume * 0.5 / v)
     assert s.particles.count is None
 
 
