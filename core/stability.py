@@ -19,10 +19,10 @@ on a linear spring k with effective mass m_eff only while
 - Hertz spheres: the Rayleigh time pi r sqrt(rho/G) / (0.1631 nu + 0.8766); the
   nonlinear stiffness has no single critical step, and the Rayleigh time is the
   customary ceiling (dt = "auto" takes 1/10 of it).
-- Liquid bridges ([liquid]): the viscous dashpot's explicit limit 2 m_eff / c, taken
-  from the liquid model (pancoat.core.simulation.liquid_stiffness) when it is there.
-  The engine integrates the dashpot exactly per bridge, so the limit is reported but
-  does not bound dt.
+- Liquid bridges ([liquid]): the viscous dashpot's explicit limit 2 m_eff / c, from the
+  liquid model's own rule (pancoat.core.simulation.liquid_stiffness).  The engine
+  integrates the dashpot exactly per bridge, so the limit is reported but does not
+  bound dt (and dt = "auto" ignores it too).
 
 The margin is (smallest binding limit) / dt; a margin below 1 is refused.  For drum
 scenes the Froude number omega^2 R / g and the regime it indicates are reported too.
@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .scene import Scene
-from .simulation import AUTO_DT_FRACTION_OF_CONTACT, choose_dt, particle_count
+from .simulation import AUTO_DT_FRACTION_OF_CONTACT, choose_dt, liquid_stiffness, particle_count
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
 MIN_STEPS_PER_CONTACT = 20
@@ -198,14 +198,9 @@ def _drum_froude(scene: Scene):
     drum = scene.drum
     if drum is None:
         return None, None
+    from .analysis import flow_regime, froude     # the drum analysis owns Fr and the regime bounds
     g = float(np.linalg.norm(scene.gravity))
-    fr = drum.omega ** 2 * drum.radius / g if g > 0 else math.inf
-    try:                                    # the drum analysis owns the regime bounds
-        from .analysis import flow_regime
-    except ImportError:                     # pragma: no cover - before the analysis module lands
-        def flow_regime(x):
-            return ("centrifuging" if x >= 1 else "cataracting" if x >= 0.1
-                    else "cascading" if x >= 0.01 else "rolling")
+    fr = froude(drum.radius, drum.omega, g) if g > 0 else math.inf
     regime = flow_regime(fr) if math.isfinite(fr) else "centrifuging"
     # Fr = 1 at the critical speed n_c = (60 / 2 pi) sqrt(g / R)
     n_c = 60.0 / (2.0 * math.pi) * math.sqrt(g / drum.radius) if g > 0 else math.inf
@@ -263,13 +258,8 @@ def check_scene(scene: Scene) -> Check:
                 limits.append(Limit(f"{label} tangential", 2.0 * math.sqrt(m_t / k0),
                                     f"2 sqrt(m_eff,t/K0), K0 = {k0:.4g} N/m, m_eff,t = {m_t * 1e6:.4g} mg "
                                     f"(contact point turns with the body)"))
-    liquid = getattr(scene, "liquid", None)
-    if liquid is not None:
-        try:
-            from .simulation import liquid_stiffness
-        except ImportError:                  # pragma: no cover - a [liquid] table needs the model
-            liquid_stiffness = None
-        ls = liquid_stiffness(scene) if liquid_stiffness is not None else None
+    if scene.liquid is not None:
+        ls = liquid_stiffness(scene)          # the liquid model's own dashpot rule
         if ls is not None and ls.c > 0:
             limits.append(Limit(f"liquid dashpot ({ls.where})", ls.explicit_limit,
                                 f"2 m_eff/c, c = 6 pi mu R*^2/S_c = {ls.c:.3g} N s/m, "

@@ -239,6 +239,7 @@ count = 1
 [drum]
 diameter = 0.29
 width = 0.105
+settle_time = 0.0
 """)
     for count in (1, 0):
         out = tmp_path / f"n{count}.h5"

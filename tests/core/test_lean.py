@@ -3,9 +3,9 @@ imports no GUI toolkit (issue 6, "leave out what a scene does not need").
 
 What the engine exposes and this test relies on: `shape_kind` picks the contact kernels
 once at construction (the only dispatch to tablet_tablet / tablet_plane / tablet_drum);
-the rim columns of the contact counts can only be filled by the tablet kernels; and,
-with the liquid model merged, `liquid_on` / `liquid_stage_runs` / `liquid_capacity` say
-whether stage 3b exists and how often it ran.
+the rim columns of the contact counts can only be filled by the tablet kernels; and
+`liquid_on` / `liquid_stage_runs` / `liquid_capacity` say whether the liquid stage 3b
+exists, how often it ran and how much bridge state it holds.
 """
 import subprocess
 import sys
@@ -45,8 +45,8 @@ assert rims == 0, rims
 assert sphere.engine.shape_kind != tablet.engine.shape_kind
 assert sphere.count_columns == ("particle-particle patch-patch", "particle-wall patch")
 eng = sphere.engine
-if hasattr(eng, "liquid_on"):                 # the liquid model is in this build
-    assert not eng.liquid_on and eng.liquid_stage_runs == 0 and eng.liquid_capacity == 0
+# the liquid model is built in, but this scene has no [liquid]: no stage, no state, no runs
+assert not eng.liquid_on and eng.liquid_stage_runs == 0 and eng.liquid_capacity == 0
 text = sphere.explain()
 stages = text.split("not run:")[0]
 assert "sphere_sphere" in stages and "tablet_" not in stages and "liquid" not in stages.lower(), text
@@ -54,7 +54,7 @@ assert "liquid bridges" in text.split("not run:")[1] and "tablet geometry" in te
 bad = sorted(m for m in sys.modules if m.split(".")[0] in ("PySide6", "vtk", "vtkmodules", "pyqtgraph", "shiboken6")
              or m.startswith("pancoat.ui"))
 assert not bad, bad
-print("ok", contacts, hasattr(eng, "liquid_on"))
+print("ok", contacts)
 '''
 
 

@@ -24,6 +24,7 @@ count = 5
 diameter = 0.1
 width = 0.03
 speed_rpm = 10
+settle_time = 0.0
 {output}
 """
 
