@@ -203,7 +203,14 @@ class Study:
         head = f"{'dt [s]':>12} {'steps':>9} {'wall [s]':>9}" + "".join(
             f" {m + ' err [' + units[m] + ']':>20} {'rel':>9}" for m in self.metrics) + "  status"
         lines = [f"{self.scene}: {self.kind} scene; reference dt = {ref.dt:.4g} s "
-                 f"({ref.steps} steps, {ref.wall_seconds:.3g} s wall)", head]
+                 f"({ref.steps} steps, {ref.wall_seconds:.3g} s wall)"]
+        if self.kind == "drum":
+            o = ref.outputs
+            lines.append(f"reference: angle {o['angle']:.2f} deg with a frame-to-frame sd of {o['angle_std']:.2f} "
+                         f"deg ({o['regime']}); a drum bed is chaotic, so differences of the order of that "
+                         f"scatter are noise, not dt error")
+            lines += [f"reference analysis: {w}" for w in o.get("warnings", [])]
+        lines.append(head)
         for r in self.rows:
             label = f"{r.dt:.4g}" + (" auto" if r.label == "auto" else "")
             line = f"{label:>12} {r.steps:>9d} {r.wall_seconds:9.3g}"

@@ -110,7 +110,8 @@ class Check:
             verdict = "stable" if self.stable else "UNSTABLE"
             out.append(f"verdict: {verdict}: dt = {self.dt:.4g} s, limit {self.dt_limit:.4g} s "
                        f"({self.binding.interaction}), margin {self.margin:.3g}x; "
-                       f"{self.steps_per_contact:.3g} steps per contact")
+                       f"{self.steps_per_contact:.3g} steps per "
+                       f"{'Rayleigh time' if 'Hertz' in self.binding.interaction else 'contact'}")
         if self.froude is not None:
             out.append(f"drum: Froude number omega^2 R / g = {self.froude:.4g}: {self.regime}")
         out += [f"note: {n}" for n in self.notes]

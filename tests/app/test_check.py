@@ -118,3 +118,30 @@ speed_rpm = 60
     r = pancoat("check", str(scene), "--json", "--set", "drum.speed_rpm=90")
     assert json.loads(r.stdout)["regime"].startswith("centrifuging")
     assert d["stable"] and d["margin"] > 1 and d["binding"] == "sphere-sphere tangential"
+
+
+def test_liquid_dashpot_limit_is_the_liquid_models_and_does_not_bind():
+    from pancoat.core.simulation import liquid_stiffness
+    sc = load_scene("resources/scenes/wet_drop.toml")
+    chk = check_scene(sc)
+    liq = [l for l in chk.limits if l.interaction.startswith("liquid dashpot")]
+    assert len(liq) == 1 and not liq[0].binds
+    assert liq[0].dt_critical == liquid_stiffness(sc).explicit_limit
+    # 30,960 cP with S_c = 0.1 um: an explicit dashpot would need dt 1000x below auto; the
+    # check still passes (exact per-bridge integration) with the spring as the limit, and
+    # the run at dt = auto stays finite and never speeds up
+    thick = load_scene("resources/scenes/wet_drop.toml",
+                       overrides=("liquid.viscosity=30.96", "liquid.limiting_separation=1e-7"))
+    chk = check_scene(thick)
+    liq = next(l for l in chk.limits if l.interaction.startswith("liquid dashpot"))
+    assert liq.dt_critical < chk.dt / 100 and chk.stable and "normal" in chk.binding.interaction
+    from pancoat.core.simulation import Simulation
+    sim = Simulation(thick)
+    v0 = float(np.linalg.norm(sim.state["velocity"][1]))
+    vmax = 0.0
+    for _ in range(int(round(thick.run.duration / sim.dt)) // 100):
+        sim.run(100)
+        vmax = max(vmax, float(np.linalg.norm(sim.state["velocity"][1])))
+    assert np.all(np.isfinite(sim.state["position"])) and vmax <= v0 * 1.01
+    dry = check_scene(load_scene("resources/scenes/two_tablets_table43.toml"))
+    assert not any(l.interaction.startswith("liquid") for l in dry.limits)

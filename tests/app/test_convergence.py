@@ -36,3 +36,34 @@ def test_cli_table_json_plot_and_a_refused_metric(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", SCENE, "--metric", "angle"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "angle" in r.stderr and "\n" not in r.stderr.strip()
+
+
+DRUM = """
+[run]
+duration = 0.3
+output_interval = 0.02
+[material]
+density = 1200.0
+[particles]
+shape = "sphere"
+diameter = 0.008
+count = 80
+[drum]
+diameter = 0.1
+width = 0.03
+speed_rpm = 30
+settle_time = 0.1
+"""
+
+
+def test_drum_study_goes_through_the_analysis(tmp_path):
+    scene = tmp_path / "drum.toml"
+    scene.write_text(DRUM)
+    st = convergence.study(str(scene), [1e-5, 2e-5], reference_dt=5e-6, include_auto=False)
+    assert st.kind == "drum" and st.metrics == ("angle", "profile", "energy")
+    ref = st.reference.outputs
+    assert 5 < ref["angle"] < 60 and len(ref["profile"]) == len(ref["x_bins"]) == 20
+    for r in st.rows:
+        assert r.status == "ok" and r.wall_seconds > 0
+        assert r.errors["angle"] >= 0 and r.errors["energy"] >= 0
+    assert "frame-to-frame sd" in st.table()
