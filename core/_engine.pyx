@@ -125,7 +125,7 @@ cdef class Engine:
     cdef int[::1] pair_i, pair_j, old_i, old_j
     cdef double[::1] h_dmax, h_tstar, o_dmax, o_tstar
     cdef double[:, ::1] h_T, h_hint, o_T, o_hint
-    cdef double[:, ::1] h_cert             # tablet pairs: narrow-phase certificate (TT_CACHE)
+    cdef double[:, ::1] h_cert, o_cert     # tablet pairs: narrow-phase certificate (TT_CACHE)
     cdef signed char[::1] h_dir, o_dir
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
@@ -254,8 +254,13 @@ cdef class Engine:
             new["T"][:m] = self.h_T[:m]; new["hint"][:m] = self.h_hint[:m]; new["dir"][:m] = self.h_dir[:m]
         self.pair_i = new["i"]; self.pair_j = new["j"]; self.h_dmax = new["dmax"]
         self.h_tstar = new["tstar"]; self.h_T = new["T"]; self.h_hint = new["hint"]; self.h_dir = new["dir"]
-        # certificates are renewed at every rebuild (see _rebuild), so none is carried
-        self.h_cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
+        # certificates depend only on the pair's pose, so they are carried like the history
+        # (a rebuild or a growth then changes nothing in the trajectory)
+        cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
+        if m > 0 and self.shape_kind == SHAPE_TABLET:
+            cert[:m] = self.h_cert[:m]
+        self.h_cert = cert
+        self.o_cert = np.zeros_like(cert)
         self.old_i = np.zeros(capacity, np.int32); self.old_j = np.zeros(capacity, np.int32)
         self.o_dmax = np.zeros(capacity); self.o_tstar = np.zeros(capacity)
         self.o_T = np.zeros((capacity, 3)); self.o_hint = np.zeros((capacity, 3))
@@ -277,6 +282,10 @@ cdef class Engine:
                 self.o_dir[p] = self.h_dir[p]
                 for k in range(3):
                     self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
+            if self.shape_kind == SHAPE_TABLET:
+                for p in range(count):
+                    for k in range(TT_CACHE):
+                        self.o_cert[p, k] = self.h_cert[p, k]
             if self.liquid_on:
                 for p in range(count):
                     self.lo_on[p] = self.l_on[p]
@@ -289,6 +298,10 @@ cdef class Engine:
                 self.h_dir[p] = self.o_dir[p]
                 for k in range(3):
                     self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
+            if self.shape_kind == SHAPE_TABLET:
+                for p in range(count):
+                    for k in range(TT_CACHE):
+                        self.h_cert[p, k] = self.o_cert[p, k]
             if self.liquid_on:
                 for p in range(count):
                     self.l_on[p] = self.lo_on[p]
@@ -390,6 +403,9 @@ cdef class Engine:
                     self.h_dir[a] = self.o_dir[q]
                     for k in range(3):
                         self.h_T[a, k] = self.o_T[q, k]; self.h_hint[a, k] = self.o_hint[q, k]
+                    if self.shape_kind == SHAPE_TABLET:
+                        for k in range(TT_CACHE):
+                            self.h_cert[a, k] = self.o_cert[q, k]
                     if self.liquid_on:
                         self.l_on[a] = self.lo_on[q]
                         for k in range(3):
@@ -398,16 +414,13 @@ cdef class Engine:
                     self.h_dmax[a] = 0.0; self.h_tstar[a] = 0.0; self.h_dir[a] = 0
                     for k in range(3):
                         self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
+                    if self.shape_kind == SHAPE_TABLET:
+                        self.h_cert[a, 0] = 0.0
                     if self.liquid_on:
                         self.l_on[a] = 0
                         for k in range(3):
                             self.l_hint[a, k] = 0.0
         self.npairs = m
-        if self.shape_kind == SHAPE_TABLET:
-            # a fresh search for every pair after a rebuild: the same steps search whether
-            # or not the list had to grow, so runs stay bit-identical
-            for a in range(m):
-                self.h_cert[a, 0] = 0.0
         for i in range(n):
             for k in range(3):
                 self.pos_built[i, k] = self.pos[i, k]
