@@ -794,7 +794,7 @@ class Scene:
         ``load_scene(scene.to_toml()) == scene``.
         """
         header = "# pancoat scene, fully resolved (all defaults filled in; SI units)\n"
-        return header + _dump_toml(SCHEMA.emit(self))
+        return header + dump_toml(SCHEMA.emit(self))
 
 
 # --------------------------------------------------------------------------- checks
@@ -1001,7 +1001,7 @@ def _toml_value(value) -> str:
     return str(value)
 
 
-def _dump_toml(doc: dict) -> str:
+def dump_toml(doc: dict) -> str:
     """A small TOML writer: top-level values, then [tables], then [[arrays of tables]]."""
     head, tables, arrays = [], [], []
     for key, value in doc.items():

@@ -20,7 +20,7 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout
                                QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
 
 from pancoat.core import analysis
-from pancoat.core.scene import SCHEMA, SceneError, _dump_toml, load_scene
+from pancoat.core.scene import SCHEMA, SceneError, dump_toml, load_scene
 from pancoat.core.simulation import choose_dt
 
 #: factor from the shown unit to SI
@@ -441,7 +441,7 @@ class SceneForm(QWidget):
         return raw
 
     def toml_text(self) -> str:
-        return _dump_toml(self.raw())
+        return dump_toml(self.raw())
 
     def revalidate(self) -> None:
         """Check the form with load_scene; mark the field its error names."""
