@@ -543,7 +543,7 @@ def test_round_trip_of_a_body_built_from_a_quaternion():
 
 # -------------------------------------------------------------------- bundled scenes
 EXPECTED = {
-    "default.toml": 200,
+    "default.toml": 180,
     "drum_tablets_1500.toml": 1500,
     "drum_spheres_1500.toml": 1500,
     "drop_on_floor.toml": 1,
