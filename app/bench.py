@@ -81,7 +81,16 @@ def guard_report(shapes, args) -> dict:
     """The run-time guard's cost on the prepared drum beds (app/bench_guard.py)."""
     from pancoat import bench_guard
     try:
-        engine_class = bench_guard.load_engine_class(bench_guard.build_guard_free())
+        parts = [p.strip() for p in args.guard_parts.split(",")] if getattr(args, "guard_parts", None) else None
+        if parts:
+            known = [w for w, _, _ in bench_guard.GUARD_PATCHES]
+            bad = [p for p in parts if p not in known]
+            if bad:
+                print(f"--guard-parts {','.join(bad)}: not a guard part (allowed: {', '.join(known)})",
+                      file=sys.stderr)
+                raise SystemExit(2)
+            print(f"  timing the guard parts: {', '.join(parts)}", file=sys.stderr)
+        engine_class = bench_guard.load_engine_class(bench_guard.build_guard_free(parts=parts))
     except RuntimeError as e:
         print(f"pancoat bench --guard: {e}", file=sys.stderr)
         engine_class = None
@@ -91,8 +100,8 @@ def guard_report(shapes, args) -> dict:
         sim.engine.set_threads(1)
         out[shape] = bench_guard.guard_cost(sim, args.steps, guard_free=engine_class)
     print(f"\nrun-time guard cost (1 thread; {args.steps} steps per round, 21 rounds, the two engines "
-          f"back to back in alternating order; median of the paired ratios, [quartiles]; the machine "
-          f"may be shared):")
+          f"back to back in alternating order; CPU seconds; median of the paired ratios, [quartiles]; "
+          f"the machine may be shared):")
     print(f"{'case':<8} {'with guard s':>12} {'without s':>10} {'guard cost':>11} {'[quartiles]':>17} "
           f"{'Python energy check':>20}  same trajectory")
     for shape, r in out.items():

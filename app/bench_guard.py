@@ -55,9 +55,14 @@ GUARD_PATCHES = (
 MODULE = "pancoat.core._engine_guard_free"
 
 
-def _patched_source() -> str:
+def _patched_source(parts=None) -> str:
+    """The engine source with the guard statements deleted (all, or those named in
+    ``parts``: "pair overlap tracking", "wall overlap tracking", "speed bound", "overlap
+    check")."""
     src = open(os.path.join(ROOT, "core", "_engine.pyx")).read()
     for what, old, new in GUARD_PATCHES:
+        if parts is not None and what not in parts:
+            continue
         count = src.count(old)
         if count != 1:
             raise RuntimeError(f"cannot build the guard-free engine: the {what} statement is not in "
@@ -67,9 +72,9 @@ def _patched_source() -> str:
     return src
 
 
-def build_guard_free(log=sys.stderr) -> str:
+def build_guard_free(log=sys.stderr, parts=None) -> str:
     """Path of the guard-free engine extension, built on first use (about a minute)."""
-    src = _patched_source()
+    src = _patched_source(parts)
     key = hashlib.sha256(src.encode()).hexdigest()[:12]
     out = os.path.join(ROOT, "build", "guard-free", key)
     os.makedirs(out, exist_ok=True)
@@ -141,7 +146,9 @@ def guard_cost(sim, steps: int, rounds: int = 21, guard_free=None) -> dict:
     chunk = max(1, steps // 10)
 
     def timed(s, python_check):
-        t0 = time.perf_counter()
+        # CPU time of this process, not wall time: on a shared machine the wall clock
+        # also counts the time other programs held the core, which swamps a 1 % effect
+        t0 = time.process_time()
         done = 0
         while done < steps:
             k = min(chunk, steps - done)
@@ -150,7 +157,7 @@ def guard_cost(sim, steps: int, rounds: int = 21, guard_free=None) -> dict:
             else:
                 s.engine.advance(k)
             done += k
-        return time.perf_counter() - t0
+        return time.process_time() - t0
 
     a = _twin(sim, Engine)
     b = _twin(sim, guard_free) if guard_free is not None else None
@@ -166,11 +173,11 @@ def guard_cost(sim, steps: int, rounds: int = 21, guard_free=None) -> dict:
         if b is not None and not r % 2:
             without.append(timed(b, False))
     # the Python part alone: the energy check as run() does it after every chunk
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     reps = 200
     for _ in range(reps):
         sum(a.energy())
-    per_check = (time.perf_counter() - t0) / reps
+    per_check = (time.process_time() - t0) / reps
     out = dict(steps=steps, rounds=rounds, chunk=chunk, particles=sim.n, with_guard_seconds=with_guard,
                python_check_seconds=per_check,
                python_share=per_check * (steps / chunk) / float(np.min(with_guard)))

@@ -236,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.add_argument("--guard", action="store_true",
                    help="time the run-time guard: the same steps with it and with a guard-free engine build")
+    b.add_argument("--guard-parts", metavar="PART,...",
+                   help='with --guard: delete only these parts ("speed bound", "overlap check", '
+                        '"pair overlap tracking", "wall overlap tracking")')
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
     a.add_argument("file", help="output file of pancoat run (.h5)")
