@@ -963,7 +963,7 @@ def _check_bodies_apart(bodies, part) -> None:
                 for dz in (-1, 0, 1):
                     for j in cells.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
                         d = math.dist(b.position, bodies[j].position)
-                        if d < limit:
+                        if d < limit * (1.0 - 1e-9):      # strictly deeper than the guard's 10 %
                             where = "at the same position as" if d == 0.0 else f"{d * 1e3:.4g} mm from"
                             raise _err(f"body[{i}].position", list(b.position),
                                        f"is {where} body[{j}]: centres closer than {limit * 1e3:.4g} mm "
