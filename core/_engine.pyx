@@ -102,6 +102,7 @@ cdef class Engine:
     # --- sizes and settings
     cdef public int n, shape_kind, nthreads, nwalls
     cdef public double dt, skin, omega, drum_angle, drum_radius, sphere_radius
+    cdef double drum_r_star      # sphere against the concave drum wall: 1/R* = 1/r - 1/R_drum
     cdef public double depth_limit, speed_limit2
     cdef public long long step
     cdef public int rebuilds
@@ -184,6 +185,8 @@ cdef class Engine:
         self.omega = p.get("omega", 0.0)
         self.drum_angle = 0.0
         self.drum_radius = p.get("drum_radius", 0.0)
+        self.drum_r_star = (1.0 / (1.0 / self.sphere_radius - 1.0 / self.drum_radius)
+                            if self.sphere_radius > 0 and self.drum_radius > self.sphere_radius else 0.0)
         walls = p["walls"]
         self.nwalls = len(walls)
         if self.nwalls > MAXWALLS:
@@ -431,7 +434,10 @@ cdef class Engine:
     # ------------------------------------------------------------------ contacts
     cdef inline void _accumulate(self, int tid, int i, const double* f, const double* p) noexcept nogil:
         """Force f acting at world point p on particle i, into thread tid's buffer."""
-        cdef double rx = p[0] - self.pos[i, 0], ry = p[1] - self.pos[i, 1], rz = p[2] - self.pos[i, 2]
+        # (row pointers: the compiler cannot hoist a memoryview's base and stride past the
+        # stores, so each indexed access would reload them)
+        cdef const double* x = &self.pos[i, 0]
+        cdef double rx = p[0] - x[0], ry = p[1] - x[1], rz = p[2] - x[2]
         cdef double* o
         if tid == 0:
             o = &self.ft[i, 0]
@@ -443,11 +449,14 @@ cdef class Engine:
         o[5] += rx * f[1] - ry * f[0]
 
     cdef inline void _surface_velocity(self, int i, const double* p, double* v) noexcept nogil:
-        cdef double rx = p[0] - self.pos[i, 0], ry = p[1] - self.pos[i, 1], rz = p[2] - self.pos[i, 2]
-        cdef double wx = self.omw[i, 0], wy = self.omw[i, 1], wz = self.omw[i, 2]
-        v[0] = self.vel[i, 0] + wy * rz - wz * ry
-        v[1] = self.vel[i, 1] + wz * rx - wx * rz
-        v[2] = self.vel[i, 2] + wx * ry - wy * rx
+        cdef const double* x = &self.pos[i, 0]
+        cdef const double* u = &self.vel[i, 0]
+        cdef const double* w = &self.omw[i, 0]
+        cdef double rx = p[0] - x[0], ry = p[1] - x[1], rz = p[2] - x[2]
+        cdef double wx = w[0], wy = w[1], wz = w[2]
+        v[0] = u[0] + wy * rz - wz * ry
+        v[1] = u[1] + wz * rx - wx * rz
+        v[2] = u[2] + wx * ry - wy * rx
 
     cdef inline double _normal_force(self, const Contact* c, double v_approach, double r_star,
                                      double m_star, double* dmax, double* k_normal) noexcept nogil:
@@ -540,7 +549,7 @@ cdef class Engine:
                     else:
                         touching = sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, &c)
                 # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
-                r_star = 1.0 / (1.0 / self.sphere_radius - 1.0 / self.drum_radius) if self.sphere_radius > 0 else 0.0
+                r_star = self.drum_r_star
             if self.liquid_walls:
                 self._wall_liquid(i, w, tid, touching, &c)
             if not touching:
@@ -992,12 +1001,14 @@ cdef class Engine:
         increment on the left.  No rotation matrix is needed."""
         cdef double dt = self.dt, ii = self.inv_inertia[i, 0] * dt
         cdef double wx, wy, wz
+        cdef double* w = &self.omw[i, 0]
+        cdef double* wb = &self.omb[i, 0]
         self._leapfrog(i, o)
-        wx = self.omw[i, 0] + o[3] * ii
-        wy = self.omw[i, 1] + o[4] * ii
-        wz = self.omw[i, 2] + o[5] * ii
-        self.omw[i, 0] = wx; self.omw[i, 1] = wy; self.omw[i, 2] = wz
-        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz   # any frame will do
+        wx = w[0] + o[3] * ii
+        wy = w[1] + o[4] * ii
+        wz = w[2] + o[5] * ii
+        w[0] = wx; w[1] = wy; w[2] = wz
+        wb[0] = wx; wb[1] = wy; wb[2] = wz   # any frame will do
         # the orientation only feeds the output: the world-frame increment on the left
         turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False)
         self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
@@ -1005,12 +1016,14 @@ cdef class Engine:
     cdef inline void _leapfrog(self, int i, const double* o) noexcept nogil:
         """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt."""
         cdef double dt = self.dt, im = self.inv_mass[i]
-        self.vel[i, 0] += (self.gravity[0] + o[0] * im) * dt
-        self.vel[i, 1] += (self.gravity[1] + o[1] * im) * dt
-        self.vel[i, 2] += (self.gravity[2] + o[2] * im) * dt
-        self.pos[i, 0] += self.vel[i, 0] * dt
-        self.pos[i, 1] += self.vel[i, 1] * dt
-        self.pos[i, 2] += self.vel[i, 2] * dt
+        cdef double* v = &self.vel[i, 0]
+        cdef double* x = &self.pos[i, 0]
+        v[0] += (self.gravity[0] + o[0] * im) * dt
+        v[1] += (self.gravity[1] + o[1] * im) * dt
+        v[2] += (self.gravity[2] + o[2] * im) * dt
+        x[0] += v[0] * dt
+        x[1] += v[1] * dt
+        x[2] += v[2] * dt
 
     cdef inline void _after_move(self, int i, int tid, double w2) noexcept nogil:
         """The guard's speed check and the neighbour list's displacement check, folded into
