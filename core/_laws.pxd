@@ -2,6 +2,7 @@
 # contact geometry and the per-contact history passed by pointer; the engine composes
 # them per contact (normal first: the tangential law needs its force).
 from libc.math cimport sqrt, fabs, cbrt
+from libc.string cimport memcpy
 
 cdef enum:
     NORMAL_WALTON_BRAUN = 0
@@ -25,6 +26,25 @@ cdef struct TangentLaw:
     double mu            # friction coefficient for this interaction kind (pair or wall)
     double K0            # fixed initial tangential stiffness [N/m], when k0_factor == 0
     double k0_factor     # K0 = k0_factor * (normal tangent stiffness): Mindlin's (1-nu)/(1-nu/2)
+
+
+cdef inline double cube_root_unit(double x) noexcept nogil:
+    """x^(1/3) for x in [0, 1] (Eq. 2.34's Mindlin exponent), to ~1 ulp: a bit-level first
+    guess (3% off) and two Halley steps (cubic: 3e-2 -> 2e-5 -> 6e-15), then one Newton
+    step; about half the cost of libm's cbrt, which handles every double.  Tiny x (below
+    1e-30, where the stiffness is nil anyway) go to cbrt."""
+    cdef unsigned long long bits
+    cdef double y, y3
+    if x < 1e-30:
+        return cbrt(x)
+    memcpy(&bits, &x, 8)
+    bits = bits // 3 + 0x2a9f7893782da1ceULL
+    memcpy(&y, &bits, 8)
+    y3 = y * y * y
+    y = y * ((y3 + 2.0 * x) / (2.0 * y3 + x))
+    y3 = y * y * y
+    y = y * ((y3 + 2.0 * x) / (2.0 * y3 + x))
+    return y - (y * y * y - x) / (3.0 * y * y)
 
 
 cdef inline double walton_braun_force(double delta, double* delta_max,
@@ -119,7 +139,7 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
         base = 0.0
     elif base > 1.0:
         base = 1.0
-    kt = k0 * cbrt(base)   # lambda = 1/3 (Mindlin)
+    kt = k0 * cube_root_unit(base)   # lambda = 1/3 (Mindlin)
     # Eq. 2.41: parallel part through K_T, perpendicular part through K0.
     s = tmag + kt * dpar
     if s < 0.0:

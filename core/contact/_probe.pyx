@@ -16,6 +16,7 @@ from libc.math cimport sqrt
 from pancoat.core.contact._types cimport *
 cimport pancoat.core.contact._tablet as tk
 cimport pancoat.core.contact._sphere as sk
+cimport pancoat.core._laws as lw
 
 cnp.import_array()
 
@@ -452,3 +453,14 @@ cdef double _time_drum(const TabletShape* s, double[:, ::1] X, double[:, ::1] R,
                 count += tk.tablet_drum(s, &X[i, 0], &R[i, 0], drum_radius, &c)
         best = min(best, time.perf_counter() - t0)
     return best / n * 1e9
+
+
+def cube_root_unit(x):
+    """The tangential law's cube root (core/_laws.pxd) on an array, for its test."""
+    cdef double[::1] v = np.ascontiguousarray(x, dtype=float)
+    out = np.empty(v.shape[0])
+    cdef double[::1] o = out
+    cdef Py_ssize_t i
+    for i in range(v.shape[0]):
+        o[i] = lw.cube_root_unit(v[i])
+    return out

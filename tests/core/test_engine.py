@@ -206,3 +206,18 @@ def test_free_sphere_spin_turns_orientation_by_omega_t():
     want = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
     assert np.allclose(q, want, atol=1e-12)
     assert np.allclose(sim.state["omega_world"][0], w, rtol=0, atol=1e-12)
+
+
+def test_tangential_law_cube_root_is_accurate():
+    """The friction law's own cube root (faster than libm's) agrees with numpy's to an
+    ulp over [0, 1], including 0, 1 and the tiny values it hands to cbrt."""
+    P = pytest.importorskip("pancoat.core.contact._probe")
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.random(200000), 10.0 ** rng.uniform(-40, 0, 20000),
+                        [0.0, 1.0, 0.5, 1e-30, 1e-31, np.nextafter(1.0, 0.0)]])
+    y = P.cube_root_unit(x)
+    ref = np.cbrt(x)
+    ours = x >= 1e-30           # below that it is libm's cbrt, a few ulps from numpy's
+    assert np.all(np.abs(y - ref)[ours] <= np.spacing(ref[ours]))
+    np.testing.assert_allclose(y[~ours], ref[~ours], rtol=1e-15, atol=0)
+    assert y[x == 0.0][0] == 0.0 and y[x == 1.0][0] == 1.0
