@@ -40,7 +40,7 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
     every = max(1, int(round(scene.output.frame_interval(scene.run) / sim.dt)))
     frames = 0
     if writer is not None and sim.step == 0:
-        writer.write(sim.frame())
+        writer.write(sim.frame(getattr(writer, "fields", None)))
         frames += 1
     t_start = time.perf_counter()
     step0 = sim.step
@@ -55,7 +55,7 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
         if spent > 0:
             chunk = max(1, min(int(chunk * min(4.0, CHUNK_SECONDS / spent)), 1 << 22))
         if sim.step % every == 0 and writer is not None:
-            writer.write(sim.frame())
+            writer.write(sim.frame(getattr(writer, "fields", None)))
             frames += 1
         elapsed = time.perf_counter() - t_start
         rate = (sim.step - step0) / elapsed if elapsed > 0 else 0.0

@@ -449,14 +449,20 @@ class Simulation:
     def counts(self) -> np.ndarray:
         return np.asarray(self.engine.counts())[self._count_index]
 
-    def frame(self) -> dict:
-        """A copy of the current state for writers and viewers (world frame)."""
+    #: frame field -> state array
+    FRAME_SOURCES = {"position": "position", "orientation": "orientation", "velocity": "velocity",
+                     "angular_velocity": "omega_world"}
+
+    def frame(self, fields=None) -> dict:
+        """A copy of the current state for writers and viewers (world frame): the
+        per-particle ``fields`` asked for (default all four), never copying the rest."""
         s = self.state
         ke, pe = self.energy()
-        return dict(time=self.time, position=s["position"].copy(), orientation=s["orientation"].copy(),
-                    velocity=s["velocity"].copy(), angular_velocity=s["omega_world"].copy(),
-                    drum_angle=float(self.engine.drum_angle), counts=self.counts(),
-                    kinetic=ke, potential=pe)
+        out = dict(time=self.time, drum_angle=float(self.engine.drum_angle), counts=self.counts(),
+                   kinetic=ke, potential=pe)
+        for name in (self.FRAME_SOURCES if fields is None else fields):
+            out[name] = s[self.FRAME_SOURCES[name]].copy()
+        return out
 
     # ---------------------------------------------------------------- reporting
     def explain(self) -> str:

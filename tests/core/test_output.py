@@ -87,3 +87,10 @@ def test_bad_output_is_refused_naming_the_key(output, key):
 def test_output_round_trips_through_to_toml():
     sc = load_scene(SCENE.format(output='[output]\nfields = ["orientation"]\ninterval = 0.002'))
     assert load_scene(sc.to_toml()) == sc
+
+
+def test_frames_copy_only_the_fields_asked_for():
+    sim = Simulation(load_scene(SCENE.format(output="")))
+    f = sim.frame(("position",))
+    assert "position" in f and not any(k in f for k in ("orientation", "velocity", "angular_velocity"))
+    assert set(FRAME_FIELDS) <= set(sim.frame())
