@@ -151,6 +151,11 @@ def cmd_bench(args) -> int:
     return bench.main(args)
 
 
+def cmd_sweep(args) -> int:
+    from pancoat import sweep
+    return sweep.main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pancoat", description="DEM of tablets in a rotating pan coater")
     from pancoat import __version__
@@ -180,6 +185,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.set_defaults(func=cmd_bench)
+    s = sub.add_parser("sweep", help="run a parameter sweep on a Dask cluster (local by default)")
+    s.add_argument("sweep", help="sweep file (TOML): a base scene, axes, mode")
+    s.add_argument("-o", "--output", metavar="DIR", help="output directory (default out/<sweep name>)")
+    s.add_argument("--scheduler", metavar="tcp://host:port",
+                   help="an existing Dask scheduler (default: a local cluster)")
+    s.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes, one thread each (default: one per core)")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    s.add_argument("--quiet", action="store_true", help="no progress line")
+    s.set_defaults(func=cmd_sweep)
     return ap
 
 
