@@ -295,6 +295,9 @@ def run_case(spec: dict) -> dict:
     report, stop_requested = _reporter(spec.get("topic"), spec.get("stop_event"), name)
     row = {"case": name, "status": "done", "exit_code": EXIT_OK, "error": ""}
     writer = None
+    if stop_requested():        # queued behind the cases that were running at Ctrl-C
+        row.update(status="interrupted", exit_code=EXIT_INTERRUPTED, error="not started: the sweep was interrupted")
+        return row
     try:
         scene = load_scene(spec["scene"])
         sim = Simulation(scene)
@@ -553,6 +556,8 @@ def _run_on_dask(sweep, todo, cases_dir, rows, flush_table, scheduler, workers, 
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
+                from pancoat._dask_plugins import IgnoreInterrupt
+                client.register_plugin(IgnoreInterrupt())
             client.subscribe_topic(topic, lambda ev: progress.event(ev[1]))
             stop = Event(stop_name, client=client)
             by_key = {}
