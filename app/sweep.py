@@ -56,7 +56,7 @@ REPORT_SECONDS = 1.0
 #: a worker that dies while running a case makes Dask retry it on another worker; after
 #: this many deaths with the same case the case is recorded as failed (KilledWorker)
 ALLOWED_FAILURES = 3
-CLUSTER_EXTRA = 'pip install "pancoat[cluster,plot]"'
+CLUSTER_EXTRA = 'pip install "pancoat[cluster]"'
 
 
 class SweepError(ValueError):

@@ -4,7 +4,7 @@ A row is a flat dict: ``case``, the axis keys, ``status``, ``exit_code``, ``erro
 then outputs.  Every case records the basic outputs of its run (:data:`BASIC`); a drum
 case that finished also records the scalar outputs of
 :func:`pancoat.core.analysis.analyze` (angle of repose, Froude number, steady state,
-fill, contact shares, mean surface speed over the steady window).  Units are in
+fill, contact shares, mean surface speed).  Units are in
 :data:`UNITS`; the CSV header writes them in brackets (``angle_mean [deg]``), the HDF5
 table as a ``unit`` attribute, the plots on their axes.
 """
@@ -21,14 +21,16 @@ BASIC = ("particles", "frames", "steps", "final_time", "wall_time", "final_kinet
 #: units of the known output columns ("" = dimensionless or a count)
 UNITS = {
     "final_time": "s", "wall_time": "s", "final_kinetic_energy": "J",
-    "angle_mean": "deg", "angle_std": "deg", "steady_time": "s", "mean_surface_speed": "m/s",
+    "angle_mean": "deg", "angle_std": "deg", "steady_time": "s", "surface_speed_mean": "m/s",
 }
 #: columns of a row that are not outputs
 FIXED = ("case", "status", "exit_code", "error")
 #: numeric outputs not worth a plot
 NOT_PLOTTED = ("exit_code", "particles", "frames", "steps", "final_time")
-#: the per-frame arrays of RunAnalysis.to_dict(), which the table leaves out
-ANALYSIS_SERIES = ("time", "angle_deg", "mean_speed", "x_bins", "profile_mean", "profile_std")
+#: the scalar outputs of RunAnalysis (the analysis contract) that the table records;
+#: the per-frame series and profiles stay in the analysis, not the table
+ANALYSIS_SCALARS = ("steady", "steady_time", "angle_mean", "angle_std", "froude", "regime",
+                    "fill_fraction_asked", "fill_fraction_reached")
 
 
 # --------------------------------------------------------------------- one case
@@ -63,18 +65,16 @@ def case_outputs(path, analyse: bool = True) -> tuple[dict, str]:
             d = analyze(str(path)).to_dict()
         except Exception as e:      # the run is kept; the table says why it has no analysis
             return out, f"analysis failed: {type(e).__name__}: {e}"
-        for key, value in d.items():
-            if key in ANALYSIS_SERIES:
-                continue
-            if isinstance(value, dict):
-                for sub, v in value.items():
-                    if _is_scalar(v):
-                        out[f"{key}.{sub}"] = v
-            elif key == "warnings" and isinstance(value, list):
-                out["warnings"] = "; ".join(str(w) for w in value)
-            elif _is_scalar(value):
-                out[key] = value
-        out["mean_surface_speed"] = _steady_mean(d.get("time"), d.get("mean_speed"), d.get("steady_time"))
+        for key in ANALYSIS_SCALARS:
+            if _is_scalar(d.get(key)):
+                out[key] = d.get(key)
+        for pair, share in (d.get("contact_fractions") or {}).items():
+            out[f"contact_fraction.{pair}"] = share
+        speed = d.get("speed_mean")        # the drum module's mean over its averaging window
+        out["surface_speed_mean"] = (speed if _is_number(speed) else
+                                     _steady_mean(d.get("time"), d.get("mean_speed"), d.get("steady_time"),
+                                                  d.get("rotation_start") or 0.0))
+        out["warnings"] = "; ".join(str(w) for w in d.get("warnings") or ())
     return out, note
 
 
@@ -82,15 +82,18 @@ def _is_scalar(v) -> bool:
     return v is None or isinstance(v, (bool, int, float, str))
 
 
-def _steady_mean(time, speed, steady_time) -> float:
-    """Mean surface speed [m/s] over the steady window (t >= steady_time); nan if never steady."""
+def _steady_mean(time, speed, steady_time, rotation_start=0.0) -> float:
+    """Mean surface speed [m/s] over the steady window; nan if never steady.
+
+    ``steady_time`` counts from the start of rotation, ``time`` is the file's time.
+    """
     import numpy as np
     if time is None or speed is None or steady_time is None:
         return math.nan
     t, v = np.asarray(time, float), np.asarray(speed, float)
     if not math.isfinite(float(steady_time)) or t.shape != v.shape:
         return math.nan
-    sel = (t >= float(steady_time)) & np.isfinite(v)
+    sel = (t - rotation_start >= float(steady_time)) & np.isfinite(v)
     return float(np.mean(v[sel])) if np.any(sel) else math.nan
 
 
