@@ -151,6 +151,16 @@ def cmd_bench(args) -> int:
     return bench.main(args)
 
 
+def cmd_analyze(args) -> int:
+    from pancoat import analyze
+    return analyze.main(args)
+
+
+def cmd_study(args) -> int:
+    from pancoat import study
+    return study.main(args)
+
+
 def cmd_sweep(args) -> int:
     from pancoat import sweep
     return sweep.main(args)
@@ -185,16 +195,31 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
     b.set_defaults(func=cmd_bench)
-    s = sub.add_parser("sweep", help="run a parameter sweep on a Dask cluster (local by default)")
-    s.add_argument("sweep", help="sweep file (TOML): a base scene, axes, mode")
-    s.add_argument("-o", "--output", metavar="DIR", help="output directory (default out/<sweep name>)")
-    s.add_argument("--scheduler", metavar="tcp://host:port",
-                   help="an existing Dask scheduler (default: a local cluster)")
-    s.add_argument("--workers", type=int, metavar="N",
-                   help="local worker processes, one thread each (default: one per core)")
-    s.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    s.add_argument("--quiet", action="store_true", help="no progress line")
-    s.set_defaults(func=cmd_sweep)
+    a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
+    a.add_argument("file", help="output file of pancoat run (.h5)")
+    a.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    a.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    a.add_argument("--bins", type=int, default=20, help="bins of the chord distance x in [0, 1]")
+    a.set_defaults(func=cmd_analyze)
+    s = sub.add_parser("study", help="reproduce a study of the dissertation (runs many scenes)")
+    s.add_argument("name", choices=["thesis-drum"])
+    s.add_argument("--quick", action="store_true",
+                   help="narrower drums, shorter rotation, softer polystyrene (labelled in the report)")
+    s.add_argument("-o", "--output", default="out/thesis-drum", help="directory for runs and the report")
+    s.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores)")
+    s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
+    s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")
+    s.set_defaults(func=cmd_study)
+    sw = sub.add_parser("sweep", help="run a parameter sweep on a Dask cluster (local by default)")
+    sw.add_argument("sweep", help="sweep file (TOML): a base scene, axes, mode")
+    sw.add_argument("-o", "--output", metavar="DIR", help="output directory (default out/<sweep name>)")
+    sw.add_argument("--scheduler", metavar="tcp://host:port",
+                    help="an existing Dask scheduler (default: a local cluster)")
+    sw.add_argument("--workers", type=int, metavar="N",
+                    help="local worker processes, one thread each (default: one per core)")
+    sw.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
+    sw.set_defaults(func=cmd_sweep)
     return ap
 
 
