@@ -11,7 +11,7 @@ OUT    ?= out/default.h5
 # (h5py's wheel carries HDF5); the GUI's Qt/VTK libraries join this list with the GUI.
 APT_PACKAGES ?=
 
-.PHONY: run test setup build system-deps clean bench validate
+.PHONY: run test setup build system-deps clean bench validate wheel-smoke bundle
 
 run: build
 	$(VENV)/bin/pancoat run $(SCENE) -o $(OUT)
@@ -47,11 +47,26 @@ $(VENV)/.installed: pyproject.toml setup.py | system-deps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q $$($(PY) -c "import tomllib;print(' '.join(repr(r) for r in tomllib.load(open('pyproject.toml','rb'))['build-system']['requires']))" | tr -d "'")
-	$(PIP) install -q --no-build-isolation -e ".[test,cluster]"
+	$(PIP) install -q --no-build-isolation -e ".[test,cluster,dist]"
 	touch $@
 
 build: $(VENV)/.installed
 	$(PY) setup.py -q build_ext --inplace
 
+# Build the sdist and the wheel (the wheel from the sdist) with `python -m build`, install
+# the wheel in a fresh venv and run a tiny scene with it (CI runs this after `make test`).
+wheel-smoke: setup
+	$(PY) packaging/wheel_smoke.py
+
+# The one-folder desktop build (not in CI): dist/bundle/pancoat/pancoat starts the GUI.
+# Installs the gui and bundle extras into .venv, then runs PyInstaller on
+# packaging/pancoat.spec; the .desktop entry beside it points at the bundle.
+bundle: build
+	$(PIP) install -q $$($(PY) -c "import tomllib;d=tomllib.load(open('pyproject.toml','rb'))['project']['optional-dependencies'];print(' '.join(repr(r) for k in ('gui','bundle') for r in d.get(k,())))" | tr -d "'")
+	$(VENV)/bin/pyinstaller --noconfirm --clean --distpath dist/bundle --workpath build/pyinstaller packaging/pancoat.spec
+	sed "s|^Exec=.*|Exec=$(abspath dist/bundle/pancoat/pancoat) %f|; s|^TryExec=.*|TryExec=$(abspath dist/bundle/pancoat/pancoat)|; s|^Icon=.*|Icon=$(abspath resources/icons/pancoat.svg)|" \
+	  packaging/pancoat.desktop > dist/bundle/pancoat.desktop
+	@echo "bundle: $(abspath dist/bundle/pancoat)/pancoat; desktop entry: dist/bundle/pancoat.desktop (copy it to ~/.local/share/applications/)"
+
 clean:
-	rm -rf build $(VENV) core/*.c core/*.so core/contact/*.c core/contact/*.so *.egg-info
+	rm -rf build dist $(VENV) core/*.c core/*.so core/contact/*.c core/contact/*.so *.egg-info

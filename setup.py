@@ -76,6 +76,8 @@ setup(
                  "pancoat.core.contact": "core/contact", "pancoat.ui": "ui"},
     packages=["pancoat", "pancoat.core", "pancoat.core.contact", "pancoat.ui"],
     package_data={"pancoat.core": ["*.pxd", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"]},
+    # the generated C goes into the sdist (as extension sources) but not into the wheel
+    exclude_package_data={"pancoat.core": ["*.c"], "pancoat.core.contact": ["*.c"]},
     ext_modules=cythonize(extensions, language_level=3, include_path=[INCLUDE],
                           compiler_directives={"boundscheck": False, "wraparound": False,
                                                "cdivision": True, "initializedcheck": False}),
