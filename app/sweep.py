@@ -484,21 +484,31 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
             rows[case.name] = {**old_rows[case.name], **case.params}
         else:
             todo.append(case)
-    cases_dir.mkdir(parents=True, exist_ok=True)
-    for case in sweep.cases:
-        (cases_dir / f"{case.name}.toml").write_text(case.scene_toml, encoding="utf-8")
+    def prepare():
+        """Called once the cluster is reachable: nothing is written before that."""
+        if not quiet:
+            print(f"pancoat sweep: {len(sweep.cases)} cases ({sweep.mode} of "
+                  + " x ".join(f"{k} [{len(v)}]" for k, v in sweep.axes.items())
+                  + f"); {len(skipped)} already done, {len(todo)} to run; output {out_dir}", file=stream)
+        cases_dir.mkdir(parents=True, exist_ok=True)
+        for case in sweep.cases:
+            (cases_dir / f"{case.name}.toml").write_text(case.scene_toml, encoding="utf-8")
 
     def flush_table():
         sweep_summary.write_csv(csv_path, sweep, rows)
 
     interrupted = False
     t0 = time.monotonic()
-    if not quiet:
-        print(f"pancoat sweep: {len(sweep.cases)} cases ({sweep.mode} of "
-              + " x ".join(f"{k} [{len(v)}]" for k, v in sweep.axes.items())
-              + f"); {len(skipped)} already done, {len(todo)} to run; output {out_dir}", file=stream)
     if todo:
-        interrupted = _run_on_dask(sweep, todo, cases_dir, rows, flush_table, scheduler, workers, quiet, stream)
+        interrupted = _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers,
+                                   quiet, stream)
+    else:
+        prepare()
+    if interrupted and not cases_dir.exists():      # stopped while the cluster started
+        if not quiet:
+            print("pancoat sweep: interrupted before any case started; nothing written", file=stream)
+        return {"status": EXIT_INTERRUPTED, "out_dir": str(out_dir), "cases": len(sweep.cases), "ran": 0,
+                "skipped": len(skipped), "failed": 0, "wall_seconds": time.monotonic() - t0, "rows": []}
     flush_table()
     wall = time.monotonic() - t0
     h5_path = sweep_summary.write_h5(out_dir / "summary.h5", sweep, rows)
@@ -530,8 +540,9 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
     return result
 
 
-def _run_on_dask(sweep, todo, cases_dir, rows, flush_table, scheduler, workers, quiet, stream) -> bool:
-    """Submit ``todo`` and collect rows as cases finish; True when interrupted."""
+def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers, quiet, stream) -> bool:
+    """Start or reach the cluster, call ``prepare``, submit ``todo`` and collect rows as
+    cases finish; True when interrupted."""
     import logging
 
     import dask
@@ -558,6 +569,7 @@ def _run_on_dask(sweep, todo, cases_dir, rows, flush_table, scheduler, workers, 
                 client = Client(cluster)
                 from pancoat._dask_plugins import IgnoreInterrupt
                 client.register_plugin(IgnoreInterrupt())
+            prepare()
             client.subscribe_topic(topic, lambda ev: progress.event(ev[1]))
             stop = Event(stop_name, client=client)
             by_key = {}

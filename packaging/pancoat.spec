@@ -1,15 +1,38 @@
 # PyInstaller spec of the one-folder desktop build: `make bundle` runs
 #   pyinstaller --noconfirm --distpath dist/bundle --workpath build/pyinstaller packaging/pancoat.spec
 # and leaves dist/bundle/pancoat/ (the executable dist/bundle/pancoat/pancoat starts the
-# GUI; `pancoat run ...` etc. work through it too).  Build it from the installed
-# package (`make setup build` with the gui and bundle extras): PyInstaller collects the
-# compiled core (.so), Qt, VTK and pyqtgraph through its hooks.
+# GUI; `pancoat run ...` etc. work through it too).  It takes the compiled core built in
+# place by `make build`, and Qt, VTK and pyqtgraph (the gui extra) through PyInstaller's
+# hooks.
 import os
+import shutil
 import sys
 
 from PyInstaller.utils.hooks import collect_submodules
 
 ROOT = os.path.abspath(os.path.join(SPECPATH, ".."))
+
+
+def stage_package():
+    """Lay the package out as it installs (setup.py's package_dir: app/ -> pancoat,
+    core/ -> pancoat/core, ui/ -> pancoat/ui), with the compiled core built in place.
+
+    PyInstaller finds modules on sys.path; the editable install of `make setup` maps
+    the folders through an import hook it cannot follow, so the bundle is collected
+    from this copy instead.
+    """
+    stage = os.path.join(ROOT, "build", "pyinstaller", "src")
+    pkg = os.path.join(stage, "pancoat")
+    shutil.rmtree(stage, ignore_errors=True)
+    skip = shutil.ignore_patterns("*.c", "__pycache__", "*.pyc")
+    shutil.copytree(os.path.join(ROOT, "app"), pkg, ignore=skip)
+    shutil.copytree(os.path.join(ROOT, "core"), os.path.join(pkg, "core"), ignore=skip)
+    shutil.copytree(os.path.join(ROOT, "ui"), os.path.join(pkg, "ui"), ignore=skip)
+    return stage
+
+
+STAGE = stage_package()
+sys.path.insert(0, STAGE)
 
 # pancoat's modules are imported lazily by the CLI (inside the subcommands), so name
 # them all; the sweep's Dask plugins stay out (the desktop build has no Dask).
@@ -23,7 +46,7 @@ datas = [
 
 a = Analysis(
     [os.path.join(SPECPATH, "pancoat_gui.py")],
-    pathex=[],
+    pathex=[STAGE],
     binaries=[],
     datas=datas,
     hiddenimports=hidden,

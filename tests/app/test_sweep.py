@@ -305,3 +305,12 @@ def test_pancoat_run_imports_no_dask(tmp_path):
             "print('BAD', bad)\nsys.exit(rc or (1 if bad else 0))\n")
     r = subprocess.run([PY, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0 and "BAD []" in r.stdout, r.stdout + r.stderr
+
+
+def test_bundled_sweeps_validate():
+    import glob
+    root = os.path.join(os.path.dirname(__file__), "..", "..", "resources", "sweeps")
+    files = glob.glob(os.path.join(root, "*.toml"))
+    assert files
+    for f in files:
+        assert load_sweep(f).cases
