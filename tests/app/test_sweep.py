@@ -258,6 +258,9 @@ def test_sweep_survives_a_killed_worker(tmp_path):
         time.sleep(0.4)                     # into the case: its file is being written
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
+        case = load_sweep(sweep).cases[int(str(key).rsplit("-", 1)[1])]
+        table = out / "summary.csv"
+        assert case.name not in (rows_of(table) if table.exists() else {}), "killed after the case had finished"
         stdout, stderr = p.communicate(timeout=180)
     assert p.returncode == 0, stderr
     res = __import__("json").loads(stdout)
@@ -265,8 +268,6 @@ def test_sweep_survives_a_killed_worker(tmp_path):
     rows = rows_of(out / "summary.csv")
     assert all(r["status"] == "done" for r in rows.values())
     # the killed case, rerun, equals the same case run alone
-    index = int(str(key).rsplit("-", 1)[1])
-    case = load_sweep(sweep).cases[index]
     alone = tmp_path / "alone.h5"
     r1 = pancoat("run", str(tmp_path / "base.toml"), "-o", str(alone), "--quiet",
                  *[a for o in case.overrides for a in ("--set", o)])
