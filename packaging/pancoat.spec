@@ -38,8 +38,12 @@ sys.path.insert(0, STAGE)
 # them all; the sweep's Dask plugins stay out (the desktop build has no Dask).
 hidden = [m for m in collect_submodules("pancoat") if m != "pancoat._dask_plugins"]
 
+# The bundled scenes where the code looks for them from its own file: app/study.py takes
+# <its folder>/../resources (in the repo the root; frozen <bundle>/resources), ui/form.py
+# <its folder>/../resources (in the repo the root; frozen <bundle>/pancoat/resources).
 datas = [
     (os.path.join(ROOT, "resources", "scenes"), os.path.join("resources", "scenes")),
+    (os.path.join(ROOT, "resources", "scenes"), os.path.join("pancoat", "resources", "scenes")),
     (os.path.join(ROOT, "resources", "icons"), os.path.join("resources", "icons")),
     (os.path.join(ROOT, "packaging", "pancoat.desktop"), "."),
 ]
