@@ -315,3 +315,29 @@ def test_bundled_sweeps_validate():
     assert files
     for f in files:
         assert load_sweep(f).cases
+
+
+def test_a_scene_without_a_drum_records_the_basic_outputs(tmp_path):
+    """Collision scenes have no drum analysis; their row still says what the run did."""
+    from pancoat.core.io import RunWriter
+    from pancoat.core.runner import run_chunks
+    from pancoat.core.scene import load_scene
+    from pancoat.core.simulation import Simulation
+    from pancoat.sweep_summary import case_outputs
+    scene = load_scene(os.path.join(os.path.dirname(__file__), "..", "..", "resources", "scenes",
+                                    "drop_on_floor.toml"), overrides=["run.duration=0.01"])
+    sim = Simulation(scene)
+    path = tmp_path / "drop.h5"
+    writer = RunWriter(path, sim, "test")
+    for _ in run_chunks(sim, writer):
+        pass
+    writer.close(complete=True)
+    out, note = case_outputs(path)
+    assert note == ""
+    assert out["particles"] == 1 and out["frames"] == 11 and out["steps"] == sim.step
+    assert out["final_time"] == pytest.approx(0.01)
+    # free fall from rest for 10 ms (the tablet is 1 cm above the floor): KE = m v^2 / 2
+    # with the leapfrog's half-step velocity v(t - dt/2) = g (t - dt/2)
+    m = float(sim.state["mass"][0])
+    assert out["final_kinetic_energy"] == pytest.approx(0.5 * m * (9.81 * (0.01 - sim.dt / 2)) ** 2, rel=1e-9)
+    assert "froude" not in out and "angle_mean" not in out
