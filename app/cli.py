@@ -142,6 +142,9 @@ def cmd_info(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    if args.case in ("liquid", "sticking"):
+        from pancoat import validate_liquid
+        return validate_liquid.main_liquid(args) if args.case == "liquid" else validate_liquid.main_sticking(args)
     from pancoat import validate
     return validate.main(args)
 
@@ -183,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
-    v.add_argument("case", choices=["collisions"])
+    v.add_argument("case", choices=["collisions", "liquid", "sticking"])
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")
@@ -210,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
     s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")
     s.set_defaults(func=cmd_study)
+    from pancoat import gui_cmd        # gui and render: their Qt/VTK imports are inside
+    gui_cmd.add_parsers(sub)
     sw = sub.add_parser("sweep", help="run a parameter sweep on a Dask cluster (local by default)")
     sw.add_argument("sweep", help="sweep file (TOML): a base scene, axes, mode")
     sw.add_argument("-o", "--output", metavar="DIR", help="output directory (default out/<sweep name>)")

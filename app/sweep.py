@@ -146,7 +146,7 @@ def load_sweep(path) -> Sweep:
     places the drum fill), so a case that could not start is refused here, before any
     case runs.
     """
-    from pancoat.core.scene import SceneError, _dump_toml, load_scene
+    from pancoat.core.scene import SceneError, dump_toml, load_scene
     from pancoat.core.simulation import Simulation
 
     path = Path(path)
@@ -176,7 +176,7 @@ def load_sweep(path) -> Sweep:
             reason = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
             raise SweepError(f"{where}: scene = {json.dumps(base)}: cannot read {scene_path} ({reason})") from None
     elif isinstance(base, dict):
-        base_text = _dump_toml(base)
+        base_text = dump_toml(base)
     else:
         raise SweepError(f"{where}: scene: must be a scene file path or an inline [scene] table")
 
