@@ -240,7 +240,7 @@ def test_sweep_survives_a_killed_worker(tmp_path):
     """A worker killed mid-case: Dask reruns that case elsewhere; the result is unchanged."""
     from distributed import Client, LocalCluster
     write(tmp_path, "base.toml", BASE)
-    sweep = write(tmp_path, "k.toml", FOUR.replace('mode = "product"', 'set = ["run.duration=0.25"]'))
+    sweep = write(tmp_path, "k.toml", FOUR.replace('mode = "product"', 'set = ["run.duration=0.6"]'))
     out = tmp_path / "out"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
@@ -255,7 +255,7 @@ def test_sweep_survives_a_killed_worker(tmp_path):
                 key = next(iter(busy[victim]))
             time.sleep(0.05)
         assert victim is not None, "no case ever ran"
-        time.sleep(0.4)                     # into the case: its file is being written
+        time.sleep(0.3)                     # into the case: its file is being written
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
         case = load_sweep(sweep).cases[int(str(key).rsplit("-", 1)[1])]
@@ -279,8 +279,9 @@ def test_sweep_survives_a_killed_worker(tmp_path):
 
 def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path):
     write(tmp_path, "base.toml", BASE)
-    sweep = write(tmp_path, "c.toml", 'scene = "base.toml"\nset = ["run.duration=0.2"]\n'
-                                      '[axes]\n"drum.speed_rpm" = [4, 8, 12, 16]\n')
+    # two short cases finish first; the two long ones are running when Ctrl-C comes
+    sweep = write(tmp_path, "c.toml", 'scene = "base.toml"\nmode = "zip"\n[axes]\n'
+                                      '"drum.speed_rpm" = [4, 8, 12, 16]\n"run.duration" = [0.05, 0.06, 1.0, 1.1]\n')
     out = tmp_path / "out"
     p = subprocess.Popen([PY, "-m", "pancoat", "sweep", str(sweep), "-o", str(out), "--workers", "2"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -293,6 +294,11 @@ def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path):
     assert "Traceback" not in err
     kept = rows_of(out / "summary.csv")
     assert 1 <= len(kept) < 4 and all(r["status"] == "done" for r in kept.values())
+    stopped = out / "cases" / "drum.speed_rpm=16__run.duration=1.1.h5"
+    assert stopped.name[:-3] not in kept
+    if stopped.exists():                # it had started: closed cleanly, marked incomplete
+        with h5py.File(stopped, "r") as f:
+            assert not bool(f.attrs["complete"]) and f["frames/time"].shape[0] >= 1
     r = pancoat("sweep", str(sweep), "-o", str(out), "--workers", "2", "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     assert json_of(r)["skipped"] == len(kept) and json_of(r)["ran"] == 4 - len(kept)
