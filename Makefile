@@ -18,7 +18,7 @@ APT_PACKAGES ?= libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.
   libx11-6 libx11-xcb1 libxcb1 libxcb-cursor0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 \
   libxcb-randr0 libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxcb-xkb1
 
-.PHONY: run test setup build system-deps clean bench validate
+.PHONY: run test setup build system-deps clean bench validate wheel-smoke bundle
 
 # With a display (X11 or Wayland) `make run` opens the GUI on the scene; without one it
 # runs the scene headless as before.
@@ -60,11 +60,26 @@ $(VENV)/.installed: pyproject.toml setup.py | system-deps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q $$($(PY) -c "import tomllib;print(' '.join(repr(r) for r in tomllib.load(open('pyproject.toml','rb'))['build-system']['requires']))" | tr -d "'")
-	$(PIP) install -q --no-build-isolation -e ".[test,gui]"
+	$(PIP) install -q --no-build-isolation -e ".[test,gui,cluster,dist]"
 	touch $@
 
 build: $(VENV)/.installed
 	$(PY) setup.py -q build_ext --inplace
 
+# Build the sdist and the wheel (the wheel from the sdist) with `python -m build`, install
+# the wheel in a fresh venv and run a tiny scene with it (CI runs this after `make test`).
+wheel-smoke: setup
+	$(PY) packaging/wheel_smoke.py
+
+# The one-folder desktop build (not in CI): dist/bundle/pancoat/pancoat starts the GUI.
+# Installs the gui and bundle extras into .venv, then runs PyInstaller on
+# packaging/pancoat.spec; the .desktop entry beside it points at the bundle.
+bundle: build
+	$(PIP) install -q $$($(PY) -c "import tomllib;d=tomllib.load(open('pyproject.toml','rb'))['project']['optional-dependencies'];print(' '.join(repr(r) for k in ('gui','bundle') for r in d.get(k,())))" | tr -d "'")
+	$(VENV)/bin/pyinstaller --noconfirm --clean --distpath dist/bundle --workpath build/pyinstaller packaging/pancoat.spec
+	sed "s|^Exec=.*|Exec=$(abspath dist/bundle/pancoat/pancoat) %f|; s|^TryExec=.*|TryExec=$(abspath dist/bundle/pancoat/pancoat)|; s|^Icon=.*|Icon=$(abspath resources/icons/pancoat.svg)|" \
+	  packaging/pancoat.desktop > dist/bundle/pancoat.desktop
+	@echo "bundle: $(abspath dist/bundle/pancoat)/pancoat; desktop entry: dist/bundle/pancoat.desktop (copy it to ~/.local/share/applications/)"
+
 clean:
-	rm -rf build $(VENV) core/*.c core/*.so core/contact/*.c core/contact/*.so *.egg-info
+	rm -rf build dist $(VENV) core/*.c core/*.so core/contact/*.c core/contact/*.so *.egg-info

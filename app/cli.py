@@ -186,6 +186,11 @@ def cmd_study(args) -> int:
     return study.main(args)
 
 
+def cmd_sweep(args) -> int:
+    from pancoat import sweep
+    return sweep.main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pancoat", description="DEM of tablets in a rotating pan coater")
     from pancoat import __version__
@@ -257,6 +262,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_study)
     from pancoat import gui_cmd        # gui and render: their Qt/VTK imports are inside
     gui_cmd.add_parsers(sub)
+    sw = sub.add_parser("sweep", help="run a parameter sweep on a Dask cluster (local by default)")
+    sw.add_argument("sweep", help="sweep file (TOML): a base scene, axes, mode")
+    sw.add_argument("-o", "--output", metavar="DIR", help="output directory (default out/<sweep name>)")
+    sw.add_argument("--scheduler", metavar="tcp://host:port",
+                    help="an existing Dask scheduler (default: a local cluster)")
+    sw.add_argument("--workers", type=int, metavar="N",
+                    help="local worker processes, one thread each (default: one per core)")
+    sw.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
+    sw.set_defaults(func=cmd_sweep)
     return ap
 
 
