@@ -75,9 +75,13 @@ if os.environ.get("PANCOAT_ONLY"):
 
 setup(
     package_dir={"pancoat": "app", "pancoat.core": "core",
-                 "pancoat.core.contact": "core/contact", "pancoat.ui": "ui"},
-    packages=["pancoat", "pancoat.core", "pancoat.core.contact", "pancoat.ui"],
-    package_data={"pancoat.core": ["*.pxd", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"]},
+                 "pancoat.core.contact": "core/contact", "pancoat.ui": "ui",
+                 "pancoat.resources": "resources"},
+    packages=["pancoat", "pancoat.core", "pancoat.core.contact", "pancoat.ui", "pancoat.resources"],
+    # the bundled scenes, sweeps and icons travel with the wheel (pancoat study, the GUI's
+    # default scene and the desktop entry find them through pancoat.resources)
+    package_data={"pancoat.core": ["*.pxd", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"],
+                  "pancoat.resources": ["scenes/*.toml", "sweeps/*.toml", "icons/*"]},
     # the generated C goes into the sdist (as extension sources) but not into the wheel
     exclude_package_data={"pancoat.core": ["*.c"], "pancoat.core.contact": ["*.c"]},
     # PANCOAT_PROFILE_BUILD=1: #line directives and -g, so callgrind/perf attribute cost

@@ -23,7 +23,7 @@ from pathlib import Path
 
 EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 2, 3, 130
 
-SCENES = Path(__file__).resolve().parent.parent / "resources" / "scenes"
+from pancoat.resources import SCENES  # noqa: E402  (bundled scenes, in a checkout or a wheel)
 
 QUICK_ROTATION = 3.0         # s of rotation
 QUICK_WIDTH_FACTOR = 1.0 / 3.0

@@ -133,6 +133,11 @@ def main(argv=None) -> int:
         commands = run([vpy, "-c", "import argparse\nfrom pancoat.cli import build_parser\n"
                         "print(*[a for act in build_parser()._actions if isinstance(act, argparse._SubParsersAction)"
                         " for a in act.choices])"], cwd=scratch, env=env).stdout.split()
+        # the bundled scenes travel in the wheel (pancoat study and the GUI's default scene)
+        bundled = run([vpy, "-c", "import pancoat.resources as r; print(len(list(r.SCENES.glob('*.toml'))),"
+                       " (r.SCENES / 'default.toml').is_file())"], cwd=scratch, env=env).stdout.split()
+        if len(bundled) != 2 or int(bundled[0]) < 10 or bundled[1] != "True":
+            raise Failed(f"the wheel lacks the bundled scenes (pancoat.resources): {bundled}")
         gui = "no gui subcommand in this CLI yet"
         if "gui" in commands:
             run([exe, "gui", "--help"], cwd=scratch, env=env)

@@ -32,7 +32,7 @@ HAS_LIQUID = any(r.key == "liquid" for r in SCHEMA.rows)
 
 ERROR_STYLE = "background: #5a1f1f; border: 1px solid #e05050;"
 
-REPO_SCENES = Path(__file__).resolve().parents[1] / "resources" / "scenes"
+from pancoat.resources import SCENES as REPO_SCENES  # noqa: E402  (checkout or wheel)
 DEFAULT_SCENE_TEXT = """\
 [run]
 duration = 2.0
