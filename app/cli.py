@@ -52,8 +52,27 @@ class ProgressBar:
             self.stream.flush()
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+class StopRequest:
+    """Ctrl-C / SIGTERM during a run: the handler only notes the request, and the run
+    stops at the next chunk boundary (<= 0.2 s), where no HDF5 call is in flight, so
+    the interrupt can neither land inside h5py (which may swallow it) nor corrupt the
+    file.  A second signal stops at once."""
+
+    def __init__(self):
+        self.signum = None
+
+    def __call__(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def install(self):
+        self.previous = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def restore(self):
+        for s, h in self.previous.items():
+            signal.signal(s, h)
 
 
 def _load(args):
@@ -93,13 +112,15 @@ def cmd_run(args) -> int:
     os.makedirs(out_dir, exist_ok=True)
     if not args.quiet:
         print(f"pancoat: {sim.n} {scene.particles.shape}s, {sim.timestep.reason}", file=sys.stderr)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = StopRequest().install()
     bar = ProgressBar(args.quiet)
     writer = RunWriter(args.output, sim, __version__)
     status = EXIT_OK
     try:
         for p in run_chunks(sim, writer):
             bar.update(p)
+            if stop.signum is not None:
+                raise KeyboardInterrupt
         bar.finish()
         writer.close(complete=True)
         if not args.quiet:
@@ -117,6 +138,8 @@ def cmd_run(args) -> int:
         print(f"pancoat: interrupted at t = {sim.time:.4g} s; {writer.frames} frames kept in "
               f"{args.output} (complete = false)", file=sys.stderr)
         status = EXIT_INTERRUPTED
+    finally:
+        stop.restore()
     return status
 
 

@@ -131,17 +131,24 @@ cdef inline void _clear(Contact* c) noexcept nogil:
     c.feature_a = -1; c.feature_b = -1; c.pair_class = -1
 
 
+def _pose_pairs(xa, qa, xb, qb):
+    """Positions (M,3) and rotation matrices (M,9) of the two bodies of M pose pairs."""
+    Ra = quat_to_matrix(qa); Rb = quat_to_matrix(qb)
+    M = Ra.shape[0]
+    return _vec(xa, M), Ra, _vec(xb, M), Rb
+
+
 def tablet_tablet(shape, xa, qa, xb, qb, hint=None, double reject_gap=0.0):
     """Tablet A vs tablet B for M poses.  hint: (M,3) warm-start normals (zeros = none);
     the returned dict has "hint" = the hints written back by the kernel.  reject_gap > 0
     uses tablet_tablet_ex (exact -gap for pairs closer than reject_gap; inf = always)."""
     cdef TabletShape s = _shape(shape)
-    Ra = quat_to_matrix(qa); Rb = quat_to_matrix(qb)
-    cdef Py_ssize_t M = Ra.shape[0], i
-    cdef double[:, ::1] XA = _vec(xa, M)
-    cdef double[:, ::1] XB = _vec(xb, M)
-    cdef double[:, ::1] RA = Ra
-    cdef double[:, ::1] RB = Rb
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
     H = np.zeros((M, 3)) if hint is None else np.array(_vec(hint, M))
     cdef double[:, ::1] HV = H
     cdef _Sink out = _Sink(M)
@@ -166,12 +173,12 @@ def tablet_tablet_sequence(shape, xa, qa, xb, qb):
     engine does.  Besides the contact fields, "how" (M,) says how each pose was answered:
     0 full search, 1 the stored certificate, 2 a certificate renewed at that pose."""
     cdef TabletShape s = _shape(shape)
-    Ra = quat_to_matrix(qa); Rb = quat_to_matrix(qb)
-    cdef Py_ssize_t M = Ra.shape[0], i
-    cdef double[:, ::1] XA = _vec(xa, M)
-    cdef double[:, ::1] XB = _vec(xb, M)
-    cdef double[:, ::1] RA = Ra
-    cdef double[:, ::1] RB = Rb
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
     cdef double hint[3]
     cdef double cert[tk.TT_CACHE]
     cdef _Sink out = _Sink(M)

@@ -840,6 +840,24 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     return 0
 
 
+cdef inline void _tt_fill(const TabletShape* s, double depth, const double* n,
+                          const double* PA, const double* PB, int fa, int fb, double* n_hint,
+                          Contact* c) noexcept nogil:
+    """The Contact of a found (depth, normal, support points, features); the hint
+    becomes the normal."""
+    n_hint[0] = n[0]; n_hint[1] = n[1]; n_hint[2] = n[2]
+    c.depth = depth
+    c.normal[0] = n[0]; c.normal[1] = n[1]; c.normal[2] = n[2]
+    c.point[0] = 0.5 * (PA[0] + PB[0])
+    c.point[1] = 0.5 * (PA[1] + PB[1])
+    c.point[2] = 0.5 * (PA[2] + PB[2])
+    c.feature_a = fa
+    c.feature_b = fb
+    c.pair_class = _tb_pair_class(fa, fb)
+    c.radius_a = _tb_feat_radius(s, fa)
+    c.radius_b = _tb_feat_radius(s, fb)
+
+
 cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const double* Ra,
                                   const double* xb, const double* Rb, double* n_hint,
                                   Contact* c, double reject_gap) noexcept nogil:
@@ -875,17 +893,7 @@ cdef inline bint tablet_tablet_ex(const TabletShape* s, const double* xa, const 
         fa = t.fa; fb = t.fb
     else:
         _tt_points(s, xa, t.a, xb, t.b, t.nb, PA, PB, &fa, &fb)
-    n_hint[0] = t.nb[0]; n_hint[1] = t.nb[1]; n_hint[2] = t.nb[2]
-    c.depth = t.best
-    c.normal[0] = t.nb[0]; c.normal[1] = t.nb[1]; c.normal[2] = t.nb[2]
-    c.point[0] = 0.5 * (PA[0] + PB[0])
-    c.point[1] = 0.5 * (PA[1] + PB[1])
-    c.point[2] = 0.5 * (PA[2] + PB[2])
-    c.feature_a = fa
-    c.feature_b = fb
-    c.pair_class = _tb_pair_class(fa, fb)
-    c.radius_a = _tb_feat_radius(s, fa)
-    c.radius_b = _tb_feat_radius(s, fb)
+    _tt_fill(s, t.best, t.nb, PA, PB, fa, fb, n_hint, c)
     return t.best > 0.0
 
 
@@ -1181,17 +1189,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
                         cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
         if certified:
             _tt_points(s, xa, a, xb, b, n, PA, PB, &fa, &fb)
-            n_hint[0] = n[0]; n_hint[1] = n[1]; n_hint[2] = n[2]
-            c.depth = v
-            c.normal[0] = n[0]; c.normal[1] = n[1]; c.normal[2] = n[2]
-            c.point[0] = 0.5 * (PA[0] + PB[0])
-            c.point[1] = 0.5 * (PA[1] + PB[1])
-            c.point[2] = 0.5 * (PA[2] + PB[2])
-            c.feature_a = fa
-            c.feature_b = fb
-            c.pair_class = _tb_pair_class(fa, fb)
-            c.radius_a = _tb_feat_radius(s, fa)
-            c.radius_b = _tb_feat_radius(s, fb)
+            _tt_fill(s, v, n, PA, PB, fa, fb, n_hint, c)
             return v > 0.0
     touching = tablet_tablet_ex(s, xa, Ra, xb, Rb, n_hint, c, 0.0)
     cache[11] = TT_BY_SEARCH
