@@ -24,7 +24,7 @@ from cython.parallel cimport prange, threadid
 import numpy as np
 
 from pancoat.core.contact._types cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE
+from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, tablet_shape_finish
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
@@ -172,6 +172,7 @@ cdef class Engine:
             self.tshape.half_center = t["half_center"]; self.tshape.cos_beta = t["cos_beta"]
             self.tshape.sin_alpha = t["sin_alpha"]; self.tshape.bounding_radius = t["bounding_radius"]
             self.tshape.flat = t["flat"]
+            tablet_shape_finish(&self.tshape)
         for k in range(3):
             self.gravity[k] = p["gravity"][k]
         nl = p["normal"]

@@ -59,6 +59,7 @@ cdef TabletShape _shape(object d) except *:
     s.half_edge = d["half_edge"]; s.half_center = d["half_center"]
     s.cos_beta = d["cos_beta"]; s.sin_alpha = d["sin_alpha"]
     s.bounding_radius = d["bounding_radius"]; s.flat = d["flat"]
+    tk.tablet_shape_finish(&s)
     return s
 
 
@@ -471,3 +472,39 @@ def cube_root_unit(x):
     for i in range(v.shape[0]):
         o[i] = lw.cube_root_unit(v[i])
     return out
+
+
+def _tt_piece_bounds(shape, xa, qa, xb, qb):
+    """Diagnostic: for each pose, the touching search's features, its piece value v_W
+    (nan if none) and the 25 piece lower bounds LB[fa, fb] (M, 5, 5)."""
+    cdef TabletShape s = _shape(shape)
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
+    cdef double hint[3]
+    cdef double a[3]
+    cdef double b[3]
+    cdef double d[3]
+    cdef double n[3]
+    cdef double v, rq, rp
+    cdef int ia, ib, k
+    cdef Contact c
+    LB = np.full((M, 5, 5), np.nan); V = np.full(M, np.nan); F = np.zeros((M, 2), int); D = np.zeros(M)
+    rp = tk._tt_chord(&s, &rq)
+    for i in range(M):
+        _clear(&c)
+        hint[0] = 0.0; hint[1] = 0.0; hint[2] = 0.0
+        tk.tablet_tablet(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0], hint, &c)
+        D[i] = c.depth
+        F[i, 0] = c.feature_a; F[i, 1] = c.feature_b
+        for k in range(3):
+            a[k] = RA[i, 3 * k + 2]; b[k] = RB[i, 3 * k + 2]; d[k] = XB[i, k] - XA[i, k]
+        if tk._tt_piece_value(&s, c.feature_a, c.feature_b, d, a, b, &v, n):
+            V[i] = v
+        for ia in range(5):
+            for ib in range(5):
+                LB[i, ia, ib] = tk._tt_piece_lb(&s, ia, ib, d, a, b, rp, rq, 1e300)
+    return dict(features=F, depth=D, value=V, lb=LB)

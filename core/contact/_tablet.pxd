@@ -34,7 +34,7 @@
 # the minimiser's own feature pair equals it (_tt_search explains why skipping the
 # others is sound), so the result is the global minimum whatever the hint.  The hint
 # (previous step's normal) is evaluated first: its value prunes everything else.
-from libc.math cimport sqrt, fabs
+from libc.math cimport sqrt, fabs, sin, asin
 from pancoat.core.contact._types cimport *
 
 
@@ -1027,18 +1027,103 @@ cdef inline double _tt_piece_lb(const TabletShape* s, int fa, int fb, const doub
     return ra + rb - (ma if ma < mb else mb)
 
 
+cdef inline void tablet_shape_finish(TabletShape* s) noexcept nogil:
+    """Fill the rim sub-zone chord bounds (rim_sub_*) from the other fields.  The rim's
+    support h(c) = half_edge c + r sqrt(1 - c^2) is concave in c, so on each band its
+    chord u c + rho lies below it; the slopes run from 0 (band side) to -Z (cap side), so
+    |u| <= Z and the drift bound of the certificate (K >= Z) covers them."""
+    cdef double t0, t1, c0, c1, h0, h1
+    cdef double r = s.rim_radius
+    cdef int k
+    t0 = asin(s.sin_alpha)
+    t1 = asin(s.cos_beta if s.cos_beta < 1.0 else 1.0)
+    for k in range(RIM_SUBZONES):
+        c0 = sin(t0 + (t1 - t0) * k / <double>RIM_SUBZONES)
+        c1 = sin(t0 + (t1 - t0) * (k + 1) / <double>RIM_SUBZONES)
+        if k == RIM_SUBZONES - 1:
+            c1 = s.cos_beta
+        if k == 0:
+            c0 = s.sin_alpha
+        h0 = s.half_edge * c0 + r * sqrt(1.0 - c0 * c0)
+        h1 = s.half_edge * c1 + r * sqrt(1.0 - c1 * c1)
+        s.rim_sub_lo[k] = c0
+        s.rim_sub_hi[k] = c1
+        s.rim_sub_u[k] = (h1 - h0) / (c1 - c0) if c1 - c0 > 1e-12 else 0.0
+        s.rim_sub_rho[k] = h0 - s.rim_sub_u[k] * c0
+
+
+cdef inline void _tt_sub_piece(const TabletShape* s, int f, int k, double rp, double rq,
+                               double* u, double* rho, double* lo, double* hi) noexcept nogil:
+    """Feature f's k-th bounding piece: centre offset u along the axis, radius rho, zone
+    [lo, hi] of c.  A patch is one piece (its own sphere); a rim has RIM_SUBZONES."""
+    if f <= FEAT_BOTTOM_CAP:
+        u[0] = <double>(f - 1) * s.Z
+        rho[0] = s.R1 if f == FEAT_BAND else s.R2
+    elif f == FEAT_TOP_RIM:
+        u[0] = s.rim_sub_u[k]; rho[0] = s.rim_sub_rho[k]
+        lo[0] = s.rim_sub_lo[k]; hi[0] = s.rim_sub_hi[k]
+        return
+    else:
+        u[0] = -s.rim_sub_u[k]; rho[0] = s.rim_sub_rho[k]
+        lo[0] = -s.rim_sub_hi[k]; hi[0] = -s.rim_sub_lo[k]
+        return
+    _tt_region(s, f, lo, hi)
+
+
+cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const double* d,
+                                  const double* a, const double* b, double rp, double rq,
+                                  double v) noexcept nogil:
+    """The LB of region pair (fa, fb) with each rim's region cut into its sub-zones (the
+    chord bound of a narrower band is tighter: its gap below the rim's support shrinks
+    with the square of the band's width): the least sub-piece LB, f >= rho_a + rho_b -
+    n.E over each sub-piece as in _tt_piece_lb.  Stops at the first one below v."""
+    cdef double ua, ra, loa, hia, ub, rb, lob, hib, e, ma, mb, lb, m = 1e300
+    cdef double E[3]
+    cdef int i, j
+    cdef int na = RIM_SUBZONES if fa > FEAT_BOTTOM_CAP else 1
+    cdef int nb = RIM_SUBZONES if fb > FEAT_BOTTOM_CAP else 1
+    for i in range(na):
+        _tt_sub_piece(s, fa, i, rp, rq, &ua, &ra, &loa, &hia)
+        for j in range(nb):
+            _tt_sub_piece(s, fb, j, rp, rq, &ub, &rb, &lob, &hib)
+            E[0] = d[0] + ub * b[0] - ua * a[0]
+            E[1] = d[1] + ub * b[1] - ua * a[1]
+            E[2] = d[2] + ub * b[2] - ua * a[2]
+            e = sqrt(_tb_dot(E, E))
+            if not (e > 0.0):
+                lb = ra + rb - e
+            else:
+                ma = _tt_zone_max(e, _tb_dot(E, a) / e, loa, hia)
+                mb = _tt_zone_max(e, _tb_dot(E, b) / e, -hib, -lob)
+                lb = ra + rb - (ma if ma < mb else mb)
+            if lb < m:
+                m = lb
+                if m < v:
+                    return m
+    return m
+
+
 cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, const double* d,
                                       const double* a, const double* b, double rp,
                                       double rq, double v) noexcept nogil:
     """min over the region pairs other than (fa, fb) of their LB; stops early (returning
-    that LB) as soon as one is below v, since the certificate has then failed."""
-    cdef double m = 1e300, lb
+    that LB) as soon as one is below v, since the certificate has then failed.  A rim's
+    piece whose whole-region bound is below v is first tried again with its sub-zones
+    (_tt_refined_lb): the whole-region chord sags up to ~r (1 - cos(w/2)) below the rim's
+    support (w the region's width in latitude, 41 deg for the 3.2/5.1/8 mm tablet: 0.26
+    mm), far more than a contact's depth, so without it a contact whose normal is within
+    ~20 deg of a rim's region would never be certified."""
+    cdef double m = 1e300, lb, lr
     cdef int ia, ib
     for ia in range(5):
         for ib in range(5):
             if ia == fa and ib == fb:
                 continue
             lb = _tt_piece_lb(s, ia, ib, d, a, b, rp, rq, m)
+            if lb < v and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
+                lr = _tt_refined_lb(s, ia, ib, d, a, b, rp, rq, v)
+                if lr > lb:
+                    lb = lr
             if lb < m:
                 m = lb
                 if m < v:

@@ -23,6 +23,11 @@ cdef enum:
     PAIR_RIM_RIM = 2
     N_PAIR_CLASSES = 3
 
+# The rim's region of directions split into this many latitude bands for the tighter
+# lower bounds of the narrow-phase certificate (_tablet.pxd, _tt_refined_lb).
+cdef enum:
+    RIM_SUBZONES = 8
+
 cdef struct TabletShape:
     double R1            # band-sphere radius, sqrt((L3/2)^2 + (L1/2)^2)
     double R2            # cap-sphere radius ((L3/2)^2 + h^2)/(2h); 0 when flat
@@ -34,6 +39,14 @@ cdef struct TabletShape:
     double sin_alpha     # band region of directions: |n_z| <= sin_alpha (tan alpha = L1/L3)
     double bounding_radius
     int flat             # 1 for flat faces (L2 == L1): caps are the planes z = +-half_edge
+    # top rim's region sin_alpha <= c <= cos_beta cut into RIM_SUBZONES bands [lo, hi] of
+    # c = n.axis, equal in latitude; in each, c -> u c + rho is the chord of the rim's
+    # support h(c) = half_edge c + rim_radius sqrt(1 - c^2) (tablet_shape_finish fills
+    # these; the bottom rim is the mirror image)
+    double rim_sub_u[RIM_SUBZONES]
+    double rim_sub_rho[RIM_SUBZONES]
+    double rim_sub_lo[RIM_SUBZONES]
+    double rim_sub_hi[RIM_SUBZONES]
 
 cdef struct Contact:
     double depth         # overlap (> 0 in contact); for nearby separated pairs -gap

@@ -626,3 +626,29 @@ def test_certified_steps_equal_a_full_search(name):
         assert certified == 0          # flat faces always search (documented)
     elif name != "thin":               # near-flat caps: bounds too weak to certify (it searches)
         assert certified > 0.3 * hits, (certified, hits)
+
+
+@pytest.mark.parametrize("latitude", [0.0, 0.15, 0.25, 0.32])
+def test_band_contacts_near_a_rim_region_are_certified(latitude):
+    """Two upright tablets side by side, touching band to band with the normal at
+    `latitude` (n.axis) below the rim region (sin alpha = 0.371 for this shape), sliding
+    slowly.  Over the rim's whole region its chord bound sags ~0.26 mm below the true
+    support, so only the rim sub-zone bounds (RIM_SUBZONES) can prove the band piece
+    optimal here: most steps must take the certified path, and every answer must be
+    the full search's."""
+    sh = shape_of("drum")
+    assert latitude < sh["sin_alpha"] - 0.04
+    steps = 400
+    n0 = np.array([math.sqrt(1 - latitude ** 2), 0.0, latitude])
+    gap = 2 * sh["R1"] - 2e-6                       # 2 um deep
+    t = np.arange(steps)[:, None]
+    xb = gap * n0 + t * np.array([0.0, 2e-8, 0.0])  # tangential slide, 20 nm per step
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (steps, 1))
+    xa = np.zeros((steps, 3))
+    seq = P.tablet_tablet_sequence(sh, xa, q, xb, q)
+    ref = P.tablet_tablet(sh, xa, q, xb, q)
+    assert ref["hit"].all()
+    assert np.all(ref["feature_a"] == F["band"]) and np.all(ref["feature_b"] == F["band"])
+    np.testing.assert_allclose(seq["depth"], ref["depth"], rtol=0, atol=1e-15)
+    assert np.all(np.sum(seq["normal"] * ref["normal"], axis=1) > 1 - 1e-12)
+    assert np.mean(seq["how"] > 0) > 0.9, np.mean(seq["how"] > 0)
