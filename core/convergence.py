@@ -40,6 +40,38 @@ COLLISION_METRICS = ("velocity", "spin", "energy")
 DRUM_METRICS = ("angle", "profile", "energy")
 
 
+class StudyCancelled(Exception):
+    """Raised by :func:`study` when ``should_stop()`` turned true; ``results`` holds the
+    runs that finished before (no errors: the reference had not run)."""
+
+    def __init__(self, results):
+        super().__init__("the study was cancelled")
+        self.results = results
+
+
+@dataclass(frozen=True)
+class StudyProgress:
+    """Where a study stands, handed to ``study(progress=...)`` after each chunk of a run.
+
+    index, runs : int            this run (0-based) of how many (the reference is the last)
+    label : str                  "2e-06", "auto" or "reference"
+    dt : float [s]
+    fraction : float             of this run's steps
+    overall : float              of all the runs' steps (a step costs about the same at any dt)
+    eta_seconds : float [s wall] nan until a step has run
+    result : RunResult or None   the finished run, on the last call for it
+    """
+
+    index: int
+    runs: int
+    label: str
+    dt: float
+    fraction: float
+    overall: float
+    eta_seconds: float
+    result: "RunResult | None" = None
+
+
 def scene_kind(scene: Scene) -> str:
     """"drum" for a drum fill, "collision" for explicit bodies without a drum."""
     if scene.drum is not None and not scene.bodies:
@@ -222,9 +254,14 @@ class Study:
 
 
 def study(scene_source, dts, reference_dt=None, metrics=None, overrides=(), include_auto=True,
-          log=None, workdir=None) -> Study:
+          log=None, workdir=None, progress=None, should_stop=None) -> Study:
     """Run the scene at each dt (and at dt = "auto" when ``include_auto``) and at the
-    reference dt (default min(dts) / 4), and compare their key outputs."""
+    reference dt (default min(dts) / 4), and compare their key outputs.
+
+    ``progress(StudyProgress)`` is called at the start of each run, after each of its
+    chunks and when it ends (the GUI's tab shows it).  When ``should_stop()`` is true at
+    one of those points the study ends there with :class:`StudyCancelled` (the run under
+    way is abandoned, its temporary file removed)."""
     base = load_scene(scene_source, overrides=overrides)
     kind = scene_kind(base)
     allowed = metrics_for(kind)
@@ -246,6 +283,18 @@ def study(scene_source, dts, reference_dt=None, metrics=None, overrides=(), incl
     wd = workdir or (tmp.name if tmp else None)
     results = []
     done_steps = 0.0
+
+    def tick(k, dt, label, fraction, result=None):
+        # between chunks only: the engine is not running, so stopping here is clean
+        if progress is not None:
+            run_steps = base.run.duration / dt
+            overall = min(1.0, (done_steps + fraction * run_steps) / total_steps)
+            elapsed = time.perf_counter() - t_start
+            eta = elapsed / overall * (1.0 - overall) if overall > 0 else math.nan
+            progress(StudyProgress(k, len(plan), label, dt, fraction, overall, eta, result))
+        if result is None and should_stop is not None and should_stop():
+            raise StudyCancelled(list(results))
+
     try:
         for k, (dt, label) in enumerate(plan):
             scene = auto_scene if label == "auto" else _with_dt(scene_source, overrides, dt, kind)
@@ -256,10 +305,16 @@ def study(scene_source, dts, reference_dt=None, metrics=None, overrides=(), incl
                     f"{base.run.duration / dt:.0f} steps; ETA {eta:.0f} s" if eta == eta else
                     f"[{k + 1}/{len(plan)}] dt = {dt:.4g} s ({label}), {base.run.duration / dt:.0f} steps")
             chk = check_scene(scene)
-            r = (_run_collision(scene, label) if kind == "collision" else _run_drum(scene, label, wd))
+            tick(k, dt, label, 0.0)
+
+            def on_progress(fraction, k=k, dt=dt, label=label):
+                tick(k, dt, label, fraction)
+            r = (_run_collision(scene, label, on_progress) if kind == "collision"
+                 else _run_drum(scene, label, wd, on_progress))
             if not chk.stable:
                 r.status += f" (dt beyond the stability limit {chk.dt_limit:.3g} s, pancoat check)"
             results.append(r)
+            tick(k, dt, label, 1.0, r)
             done_steps += base.run.duration / dt
     finally:
         if tmp is not None:

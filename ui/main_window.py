@@ -13,11 +13,12 @@ from PySide6.QtCore import QMetaObject, QThread, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QImage, QKeySequence, QPixmap
 from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QLineEdit, QMainWindow, QMessageBox,
                                QProgressBar, QPushButton, QScrollArea, QSizePolicy, QSlider, QSplitter,
-                               QVBoxLayout, QWidget)
+                               QTabWidget, QVBoxLayout, QWidget)
 
 from pancoat.core import analysis
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.shapes import equal_volume_sphere_diameter
+from pancoat.ui.convergence_tab import ConvergenceTab
 from pancoat.ui.form import SceneForm
 from pancoat.ui.worker import LatestFrame, RenderWorker, SimWorker
 
@@ -274,11 +275,21 @@ class MainWindow(QMainWindow):
         cl.addLayout(buttons)
 
         self.plots = Plots()
+        run_split = QSplitter()
+        run_split.addWidget(centre)
+        run_split.addWidget(self.plots)
+        run_split.setSizes([620, 380])
+        run_split.setStretchFactor(0, 1)
+        # the form edits one scene; the tabs run it (Run) or study its dt (Error vs run time)
+        self.convergence = ConvergenceTab()
+        self.convergence.runningChanged.connect(self._study_running)
+        self.tabs = QTabWidget()
+        self.tabs.addTab(run_split, "Run")
+        self.tabs.addTab(self.convergence, "Error vs run time")
         split = QSplitter()
         split.addWidget(scroll)
-        split.addWidget(centre)
-        split.addWidget(self.plots)
-        split.setSizes([400, 620, 380])
+        split.addWidget(self.tabs)
+        split.setSizes([400, 1000])
         split.setStretchFactor(1, 1)
         self.setCentralWidget(split)
 
@@ -374,6 +385,7 @@ class MainWindow(QMainWindow):
             self.out_edit.setText(self._default_output())
         if scene is not None and self.run_state == "idle" and self.replay is None:
             self._configure_view(scene)
+        self.convergence.set_scene(scene, self.form.error.message if self.form.error else "")
         self._update_buttons()
 
     def _configure_view(self, scene):
@@ -389,7 +401,8 @@ class MainWindow(QMainWindow):
     def _update_buttons(self):
         idle = self.run_state == "idle"
         valid = self.form.scene is not None
-        self.run_btn.setEnabled(idle and valid)
+        studying = self.convergence.state != "idle"
+        self.run_btn.setEnabled(idle and valid and not studying)
         self.run_btn.setToolTip("" if valid else f"fix the scene first: {self.form.error.message}"
                                 if self.form.error else "")
         self.pause_btn.setEnabled(self.run_state in ("running", "paused"))
@@ -398,10 +411,16 @@ class MainWindow(QMainWindow):
         self.reset_btn.setEnabled(idle)
         self.form.setEnabled(idle)
         self.out_edit.setEnabled(idle)
+        self.convergence.set_main_busy(not idle)
+
+    def _study_running(self, running: bool):
+        """A study runs a snapshot of the scene; the Run tab waits (both would share the cores)."""
+        self.status.setText("error vs run time: study under way" if running else "ready")
+        self._update_buttons()
 
     def start_run(self) -> None:
         scene = self.form.scene
-        if scene is None or self.run_state != "idle":
+        if scene is None or self.run_state != "idle" or self.convergence.state != "idle":
             return
         out = free_path(self.out_edit.text().strip() or self._default_output())
         self.out_edit.setText(out)
@@ -651,6 +670,7 @@ class MainWindow(QMainWindow):
         self._closing = True
         if not self.render_thread.isRunning():
             return
+        self.convergence.shutdown()
         if self.worker is not None:
             self.worker.stop()
         if self.thread is not None:

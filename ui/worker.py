@@ -268,3 +268,56 @@ class RenderWorker(QObject):
                                    label=f"t = {frame['time']:.3f} s")
         self.frames_drawn += 1
         self.rendered.emit(img, surface, float(frame["time"]))
+
+
+class ConvergenceWorker(QObject):
+    """Runs :func:`pancoat.core.convergence.study` in the thread it is moved to.
+
+    The study's own loop calls back after every chunk of every run (collision runs:
+    4096 steps; drum runs: the runner's ~0.2 s chunks), and the GIL is released inside
+    each chunk, so the GUI stays live.  Cancel is a flag the study reads at those
+    callbacks: it stops at the next chunk boundary.
+
+    Signals
+    -------
+    progressed(StudyProgress)    after each chunk, and with ``result`` set when a run ends
+    finished(status, payload)    "complete" (payload: Study), "cancelled" (the finished
+                                 RunResults), "failed" (payload: a message for the user)
+    """
+
+    progressed = Signal(object)
+    finished = Signal(str, object)
+
+    def __init__(self, scene_text: str, dts, reference_dt=None, include_auto=True):
+        super().__init__()
+        self.scene_text, self.dts = scene_text, list(dts)
+        self.reference_dt, self.include_auto = reference_dt, include_auto
+        self._cancel = threading.Event()
+        self.cancel_requested_at = self.cancelled_at = None     # perf_counter() [s]
+
+    def cancel(self) -> None:
+        """From the GUI thread: stop at the next chunk boundary."""
+        if self.cancel_requested_at is None:
+            self.cancel_requested_at = time.perf_counter()
+        self._cancel.set()
+
+    @Slot()
+    def run(self) -> None:
+        from pancoat.core import convergence
+        try:
+            st = convergence.study(self.scene_text, self.dts, self.reference_dt, include_auto=self.include_auto,
+                                   progress=self.progressed.emit, should_stop=self._cancel.is_set)
+        except convergence.StudyCancelled as e:
+            self.cancelled_at = time.perf_counter()
+            self.finished.emit("cancelled", e.results)
+        except SceneError as e:
+            self.finished.emit("failed", f"dt list: {e.message}")
+        except NumericalFailure as e:           # only the reference's failure ends a study
+            self.finished.emit("failed", f"reference dt: {e.what}. Lower the reference dt (empty = the "
+                                         f"smallest dt / 4) and run again.")
+        except ValueError as e:
+            self.finished.emit("failed", str(e))
+        except Exception as e:          # a bug, not the user's input: say so, never hang the GUI
+            self.finished.emit("failed", f"internal error ({type(e).__name__}: {e}); please report this.")
+        else:
+            self.finished.emit("complete", st)
