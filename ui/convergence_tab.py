@@ -445,6 +445,20 @@ class ConvergenceTab(QWidget):
             t = pg.TextItem(f"{r.dt:.2g}", color=(200, 200, 200), anchor=(0.5, -0.3))
             t.setPos(math.log10(w), math.log10(e))
             self.plot.addItem(t)
+        # a drum bed is chaotic: the reference's own frame-to-frame angle scatter is the
+        # floor below which an angle "error" is noise, not dt error
+        o = st.reference.outputs
+        self.noise_floor = None
+        if st.kind == "drum" and o.get("angle") and math.isfinite(o.get("angle_std", math.nan)) \
+                and o["angle_std"] > 0:
+            floor = o["angle_std"] / abs(o["angle"])
+            self.noise_floor = floor
+            line = pg.InfiniteLine(pos=math.log10(floor), angle=0,
+                                   pen=pg.mkPen(COLOURS["angle"], width=1, style=Qt.DashLine),
+                                   label="angle noise: the reference's frame-to-frame sd",
+                                   labelOpts=dict(position=0.02, anchors=[(0, 1), (0, 1)],
+                                                  color=COLOURS["angle"]))
+            self.plot.addItem(line)
         self.plot.setTitle(f"relative error against wall time (reference dt = {st.reference.dt:.3g} s; "
                            f"point labels: dt [s])")
 

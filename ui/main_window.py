@@ -415,7 +415,8 @@ class MainWindow(QMainWindow):
 
     def _study_running(self, running: bool):
         """A study runs a snapshot of the scene; the Run tab waits (both would share the cores)."""
-        self.status.setText("error vs run time: study under way" if running else "ready")
+        self.status.setText("error vs run time: " + ("study under way (the Run tab waits)" if running
+                                                     else self.convergence.progress_label.text()))
         self._update_buttons()
 
     def start_run(self) -> None:
