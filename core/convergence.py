@@ -127,20 +127,23 @@ def _run_collision(scene: Scene, label: str, on_progress=None) -> RunResult:
     steps = int(round(scene.run.duration / sim.dt))
     res = RunResult(sim.dt, label, steps)
     res.outputs["energy_start"] = float(sum(sim.energy()))
-    t0 = time.perf_counter()
+    # engine time only: the progress callback (a GUI's signal) is left out of the sum
+    engine, t0 = 0.0, time.perf_counter()
     try:
         done, chunk = 0, 4096
         while done < steps:
             k = min(chunk, steps - done)
+            t0 = time.perf_counter()
             sim.run(k)
+            engine += time.perf_counter() - t0
             done += k
             if on_progress is not None:
                 on_progress(done / steps)
     except NumericalFailure as e:
-        res.wall_seconds = time.perf_counter() - t0
+        res.wall_seconds = engine + time.perf_counter() - t0
         res.status = f"guard: {e.what} at t = {e.time:.4g} s"
         return res
-    res.wall_seconds = time.perf_counter() - t0
+    res.wall_seconds = engine
     res.outputs.update(_collision_outputs(sim))
     return res
 

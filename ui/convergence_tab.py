@@ -51,6 +51,19 @@ SYMBOLS = dict(velocity="o", spin="s", energy="t", angle="o", profile="s")
 ERROR_STYLE = "border: 2px solid #ff6060;"
 
 
+class LogAxis(pg.AxisItem):
+    """A log axis that labels only 1, 2 and 5 times a power of ten: pyqtgraph's labels
+    for every minor tick run into each other within a decade."""
+
+    def logTickStrings(self, values, scale, spacing):
+        out = super().logTickStrings(values, scale, spacing)
+        keep = []
+        for v, text in zip(values, out):
+            mantissa = 10 ** (float(v) - math.floor(float(v) + 1e-9)) * scale
+            keep.append(text if min(abs(mantissa - k) for k in (1, 2, 5, 10)) < 1e-6 * 10 else "")
+        return keep
+
+
 def short_scene(scene):
     """The study's scene for the form's ``scene``: (TOML text, one line saying what was cut)."""
     kind = scene_kind(scene)             # ValueError for a scene with nothing to compare
@@ -191,7 +204,8 @@ class ConvergenceTab(QWidget):
         self.table.verticalHeader().setVisible(False)
         self.table.setAlternatingRowColors(True)
         self.table.verticalHeader().setDefaultSectionSize(22)     # the CLI's 5 dts, auto, reference fit
-        self.plot = pg.PlotWidget(title="relative error against wall time")
+        self.plot = pg.PlotWidget(title="relative error against wall time",
+                                  axisItems={"bottom": LogAxis("bottom"), "left": LogAxis("left")})
         self.plot.setLogMode(x=True, y=True)
         self.plot.setLabel("bottom", "wall time of the run [s]")
         self.plot.setLabel("left", "relative error against the reference [-]")
@@ -219,6 +233,8 @@ class ConvergenceTab(QWidget):
     def set_scene(self, scene, error: str = "") -> None:
         """The form's scene (None while it holds an error, named in ``error``)."""
         self.scene, self.scene_error = scene, error
+        if self.state != "idle":
+            return                       # the label says what is being studied; updated at the end
         if scene is None:
             self.scene_label.setText(f"the form holds an error: {error}" if error else "no scene")
         else:
@@ -341,13 +357,10 @@ class ConvergenceTab(QWidget):
         wall = time.perf_counter() - self.t_start
         self.worker = None
         if status == "complete":
-            self.study = payload
-            self._fill_table(payload.rows, payload.reference)
-            self._fill_plot(payload)
+            self.show_study(payload)
             self.progress.setValue(1000)
             self.progress.setFormat("100 %")
             self.progress_label.setText(f"done in {wall:.1f} s wall ({len(payload.rows)} runs and the reference)")
-            self._notes(payload)
         elif status == "cancelled":
             self._fill_table(payload, None)
             self.progress_label.setText(f"cancelled after {wall:.1f} s wall: {len(payload)} runs finished; no "
@@ -358,7 +371,16 @@ class ConvergenceTab(QWidget):
             self.show_error(payload, field)
             self.progress_label.setText(f"failed after {wall:.1f} s wall")
         self._update_buttons()
+        self.set_scene(self.scene, self.scene_error)     # the form may have changed meanwhile
         self.runningChanged.emit(False)
+
+    def show_study(self, st) -> None:
+        """Show a finished :class:`~pancoat.core.convergence.Study` (table, plot, notes)."""
+        self.study, self.kind, self.metrics = st, st.kind, st.metrics
+        self._setup_table()
+        self._fill_table(st.rows, st.reference)
+        self._fill_plot(st)
+        self._notes(st)
 
     # ------------------------------------------------------------------ table
     def _setup_table(self):
@@ -411,7 +433,7 @@ class ConvergenceTab(QWidget):
 
     def _fill_plot(self, st):
         self._clear_plot()
-        labels = []
+        labels, xs, ys = [], [], []
         for m in st.metrics:
             pts = sorted(((r.wall_seconds, r.relative.get(m, math.nan), r) for r in st.rows
                           if r.status.startswith("ok") and r.wall_seconds > 0
@@ -425,6 +447,8 @@ class ConvergenceTab(QWidget):
                                             symbolBrush=c, symbolPen=c, name=m)
             for w, e, r in pts:
                 labels.append((w, e, r, c))
+                xs.append(w)
+                ys.append(e)
         # the auto point: a ring around it on every curve, its dt written once beside it
         autos = [(w, e) for w, e, r, _ in labels if r.label == "auto"]
         if autos:
@@ -453,12 +477,16 @@ class ConvergenceTab(QWidget):
                 and o["angle_std"] > 0:
             floor = o["angle_std"] / abs(o["angle"])
             self.noise_floor = floor
-            line = pg.InfiniteLine(pos=math.log10(floor), angle=0,
-                                   pen=pg.mkPen(COLOURS["angle"], width=1, style=Qt.DashLine),
-                                   label="angle noise: the reference's frame-to-frame sd",
-                                   labelOpts=dict(position=0.02, anchors=[(0, 1), (0, 1)],
-                                                  color=COLOURS["angle"]))
-            self.plot.addItem(line)
+            pen = pg.mkPen(COLOURS["angle"], width=1, style=Qt.DashLine)
+            self.plot.addItem(pg.InfiniteLine(pos=math.log10(floor), angle=0, pen=pen))
+            self.legend.addItem(pg.PlotDataItem([], [], pen=pen), "angle noise (ref. sd)")
+            ys.append(floor)
+        if xs and ys:
+            # a decade of headroom above the data for the legend and the auto label, and
+            # room at the sides for the point labels
+            lx, ly = np.log10(xs), np.log10(ys)
+            self.plot.setXRange(lx.min() - 0.08, lx.max() + 0.08, padding=0)
+            self.plot.setYRange(ly.min() - 0.25, ly.max() + 1.0, padding=0)
         self.plot.setTitle(f"relative error against wall time (reference dt = {st.reference.dt:.3g} s; "
                            f"point labels: dt [s])")
 
