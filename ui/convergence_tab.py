@@ -59,6 +59,9 @@ class LogAxis(pg.AxisItem):
         out = super().logTickStrings(values, scale, spacing)
         keep = []
         for v, text in zip(values, out):
+            x = 10 ** float(v) * scale
+            if 1e-3 <= x < 1e4:
+                text = f"{x:g}"          # "20", not "2·10¹", where plain numbers are short
             mantissa = 10 ** (float(v) - math.floor(float(v) + 1e-9)) * scale
             keep.append(text if min(abs(mantissa - k) for k in (1, 2, 5, 10)) < 1e-6 * 10 else "")
         return keep
