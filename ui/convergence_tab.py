@@ -361,6 +361,10 @@ class ConvergenceTab(QWidget):
         self.worker = None
         if status == "complete":
             self.show_study(payload)
+            failed = [r for r in payload.rows if not r.status.startswith("ok")]
+            if failed:
+                self.show_error("; ".join(f"dt = {r.dt:g} s failed ({r.status})" for r in failed)
+                                + ". Its row is marked failed; the other runs are reported.")
             self.progress.setValue(1000)
             self.progress.setFormat("100 %")
             self.progress_label.setText(f"done in {wall:.1f} s wall ({len(payload.rows)} runs and the reference)")

@@ -55,7 +55,9 @@ def test_a_study_of_a_collision_fills_table_and_plot(qtbot, window, tmp_path):
     assert tab.state == "running" and not tab.run_btn.isEnabled() and not win.run_btn.isEnabled()
     qtbot.waitUntil(lambda: tab.state == "idle", timeout=15000)
     assert tab.last_status == "complete", tab.message.text()
-    assert not tab.message.isVisible() and win.run_btn.isEnabled()
+    assert win.run_btn.isEnabled()
+    # the failed dt is named above the table, the study is still complete
+    assert tab.message.isVisible() and "dt = 0.0003 s failed (guard:" in tab.message.text()
     # one row per dt, the auto row between, and the reference last
     dts = [float(x) for x in column(tab, "dt [s]")]
     which = column(tab, "which")
