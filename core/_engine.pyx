@@ -33,6 +33,7 @@ from pancoat.core.contact._tablet cimport tablet_tablet_ex, tablet_drum_ex, _tb_
 cdef enum:
     SHAPE_SPHERE = 0
     SHAPE_TABLET = 1
+    SHAPE_CLUMP = 2      # multi-sphere tablet: a rigid clump of member spheres per body
 
 cdef enum:
     WALL_PLANE = 0
@@ -116,6 +117,18 @@ cdef class Engine:
     cdef int wall_moves[MAXWALLS]
     cdef double wall_point[MAXWALLS][3]
     cdef double wall_normal[MAXWALLS][3]
+    # --- multi-sphere clumps (SHAPE_CLUMP only; empty otherwise).  The members are the
+    # broad phase's particles: the neighbour list, the pair history and the wall history
+    # are per member; forces and torques go to the parent body (standard clump DEM).
+    cdef public int nmembers
+    cdef double[:, ::1] moff, mpos, mpos_built   # body-frame offset; world position now and at the last build
+    cdef int[::1] mbody                          # parent body of each member
+    cdef unsigned char[::1] mfixed
+    # --- what the broad phase lists: bodies (spheres, tablets) or members (clumps)
+    cdef int bp_n
+    cdef double bp_radius
+    cdef double[:, ::1] bp_pos, bp_built
+    cdef unsigned char[::1] bp_fixed
     # --- particle state (SoA, owned by Python)
     cdef double[:, ::1] pos, vel, omb, omw, domega, quat, rot, inertia, inv_inertia, ft, pos_built
     cdef double[::1] mass, inv_mass
@@ -159,7 +172,8 @@ cdef class Engine:
         """Engine from a plain dict of arrays and numbers built by `Simulation`."""
         cdef int k, w
         self.n = p["n"]
-        self.shape_kind = SHAPE_TABLET if p["shape"] == "tablet" else SHAPE_SPHERE
+        self.shape_kind = (SHAPE_TABLET if p["shape"] == "tablet" else
+                           SHAPE_CLUMP if p["shape"] == "multisphere" else SHAPE_SPHERE)
         self.nthreads = max(1, int(p["threads"]))
         self.dt = p["dt"]
         self.skin = p["skin"]
@@ -207,6 +221,20 @@ cdef class Engine:
         self.inv_inertia = 1.0 / np.asarray(s["inertia"], dtype=float) if self.n else np.zeros((0, 3))
         self.mass = s["mass"]; self.inv_mass = s["inv_mass"]; self.fixed = s["fixed"]
         self.pos_built = np.zeros((self.n, 3))
+        if self.shape_kind == SHAPE_CLUMP:
+            off = np.asarray(p["members"], dtype=float).reshape(-1, 3)
+            self.nmembers = self.n * len(off)
+            self.moff = np.ascontiguousarray(np.tile(off, (self.n, 1))) if self.nmembers else np.zeros((0, 3))
+            self.mbody = np.repeat(np.arange(self.n, dtype=np.int32), len(off))
+            self.mfixed = np.repeat(np.asarray(s["fixed"], dtype=np.uint8), len(off))
+            self.mpos = np.zeros((self.nmembers, 3))
+            self.mpos_built = np.zeros((self.nmembers, 3))
+            self.bp_n = self.nmembers; self.bp_radius = self.sphere_radius
+            self.bp_pos = self.mpos; self.bp_built = self.mpos_built; self.bp_fixed = self.mfixed
+        else:
+            self.nmembers = 0
+            self.bp_n = self.n; self.bp_radius = self.bound_radius
+            self.bp_pos = self.pos; self.bp_built = self.pos_built; self.bp_fixed = self.fixed
         self.liquid_on = p.get("liquid") is not None
         self.liquid_walls = 0
         self.liquid_reach = 0.0
@@ -215,15 +243,18 @@ cdef class Engine:
             self._init_liquid(p["liquid"])
         self.set_threads(self.nthreads)
         nw = max(self.nwalls, 1)
-        self.w_dmax = np.zeros((max(self.n, 1), nw)); self.w_tstar = np.zeros((max(self.n, 1), nw))
-        self.w_T = np.zeros((max(self.n, 1), nw, 3)); self.w_dir = np.zeros((max(self.n, 1), nw), dtype=np.int8)
-        self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.n))
+        nb = max(self.bp_n, 1)     # wall history per body, or per member for clumps
+        self.w_dmax = np.zeros((nb, nw)); self.w_tstar = np.zeros((nb, nw))
+        self.w_T = np.zeros((nb, nw, 3)); self.w_dir = np.zeros((nb, nw), dtype=np.int8)
+        self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
         self.rebuilds = 0
         self.need_rebuild = 1
         for k in range(self.n):
             quat_to_rot(&self.quat[k, 0], &self.rot[k, 0])
         self._omega_world_all()
+        if self.shape_kind == SHAPE_CLUMP:
+            self._place_members()
 
     def set_threads(self, int nthreads):
         """Per-thread buffers for `nthreads` OpenMP threads (results are deterministic
@@ -312,8 +343,9 @@ cdef class Engine:
                         self.l_hint[p, k] = self.lo_hint[p, k]
 
     cdef int _rebuild(self) noexcept nogil:
-        """Cell list -> sorted Verlet pair list; history carried over by a merge on (i, j)."""
-        cdef int n = self.n, i, j, k, a, b, c, cx, cy, cz, nx, ny, nz, ncell, cell, m, start, q, t
+        """Cell list -> sorted Verlet pair list; history carried over by a merge on (i, j).
+        Lists bodies, or for clumps members (pairs within one body left out)."""
+        cdef int n = self.bp_n, i, j, k, a, b, c, cx, cy, cz, nx, ny, nz, ncell, cell, m, start, q, t
         cdef int old_n, p, ii, jj
         cdef double lo[3]
         cdef double hi[3]
@@ -325,12 +357,12 @@ cdef class Engine:
             self.npairs = 0
             return 0
         for k in range(3):
-            lo[k] = self.pos[0, k]; hi[k] = self.pos[0, k]
+            lo[k] = self.bp_pos[0, k]; hi[k] = self.bp_pos[0, k]
         for i in range(n):
             for k in range(3):
-                if self.pos[i, k] < lo[k]: lo[k] = self.pos[i, k]
-                if self.pos[i, k] > hi[k]: hi[k] = self.pos[i, k]
-        cut = 2.0 * self.bound_radius + self.skin + self.liquid_reach
+                if self.bp_pos[i, k] < lo[k]: lo[k] = self.bp_pos[i, k]
+                if self.bp_pos[i, k] > hi[k]: hi[k] = self.bp_pos[i, k]
+        cut = 2.0 * self.bp_radius + self.skin + self.liquid_reach
         cs = cut
         nx = <int>((hi[0] - lo[0]) / cs) + 1
         ny = <int>((hi[1] - lo[1]) / cs) + 1
@@ -349,9 +381,9 @@ cdef class Engine:
             head[c] = -1
         # insert in descending order so each cell's chain is ascending in index
         for i in range(n - 1, -1, -1):
-            cx = <int>((self.pos[i, 0] - lo[0]) / cs)
-            cy = <int>((self.pos[i, 1] - lo[1]) / cs)
-            cz = <int>((self.pos[i, 2] - lo[2]) / cs)
+            cx = <int>((self.bp_pos[i, 0] - lo[0]) / cs)
+            cy = <int>((self.bp_pos[i, 1] - lo[1]) / cs)
+            cz = <int>((self.bp_pos[i, 2] - lo[2]) / cs)
             cell = (cz * ny + cy) * nx + cx
             cidx[i] = cell
             nxt[i] = head[cell]
@@ -373,10 +405,11 @@ cdef class Engine:
                         if cx + a < 0 or cx + a >= nx: continue
                         j = head[((cz + c) * ny + cy + b) * nx + cx + a]
                         while j != -1:
-                            if j > i and not (self.fixed[i] and self.fixed[j]):
-                                dx = self.pos[j, 0] - self.pos[i, 0]
-                                dy = self.pos[j, 1] - self.pos[i, 1]
-                                dz = self.pos[j, 2] - self.pos[i, 2]
+                            if j > i and not (self.bp_fixed[i] and self.bp_fixed[j]) and not (
+                                    self.shape_kind == SHAPE_CLUMP and self.mbody[i] == self.mbody[j]):
+                                dx = self.bp_pos[j, 0] - self.bp_pos[i, 0]
+                                dy = self.bp_pos[j, 1] - self.bp_pos[i, 1]
+                                dz = self.bp_pos[j, 2] - self.bp_pos[i, 2]
                                 if dx * dx + dy * dy + dz * dz < cut * cut:
                                     if m >= self.capacity:
                                         free(head); free(nxt); free(cidx)
@@ -426,7 +459,7 @@ cdef class Engine:
         self.npairs = m
         for i in range(n):
             for k in range(3):
-                self.pos_built[i, k] = self.pos[i, k]
+                self.bp_built[i, k] = self.bp_pos[i, k]
         free(head); free(nxt); free(cidx)
         self.rebuilds += 1
         return ST_OK
@@ -575,6 +608,122 @@ cdef class Engine:
             f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
             f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
             self._accumulate(tid, i, f, c.point)
+
+    # ------------------------------------------------------------------ clumps
+    # Multi-sphere tablets (SHAPE_CLUMP): every member is a sphere of radius sphere_radius
+    # fixed in its body's frame.  Contacts are sphere kernels on members, with history
+    # per member pair (the neighbour list) and per member and wall; the force acts on the
+    # parent body at the contact point, so the lever arm is (point - body centre) and the
+    # contact velocity is the parent's v + w x r.  Members touching count as patch-patch.
+    cdef double _place_members(self) noexcept nogil:
+        """World positions of all members from their bodies' poses (x + R off); returns
+        the largest squared displacement of a member since the last list build."""
+        cdef int a, i
+        cdef double dx, dy, dz, dd, mx = 0.0
+        cdef const double* R
+        cdef const double* o
+        cdef double* x
+        for a in range(self.nmembers):
+            i = self.mbody[a]
+            R = &self.rot[i, 0]
+            o = &self.moff[a, 0]
+            x = &self.mpos[a, 0]
+            x[0] = self.pos[i, 0] + R[0] * o[0] + R[1] * o[1] + R[2] * o[2]
+            x[1] = self.pos[i, 1] + R[3] * o[0] + R[4] * o[1] + R[5] * o[2]
+            x[2] = self.pos[i, 2] + R[6] * o[0] + R[7] * o[1] + R[8] * o[2]
+            dx = x[0] - self.mpos_built[a, 0]
+            dy = x[1] - self.mpos_built[a, 1]
+            dz = x[2] - self.mpos_built[a, 2]
+            dd = dx * dx + dy * dy + dz * dz
+            if dd > mx:
+                mx = dd
+        return mx
+
+    cdef void _member_pair(self, int k, int tid) noexcept nogil:
+        """Listed member pair k (members of two different bodies)."""
+        cdef int a = self.pair_i[k], b = self.pair_j[k], i, j
+        cdef Contact c
+        cdef double va[3]
+        cdef double vb[3]
+        cdef double vrel[3]
+        cdef double f[3]
+        cdef double fn, kn, vn, m_star, r_star
+        if not sphere_sphere(self.sphere_radius, &self.mpos[a, 0], self.sphere_radius, &self.mpos[b, 0], &c):
+            if self.h_dmax[k] != 0.0:
+                self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
+                self.h_T[k, 0] = 0.0; self.h_T[k, 1] = 0.0; self.h_T[k, 2] = 0.0
+            return
+        i = self.mbody[a]; j = self.mbody[b]
+        if c.depth > self.maxdepth_t[tid]:
+            self.maxdepth_t[tid] = c.depth
+        self.counts_t[tid, PAIR_PATCH_PATCH] += 1
+        self._surface_velocity(i, c.point, va)
+        self._surface_velocity(j, c.point, vb)
+        vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
+        vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+        m_star = 0.0; r_star = 0.0           # walton-braun only (scene.py refuses hertz here)
+        fn = self._normal_force(&c, vn, r_star, m_star, &self.h_dmax[k], &kn)
+        walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
+                          &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
+        f[0] = -fn * c.normal[0] + self.h_T[k, 0]
+        f[1] = -fn * c.normal[1] + self.h_T[k, 1]
+        f[2] = -fn * c.normal[2] + self.h_T[k, 2]
+        self._accumulate(tid, i, f, c.point)
+        f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
+        self._accumulate(tid, j, f, c.point)
+
+    cdef void _member_walls(self, int a, int tid) noexcept nogil:
+        """Member a against every wall (history per member and wall)."""
+        cdef int w, touching, i = self.mbody[a]
+        cdef Contact c
+        cdef double vp[3]
+        cdef double vw[3]
+        cdef double vrel[3]
+        cdef double f[3]
+        cdef double fn, kn, vn, radial2, rm = self.sphere_radius
+        cdef const double* x = &self.mpos[a, 0]
+        if self.fixed[i]:
+            return
+        for w in range(self.nwalls):
+            touching = 0
+            if self.wall_kind[w] == WALL_PLANE:
+                if (x[0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
+                   (x[1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
+                   (x[2] - self.wall_point[w][2]) * self.wall_normal[w][2] < rm:
+                    touching = sphere_plane(rm, x, self.wall_point[w], self.wall_normal[w], &c)
+            else:
+                radial2 = x[0] * x[0] + x[2] * x[2]
+                if radial2 > (self.drum_radius - rm) * (self.drum_radius - rm):
+                    touching = sphere_drum(rm, x, self.drum_radius, &c)
+            if not touching:
+                if self.w_dmax[a, w] != 0.0:
+                    self.w_dmax[a, w] = 0.0; self.w_tstar[a, w] = 0.0; self.w_dir[a, w] = 0
+                    self.w_T[a, w, 0] = 0.0; self.w_T[a, w, 1] = 0.0; self.w_T[a, w, 2] = 0.0
+                continue
+            if c.depth > self.maxdepth_t[tid]:
+                self.maxdepth_t[tid] = c.depth
+            self.counts_t[tid, 3] += 1
+            self._surface_velocity(i, c.point, vp)
+            if self.wall_moves[w]:
+                vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
+            else:
+                vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
+            vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
+            vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+            fn = self._normal_force(&c, vn, 0.0, self.mass[i], &self.w_dmax[a, w], &kn)
+            walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
+                              &self.w_T[a, w, 0], &self.w_tstar[a, w], &self.w_dir[a, w])
+            f[0] = -fn * c.normal[0] + self.w_T[a, w, 0]
+            f[1] = -fn * c.normal[1] + self.w_T[a, w, 1]
+            f[2] = -fn * c.normal[2] + self.w_T[a, w, 2]
+            self._accumulate(tid, i, f, c.point)
+
+    def member_positions(self):
+        """World positions of all members now (N_bodies x members, 3), for tests and views."""
+        if self.shape_kind != SHAPE_CLUMP:
+            return np.zeros((0, 3))
+        self._place_members()
+        return np.asarray(self.mpos).copy()
 
     # ------------------------------------------------------------------ liquid bridges
     # Everything below runs only when liquid_on (the scene has [liquid]); the model itself
@@ -1058,6 +1207,11 @@ cdef class Engine:
         cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx
         done[0] = 0
         for s in range(nsteps):
+            if self.shape_kind == SHAPE_CLUMP:
+                # members follow their bodies' new poses; the list is per member, so its
+                # displacement test is too (a turn moves members with the body still)
+                if self._place_members() > half_skin2:
+                    self.need_rebuild = 1
             if self.need_rebuild:
                 st = self._rebuild()
                 if st != ST_OK:
@@ -1071,10 +1225,16 @@ cdef class Engine:
             for i in range(n):
                 self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
                 self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
-            for kp in prange(self.npairs, num_threads=nth, schedule="static"):
-                self._pair(kp, threadid())
-            for ip in prange(n, num_threads=nth, schedule="static"):
-                self._walls(ip, threadid())
+            if self.shape_kind == SHAPE_CLUMP:
+                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+                    self._member_pair(kp, threadid())
+                for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
+                    self._member_walls(ip, threadid())
+            else:
+                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+                    self._pair(kp, threadid())
+                for ip in prange(n, num_threads=nth, schedule="static"):
+                    self._walls(ip, threadid())
             md = 0.0
             for t in range(nth):
                 if self.maxdepth_t[t] > md:
@@ -1105,7 +1265,7 @@ cdef class Engine:
                         return ST_NONFINITE
                 self.fail_status = ST_SPEED
                 return ST_SPEED
-            if mx > half_skin2:
+            if mx > half_skin2 and self.shape_kind != SHAPE_CLUMP:
                 self.need_rebuild = 1
         return ST_OK
 
@@ -1167,6 +1327,8 @@ cdef class Engine:
         """Rebuild the neighbour list now and return it as (i, j) arrays, i < j (for tests
         against the brute-force O(N^2) oracle)."""
         cdef int st
+        if self.shape_kind == SHAPE_CLUMP:
+            self._place_members()
         while True:
             with nogil:
                 st = self._rebuild()
@@ -1181,4 +1343,4 @@ cdef class Engine:
     def cutoff(self):
         """Centre distance below which a pair is listed [m]: 2 bounding radii + skin, plus
         the rupture gap when the scene has [liquid] (a bridge outlives the touch)."""
-        return 2.0 * self.bound_radius + self.skin + self.liquid_reach
+        return 2.0 * self.bp_radius + self.skin + self.liquid_reach

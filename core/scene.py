@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import re
 import tomllib
@@ -548,12 +549,18 @@ class Particles:
 
     Attributes
     ----------
-    shape : {"tablet", "sphere"}
+    shape : {"tablet", "sphere", "multisphere"}
     diameter : float [m]
     center_thickness, edge_thickness : float [m] or None
-        Tablet only.
+        Tablet and multisphere only (a multi-sphere tablet fills that tablet).
     count : int or None
         As given; None when not given (see :attr:`Scene.particle_count`).
+    spheres : int or None
+        Multisphere only: members per clump (core/multisphere.py ``place``).
+    mass_properties : {"tablet", "members"} or None
+        Multisphere only (None reads as "tablet"): the clump moves with the exact
+        tablet's mass and inertia, so only the contact geometry differs, or with the
+        members' union.
     """
 
     shape: str
@@ -561,13 +568,25 @@ class Particles:
     center_thickness: float | None
     edge_thickness: float | None
     count: int | None
+    spheres: int | None = None
+    mass_properties: str | None = None
 
     @property
     def geometry(self) -> TabletGeometry | SphereGeometry:
-        """The shape with its mass properties."""
-        if self.shape == "tablet":
+        """The shape with its mass properties (a multi-sphere tablet: the tablet it fills;
+        its bounding radius, volume and size are the tablet's)."""
+        if self.shape in ("tablet", "multisphere"):
             return TabletGeometry(self.edge_thickness, self.center_thickness, self.diameter)
         return SphereGeometry(self.diameter)
+
+    @property
+    def tablet_like(self) -> bool:
+        """Tablet or multi-sphere tablet: a body with a tablet's dimensions and axis."""
+        return self.shape in ("tablet", "multisphere")
+
+    def clump(self):
+        """The member spheres of a multi-sphere tablet (core/multisphere.py), cached."""
+        return _clump(self.edge_thickness, self.center_thickness, self.diameter, self.spheres)
 
 
 def _quaternion(axis, angle_deg) -> tuple:
@@ -867,6 +886,12 @@ def _check_material(v, path):
 
 def _check_particles(v, path):
     tablet_only = ("center_thickness", "edge_thickness")
+    for k in ("spheres", "mass_properties"):
+        if v["shape"] != "multisphere" and v[k] is not None:
+            raise _err(f"{path}.{k}", v[k], 'only for shape = "multisphere"')
+    if v["shape"] == "multisphere" and v["spheres"] is None:
+        raise _err(f"{path}.spheres", _ABSENT, 'required for shape = "multisphere" (members per '
+                   'tablet, e.g. 10, 26, 66 or 178)')
     if v["shape"] == "sphere":
         for k in tablet_only:
             if v[k] is not None:
@@ -878,11 +903,22 @@ def _check_particles(v, path):
     else:
         for k in tablet_only:
             if v[k] is None:
-                raise _err(f"{path}.{k}", _ABSENT, 'required for shape = "tablet" (a number in metres)')
+                raise _err(f"{path}.{k}", _ABSENT, f'required for shape = "{v["shape"]}" (a number in metres)')
         try:
             validate_tablet(v["edge_thickness"], v["center_thickness"], v["diameter"], prefix=f"{path}.")
         except ShapeError as e:
             raise SceneError(str(e), key=e.field) from None
+        if v["shape"] == "multisphere":
+            try:
+                _clump(v["edge_thickness"], v["center_thickness"], v["diameter"], v["spheres"])
+            except ValueError as e:
+                raise _err(f"{path}.spheres", v["spheres"], str(e).split(": ", 1)[-1]) from None
+
+
+@functools.lru_cache(maxsize=32)
+def _clump(edge, center, diameter, n):
+    from .multisphere import place
+    return place(TabletGeometry(edge, center, diameter), int(n))
 
 
 def _check_liquid(v, path):
@@ -895,6 +931,12 @@ def _check_scene(v, path):
     """Rules across tables."""
     mat, part, bodies, drum = v["material"], v["particles"], v["body"], v["drum"]
     count = part.count
+    if part.shape == "multisphere" and mat.normal_model == "hertz":
+        raise _err("material.normal_model", "hertz", 'multi-sphere tablets use "walton-braun" (the '
+                   'Hertz dt rule and damping are written for one sphere per body)')
+    if part.shape == "multisphere" and v["liquid"] is not None:
+        raise _err("liquid", _ABSENT, 'no liquid bridges for particles.shape = "multisphere" yet '
+                   '(the bridge kernels are written for whole tablets and spheres)')
     if mat.normal_model == "hertz" and part.shape == "tablet":
         raise _err("material.normal_model", "hertz", 'hertz is for spheres (particles.shape = "tablet"); '
                    'use "walton-braun"')
@@ -953,7 +995,7 @@ def _check_bodies_apart(bodies, part) -> None:
     bodies are the extreme case.  Shallower overlaps are left to the guard (exit 3).
     Cell hashing keeps it linear in the number of bodies."""
     g = part.geometry
-    size = min(g.center_thickness, g.diameter) if part.shape == "tablet" else g.diameter
+    size = min(g.center_thickness, g.diameter) if part.tablet_like else g.diameter
     limit = (1.0 - _OVERLAP_SHARE) * size
     cells: dict = {}
     for i, b in enumerate(bodies):
@@ -996,11 +1038,14 @@ MATERIAL = Table("material", (
 ), build=lambda v: Material(**v), checks=(_check_material,))
 
 PARTICLES = Table("particles", (
-    Row("shape", Choice("tablet", "sphere"), REQUIRED, "particle shape"),
+    Row("shape", Choice("tablet", "sphere", "multisphere"), REQUIRED, "particle shape"),
     Row("diameter", Real(), REQUIRED, "L3 or sphere diameter [m] (range checked by shapes)"),
     Row("center_thickness", Real(), None, "L2 [m], tablet only"),
     Row("edge_thickness", Real(), None, "L1 [m], tablet only"),
     Row("count", Integer(0), None, "number of particles for a random drum fill"),
+    Row("spheres", Integer(1), None, "members per multi-sphere tablet (multisphere only)"),
+    Row("mass_properties", Choice("tablet", "members"), None,
+        'multisphere only: "tablet" (exact tablet mass and inertia, the default) or "members"'),
 ), build=lambda v: Particles(**v), checks=(_check_particles,))
 
 ORIENTATION = Table("orientation", (

@@ -30,6 +30,18 @@ SETTLE_MIN = 0.3
 SETTLE_FALLS = 4.0
 
 
+def body_mass_properties(scene: Scene) -> tuple[float, tuple]:
+    """(mass, principal inertia) of one particle [kg, kg m^2].  A multi-sphere tablet
+    takes the exact tablet's (particles.mass_properties = "tablet", the default: only
+    the contact geometry differs) or its members' union ("members")."""
+    part, rho = scene.particles, scene.material.density
+    if part.shape == "multisphere" and part.mass_properties == "members":
+        ms = part.clump()
+        return ms.mass(rho), tuple(ms.inertia(rho))
+    geom = part.geometry
+    return geom.mass(rho), tuple(geom.inertia(rho))
+
+
 class NumericalFailure(RuntimeError):
     """The run-time guard tripped: non-finite state, runaway overlap or speed."""
 
@@ -55,7 +67,7 @@ def contact_time(scene: Scene) -> tuple[float, str]:
     pi r sqrt(rho/G) / (0.1631 nu + 0.8766).
     """
     mat, geom = scene.material, scene.particles.geometry
-    m = geom.mass(mat.density)
+    m = body_mass_properties(scene)[0]      # a clump: one member contact with the body's mass
     n_free = _body_count(scene)
     m_eff = m / 2.0 if n_free >= 2 else m
     if mat.normal_model == "hertz":
@@ -222,8 +234,9 @@ class Simulation:
         rng = np.random.default_rng(scene.run.seed)
         self.state = state = self._initial_state(n, rng)
         self.is_tablet = part.shape == "tablet"
+        self.is_clump = part.shape == "multisphere"
         rb = geom.bounding_radius
-        self.size = (min(geom.center_thickness, geom.diameter) if self.is_tablet else geom.diameter)
+        self.size = (min(geom.center_thickness, geom.diameter) if part.tablet_like else geom.diameter)
         walls = []
         if scene.floor is not None:
             walls.append(("plane", tuple(scene.floor.point), tuple(scene.floor.normal), False))
@@ -265,11 +278,15 @@ class Simulation:
                       bounding_radius=rb, gravity=tuple(g), normal=normal,
                       pair_tangent=tangent(mat.friction), wall_tangent=tangent(mat.wall_friction),
                       omega=self.omega, drum_radius=drum.radius if drum is not None else 0.0,
-                      walls=walls, depth_limit=OVERLAP_LIMIT * self.size,
+                      walls=walls, depth_limit=self._depth_limit(),
                       speed_limit=self.speed_limit, state=state,
                       pairs_per_particle=self.PAIRS_PER_PARTICLE)
         if self.is_tablet:
             params["tablet"] = geom.kernel_params()
+        elif self.is_clump:
+            clump = part.clump()
+            params["members"] = np.asarray(clump.centres, float)
+            params["sphere_radius"] = clump.radius
         else:
             params["sphere_radius"] = geom.radius
         liq = scene.liquid
@@ -284,6 +301,7 @@ class Simulation:
                 rupture_distance=liq.rupture_distance_value(geom.volume), wet_walls=liq.wet_walls,
                 face_radius=geom.rim_radius if self.is_tablet else 0.0)
         self.engine = Engine(params)
+        # multi-sphere tablets: members touching count as patch-patch (and particle-wall patch)
         self.count_columns = (COUNT_COLUMNS if self.is_tablet
                               else (COUNT_COLUMNS[0], COUNT_COLUMNS[3]))
         self._count_index = [0, 1, 2, 3, 4] if self.is_tablet else [0, 3]
@@ -298,6 +316,15 @@ class Simulation:
         self.energy_margin = 0.05 * (ke0 + m_total * float(np.linalg.norm(g)) * self.size) + 1e-12
 
     # ---------------------------------------------------------------- set-up
+    def _depth_limit(self) -> float:
+        """The guard's overlap limit [m]: 10 % of the particle size; for a multi-sphere
+        tablet also at most one member radius (deeper, two members' centres would pass
+        each other and the contact normal flip)."""
+        limit = OVERLAP_LIMIT * self.size
+        if self.is_clump:
+            limit = min(limit, self.scene.particles.clump().radius)
+        return limit
+
     def _scene_extent(self) -> float:
         s = self.scene
         if s.drum is not None:
@@ -314,9 +341,8 @@ class Simulation:
 
     def _initial_state(self, n: int, rng: np.random.Generator) -> dict:
         scene, mat = self.scene, self.scene.material
-        geom = scene.particles.geometry
-        m = geom.mass(mat.density)
-        inertia = np.asarray(geom.inertia(mat.density), float)
+        m, inertia = body_mass_properties(scene)
+        inertia = np.asarray(inertia, float)
         st = dict(position=np.zeros((n, 3)), velocity=np.zeros((n, 3)), omega_body=np.zeros((n, 3)),
                   omega_world=np.zeros((n, 3)), domega=np.zeros((n, 3)),
                   orientation=np.zeros((n, 4)), rotation=np.zeros((n, 9)),
@@ -333,7 +359,7 @@ class Simulation:
                 st["omega_body"][k] = _rotation(b.orientation).T @ w
         elif n > 0:
             st["position"][:] = drum_fill_positions(scene, n, rng)
-            if scene.particles.shape == "tablet":
+            if scene.particles.tablet_like:
                 st["orientation"][:] = _random_quaternions(rng, n)
         fixed = st["fixed"].astype(bool)
         st["inv_mass"][fixed] = 0.0
@@ -428,9 +454,11 @@ class Simulation:
         t = self.time
         if status == STATUS_OVERLAP:
             depth = self.engine.fail_value
+            limit = (f"the limit {self.engine.depth_limit * 1e3:.3g} mm (10 % of the tablet size, at most "
+                     f"one member radius)" if self.is_clump else
+                     f"{OVERLAP_LIMIT:.0%} of the particle size ({self.size * 1e3:.3g} mm)")
             raise NumericalFailure(
-                f"overlap {depth * 1e3:.3g} mm exceeds {OVERLAP_LIMIT:.0%} of the particle size "
-                f"({self.size * 1e3:.3g} mm)",
+                f"overlap {depth * 1e3:.3g} mm exceeds {limit}",
                 f"The time step is too large for the contact stiffness or the speeds: "
                 f"lower run.dt (now {self.dt:.3g} s; contact time {self.timestep.contact_time:.3g} s) "
                 f"or use dt = \"auto\".", t)
@@ -478,11 +506,16 @@ class Simulation:
                      + (f"; cutoff {self.engine.cutoff * 1e3:.4g} mm includes the rupture gap"
                         if s.liquid is not None else ""))
         kern = "tablet_tablet (exact bi-convex: 3 sphere patches, 2 rims)" if self.is_tablet else "sphere_sphere"
+        if self.is_clump:
+            cl = s.particles.clump()
+            kern = (f"sphere_sphere on clump members ({cl.count} spheres of r = {cl.radius * 1e3:.3g} mm "
+                    f"per tablet, mass properties: {s.particles.mass_properties or 'tablet'}; members of one "
+                    f"body never listed; history per member pair; counted as patch-patch)")
         tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
                 if isinstance(mat.tangential_stiffness, str) else f"{mat.tangential_stiffness:g} N/m")
                 if mat.friction > 0 else "none (friction = 0)")
         lines.append(f"  2 particle-particle {kern}; normal {mat.normal_model}; tangential {tang}")
-        shape = "tablet" if self.is_tablet else "sphere"
+        shape = "tablet" if self.is_tablet else "member sphere" if self.is_clump else "sphere"
         wall_k = []
         for kind, point, normal, moves in self.walls:
             if kind == "drum":
@@ -507,27 +540,29 @@ class Simulation:
                 lines.append(f"     stiffest dashpot c = {ls.c:.3g} N s/m ({ls.where}): c dt/m_eff = "
                              f"{ls.c * self.dt / ls.m_eff:.3g}; an explicit update would need dt < "
                              f"{ls.explicit_limit:.3g} s. dt rule: the contact-time fraction only")
-        if self.is_tablet:
+        if self.is_tablet or self.is_clump:
             lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); body-frame Euler predictor-corrector "
                          "(Eq. 2.8-2.16); quaternion, body increment on the right")
         else:
             lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); spin stepped in the world frame "
                          "(isotropic inertia: no gyroscopic term); quaternion for output only")
-        lines.append(f"  5 guard             non-finite state, overlap > {OVERLAP_LIMIT * self.size * 1e3:.3g} mm, "
+        lines.append(f"  5 guard             non-finite state, overlap > {self.engine.depth_limit * 1e3:.3g} mm, "
                      f"speed > {self.speed_limit:.3g} m/s")
         lines.append("state arrays: position, velocity, orientation, omega_world, force_torque"
-                     + (", rotation, omega_body, domega" if self.is_tablet else "")
-                     + " (N x 3..9); mass, inv_mass, inertia, fixed")
+                     + (", rotation, omega_body, domega" if self.is_tablet or self.is_clump else "")
+                     + " (N x 3..9); mass, inv_mass, inertia, fixed"
+                     + ("; members: body-frame offset, world position (N x spheres x 3)" if self.is_clump else ""))
         lines.append("per-pair history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
         if self.walls:
-            lines.append(f"per-wall history: N x {len(self.walls)} (delta_max, T, T*, slip sense)")
+            lines.append(f"per-wall history: {'N x spheres' if self.is_clump else 'N'} x {len(self.walls)} "
+                         f"(delta_max, T, T*, slip sense)")
         if s.liquid is not None:
             lines.append("per-pair bridge state (sized to the neighbour list): alive, gap-search hint; "
                          "per step: normal, point, c_n, c_t"
                          + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else ""))
         left = [] if s.liquid is not None else ["liquid bridges (no [liquid] table)"]
         if not self.is_tablet:
-            left.append("tablet geometry (spheres)")
+            left.append("tablet geometry (" + ("multi-sphere tablets: members only)" if self.is_clump else "spheres)"))
         if s.drum is None:
             left.append("drum kernels (no [drum])")
         if s.floor is None:

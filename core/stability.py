@@ -35,7 +35,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .scene import Scene
-from .simulation import AUTO_DT_FRACTION_OF_CONTACT, choose_dt, liquid_stiffness, particle_count
+from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, liquid_stiffness,
+                         particle_count)
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
 MIN_STEPS_PER_CONTACT = 20
@@ -221,8 +222,10 @@ def check_scene(scene: Scene) -> Check:
     dt = ts.dt
     mat, geom = scene.material, scene.particles.geometry
     n = particle_count(scene)
-    m = geom.mass(mat.density)
-    inertia = geom.inertia(mat.density)
+    # a multi-sphere tablet: one member contact with the body's mass and inertia, the lever
+    # arms of the exact tablet's surface (the members reach it); several members touching
+    # at once stiffen the contact, so a flat landing has fewer steps per contact
+    m, inertia = body_mass_properties(scene)
     shape = scene.particles.shape
     bodies = scene.bodies
     n_free = sum(1 for b in bodies if not b.fixed) if bodies else n
