@@ -997,6 +997,10 @@ def _check_bodies_apart(bodies, part) -> None:
     g = part.geometry
     size = min(g.center_thickness, g.diameter) if part.tablet_like else g.diameter
     limit = (1.0 - _OVERLAP_SHARE) * size
+    if part.shape == "multisphere":
+        # a clump need not hold a centred ball (N = 10 is one ring, thinner than the
+        # tablet): only coincident bodies are sure to overlap; the rest is the guard's
+        limit = 1e-6 * size
     cells: dict = {}
     for i, b in enumerate(bodies):
         key = tuple(int(math.floor(c / limit)) for c in b.position)
@@ -1007,6 +1011,10 @@ def _check_bodies_apart(bodies, part) -> None:
                         d = math.dist(b.position, bodies[j].position)
                         if d < limit * (1.0 - 1e-9):      # strictly deeper than the guard's 10 %
                             where = "at the same position as" if d == 0.0 else f"{d * 1e3:.4g} mm from"
+                            if part.shape == "multisphere":
+                                raise _err(f"body[{i}].position", list(b.position),
+                                           f"is {where} body[{j}]: coincident clumps overlap completely; "
+                                           f"move the bodies apart")
                             raise _err(f"body[{i}].position", list(b.position),
                                        f"is {where} body[{j}]: centres closer than {limit * 1e3:.4g} mm "
                                        f"(90 % of the particle size {size * 1e3:.4g} mm) overlap by more than "
