@@ -191,6 +191,8 @@ def cmd_validate(args) -> int:
         from pancoat import validate_liquid
         return validate_liquid.main_liquid(args) if args.case == "liquid" else validate_liquid.main_sticking(args)
     from pancoat import validate
+    if args.case == "multisphere":
+        return validate.main_multisphere(args)
     return validate.main(args)
 
 
@@ -251,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
-    v.add_argument("case", choices=["collisions", "liquid", "sticking"])
+    v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere"])
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")
