@@ -248,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--json", metavar="FILE", help="also write the results to FILE")
     cv.add_argument("--plot", metavar="FILE.png", help="log-log plot of error vs wall time")
     cv.add_argument("--quiet", action="store_true", help="no progress lines")
+    cv.add_argument("--shapes", metavar="LIST", help="shape fidelity instead of dt: e.g. exact,10,26,66,178 "
+                    "runs the bodies as the exact tablet and as multi-sphere tablets at the scene's dt, "
+                    "errors against the exact tablet")
     cv.set_defaults(func=cmd_convergence)
     i = sub.add_parser("info", help="summarise an output file")
     i.add_argument("file")

@@ -1,5 +1,7 @@
 """``pancoat convergence SCENE.toml --dt ...``: error of the scene's key outputs against a
-fine reference run, beside each run's wall time (pancoat.core.convergence)."""
+fine reference run, beside each run's wall time (pancoat.core.convergence).
+``--shapes exact,10,26,66,178``: instead, the scene's bodies as the exact tablet and as
+multi-sphere tablets at the scene's own dt, each compared with the exact tablet."""
 from __future__ import annotations
 
 import json
@@ -24,9 +26,20 @@ def main(args) -> int:
         return EXIT_INPUT
     metrics = [m for m in str(args.metric).split(",") if m] if args.metric else None
     log = None if args.quiet else (lambda s: print("pancoat convergence: " + s, file=sys.stderr, flush=True))
+    shapes = None
+    if getattr(args, "shapes", None):
+        try:
+            shapes = convergence.parse_shapes(args.shapes)
+        except ValueError as e:
+            print(str(e), file=sys.stderr)
+            return EXIT_INPUT
     try:
-        st = convergence.study(args.scene, dts, args.reference, metrics, overrides=args.set or (),
-                               include_auto=not args.no_auto, log=log)
+        if shapes is not None:
+            # shape fidelity: the scene's own dt for every representation (--dt unused)
+            st = convergence.shape_study(args.scene, shapes, metrics, overrides=args.set or (), log=log)
+        else:
+            st = convergence.study(args.scene, dts, args.reference, metrics, overrides=args.set or (),
+                                   include_auto=not args.no_auto, log=log)
     except SceneError as e:
         print(str(e), file=sys.stderr)
         return EXIT_INPUT
@@ -42,6 +55,6 @@ def main(args) -> int:
         with open(args.json, "w") as f:
             json.dump(st.to_dict(), f, indent=1)
     if args.plot:
-        convergence.plot(st, args.plot)
+        (convergence.plot_shapes if shapes is not None else convergence.plot)(st, args.plot)
         print(f"plot: {args.plot}")
     return EXIT_OK

@@ -301,3 +301,143 @@ def plot(st: Study, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+# ----------------------------------------------------------------- shape fidelity
+def parse_shapes(text: str) -> list:
+    """"exact,10,26" -> ["exact", 10, 26]; raises ValueError naming the bad entry."""
+    out = []
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        if part == "exact":
+            out.append("exact")
+            continue
+        try:
+            n = int(part)
+        except ValueError:
+            n = 0
+        if n < 1 or str(n) != part:
+            raise ValueError(f'--shapes {text}: "{part}" is neither "exact" nor a member count >= 1')
+        out.append(n)
+    if not out:
+        raise ValueError(f"--shapes {text}: give at least one of exact, 10, 26, 66, 178")
+    return out
+
+
+def _shape_overrides(shape) -> tuple:
+    if shape == "exact":
+        return ('particles.shape="tablet"',)
+    return ('particles.shape="multisphere"', f"particles.spheres={int(shape)}")
+
+
+@dataclass
+class ShapeStudy:
+    """The scene's bodies as the exact tablet and as multi-sphere tablets, same dt; errors
+    against the exact tablet (rows: RunResult with label = "exact" or the member count)."""
+    scene: str
+    kind: str
+    metrics: tuple
+    dt: float
+    reference: RunResult
+    rows: list
+    wall_seconds: float
+
+    def to_dict(self) -> dict:
+        return Study.to_dict(self) | dict(dt=self.dt)
+
+    def table(self) -> str:
+        units = dict(velocity="m/s", spin="rad/s", energy="J", angle="deg", profile="m/s")
+        ref = self.reference
+        lines = [f"{self.scene}: {self.kind} scene at dt = {self.dt:.4g} s; reference: the exact tablet "
+                 f"({ref.steps} steps, {ref.wall_seconds:.3g} s wall)"]
+        if self.kind == "drum":
+            o = ref.outputs
+            lines.append(f"exact tablet: angle {o['angle']:.2f} deg, frame-to-frame sd {o['angle_std']:.2f} deg "
+                         f"({o['regime']}); differences of the order of that scatter are noise")
+        else:
+            lines.append("exact tablet: " + ", ".join(f"{m} {ref.outputs[m]}" for m in ("velocity", "spin")
+                                                      if m in ref.outputs))
+        lines.append(f"{'shape':>12} {'steps':>9} {'wall [s]':>9} {'x exact':>8}" + "".join(
+            f" {m + ' err [' + units[m] + ']':>20} {'rel':>9}" for m in self.metrics) + "  status")
+        for r in [ref] + self.rows:
+            label = "exact" if r is ref else f"{r.label} spheres"
+            line = f"{label:>12} {r.steps:>9d} {r.wall_seconds:9.3g} {r.wall_seconds / ref.wall_seconds:8.2f}"
+            for m in self.metrics:
+                e, q = (0.0, 0.0) if r is ref else (r.errors.get(m, math.nan), r.relative.get(m, math.nan))
+                line += f" {e:20.3e} {q:9.2e}"
+            lines.append(line + "  " + r.status)
+        return "\n".join(lines)
+
+
+def shape_study(scene_source, shapes, metrics=None, overrides=(), log=None, workdir=None) -> ShapeStudy:
+    """Run the scene's bodies as each shape of ``shapes`` ("exact" or a member count) at
+    the scene's own dt (dt = "auto" is resolved once, for the exact tablet, and used for
+    all), and compare each with the exact tablet.  The scene must give tablet dimensions
+    (particles.shape = "tablet" or "multisphere")."""
+    base = load_scene(scene_source, overrides=overrides)
+    if not base.particles.tablet_like:
+        raise ValueError(f'--shapes: particles.shape = "{base.particles.shape}": needs a tablet '
+                         f'("tablet" or "multisphere") to represent')
+    kind = scene_kind(base)
+    allowed = metrics_for(kind)
+    metrics = tuple(metrics) if metrics else allowed
+    bad = [m for m in metrics if m not in allowed]
+    if bad:
+        raise ValueError(f"--metric {','.join(bad)}: not a metric of a {kind} scene (allowed: {', '.join(allowed)})")
+    exact = load_scene(scene_source, overrides=tuple(overrides) + _shape_overrides("exact"))
+    dt = choose_dt(exact).dt
+    plan = ["exact"] + [s for s in shapes if s != "exact"]
+    t_start = time.perf_counter()
+    tmp = tempfile.TemporaryDirectory(prefix="pancoat-shapes-") if workdir is None and kind == "drum" else None
+    wd = workdir or (tmp.name if tmp else None)
+    results = []
+    try:
+        for k, shape in enumerate(plan):
+            if log is not None:
+                log(f"[{k + 1}/{len(plan)}] {shape if shape == 'exact' else f'{shape} spheres'}, dt = {dt:.4g} s")
+            scene = _with_dt(scene_source, tuple(overrides) + _shape_overrides(shape), dt, kind)
+            label = str(shape)
+            r = _run_collision(scene, label) if kind == "collision" else _run_drum(scene, label, wd)
+            results.append(r)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    ref = results[0]
+    if not ref.status.startswith("ok"):
+        raise NumericalFailure(f"the exact-tablet run failed ({ref.status})", "Lower run.dt.", 0.0)
+    rows = results[1:]
+    for r in rows:
+        if r.status.startswith("ok"):
+            (_collision_errors if kind == "collision" else _drum_errors)(r, ref)
+    name = str(getattr(base, "source_path", None) or "scene")
+    return ShapeStudy(name, kind, metrics, dt, ref, rows, time.perf_counter() - t_start)
+
+
+def plot_shapes(st: ShapeStudy, path: str) -> None:
+    """Log-log relative error (against the exact tablet) vs wall time, one line per
+    metric, points labelled by member count; the exact tablet's wall time as a line."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.8), dpi=120)
+    markers = dict(velocity="o", spin="s", energy="^", angle="o", profile="s")
+    for m in st.metrics:
+        pts = [(r.wall_seconds, r.relative[m], r) for r in st.rows
+               if r.status.startswith("ok") and r.relative.get(m, 0) > 0 and math.isfinite(r.relative[m])]
+        if not pts:
+            continue
+        pts.sort(key=lambda p: p[0])
+        ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker=markers.get(m, "o"), label=m)
+        for w, e, r in pts:
+            ax.annotate(f"N={r.label}", (w, e), fontsize=7, xytext=(4, 3), textcoords="offset points")
+    ax.axvline(st.reference.wall_seconds, color="k", ls="--", lw=0.8, label="exact tablet wall time")
+    ax.set_xlabel("wall time of the run [s]")
+    ax.set_ylabel("relative error against the exact tablet")
+    ax.set_title(f"{os.path.basename(st.scene)}: multi-sphere tablets vs the exact tablet "
+                 f"(dt = {st.dt:.3g} s)", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

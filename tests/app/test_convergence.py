@@ -67,3 +67,37 @@ def test_drum_study_goes_through_the_analysis(tmp_path):
         assert r.status == "ok" and r.wall_seconds > 0
         assert r.errors["angle"] >= 0 and r.errors["energy"] >= 0
     assert "frame-to-frame sd" in st.table()
+
+
+# ----------------------------------------------------------------- --shapes
+FIG418 = "resources/scenes/multisphere_fig4_18.toml"
+
+
+def test_shape_study_compares_clumps_with_the_exact_tablet():
+    st = convergence.shape_study(FIG418, ["exact", 10, 26])
+    assert st.kind == "collision" and st.dt == 1e-6
+    assert [r.label for r in st.rows] == ["10", "26"]
+    assert st.reference.label == "exact" and st.reference.status == "ok"
+    # the exact tablet spins clockwise about x after the offset impact; the clumps differ
+    assert st.reference.outputs["spin"][0][0] < -100
+    for r in st.rows:
+        assert r.status == "ok" and r.steps == st.reference.steps and r.wall_seconds > 0
+        assert r.errors["spin"] > 1.0 and 0 < r.relative["velocity"] < 2
+    assert "26 spheres" in st.table() and "x exact" in st.table()
+
+
+def test_cli_shapes_json_plot_and_refusals(tmp_path):
+    js, png = tmp_path / "s.json", tmp_path / "s.png"
+    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", FIG418, "--shapes", "exact,10",
+                        "--quiet", "--json", str(js), "--plot", str(png)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(js.read_text())
+    assert d["reference"]["label"] == "exact" and [row["label"] for row in d["rows"]] == ["10"]
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    for bad in ("exact,ten", "0", ","):
+        r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", FIG418, "--shapes", bad],
+                           capture_output=True, text=True)
+        assert r.returncode == 2 and "--shapes" in r.stderr, (bad, r.stderr)
+    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", "resources/scenes/drum_spheres_1500.toml",
+                        "--shapes", "exact,10"], capture_output=True, text=True)
+    assert r.returncode == 2 and "needs a tablet" in r.stderr
