@@ -548,6 +548,7 @@ EXPECTED = {
     "drum_spheres_1500.toml": 1500,
     "drop_on_floor.toml": 1,
     "two_tablets_table43.toml": 2,
+    "multisphere_fig4_18.toml": 2,
 }
 
 
