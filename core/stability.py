@@ -257,6 +257,17 @@ def check_scene(scene: Scene) -> Check:
             lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
             limits.append(Limit(f"{label} normal", 2.0 * math.sqrt(m_eff / k2),
                                 f"2 sqrt(m_eff/k2), k2 = k1/e^2 = {k2:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg{lever}"))
+            if shape == "multisphere":
+                # a flat landing: every member of the outer layer touches at once, their
+                # springs in parallel (k2 times that many); stable well past auto's dt
+                c = scene.particles.clump().centres
+                k_at_once = int(np.sum(np.abs(c[:, 2] - c[:, 2].min()) < 1e-9 * scene.particles.diameter))
+                if k_at_once > 1:
+                    limits.append(Limit(f"{label} normal, {k_at_once} members at once",
+                                        2.0 * math.sqrt(m / movers / (k_at_once * k2)),
+                                        f"2 sqrt(m_eff/(n k2)), the {k_at_once} members of the outer layer "
+                                        f"landing flat together, m_eff = {m / movers * 1e6:.4g} mg "
+                                        f"(no lever arm)"))
             if mu > 0:
                 m_t = 1.0 / (movers * (1.0 / m + w_t))
                 limits.append(Limit(f"{label} tangential", 2.0 * math.sqrt(m_t / k0),

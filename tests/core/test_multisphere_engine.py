@@ -27,7 +27,7 @@ def bodies_scene(n, bodies, *, gravity=(0, 0, 0), friction=0.4, floor=False, dur
     text = f"""gravity = {list(gravity)}
 [run]
 duration = {duration!r}
-dt = {dt!r}
+dt = {dt if isinstance(dt, str) else repr(dt)}
 output_interval = {duration!r}
 [material]
 friction = {friction!r}
@@ -85,10 +85,21 @@ def test_mass_properties_tablet_by_default_or_members():
     assert load_scene(mem.to_toml()) == mem
 
 
-def test_check_gives_a_stable_dt():
-    sc = bodies_scene(10, [dict(position=[0, 0, 0.003], velocity=[0, 0, -1])], floor=True)
+def test_check_counts_members_landing_together():
+    # 66 members of the Table 4.1 tablet: two layers of 33; landing flat puts the 33
+    # springs in parallel, so the critical step is sqrt(33) shorter, with no lever arm
+    sc = bodies_scene(66, [dict(position=[0, 0, 0.003], velocity=[0, 0, -1])], floor=True,
+                      extra="", dt=1e-6)
     chk = check_scene(sc)
-    assert chk.stable and chk.binding is not None
+    flat = [lim for lim in chk.limits if "members at once" in lim.interaction]
+    assert len(flat) == 1 and flat[0].interaction.startswith("multisphere-wall normal, 33 members")
+    m, _ = body_mass_properties(sc)
+    k2 = sc.material.unloading_stiffness
+    assert flat[0].dt_critical == pytest.approx(2 * math.sqrt(m / (33 * k2)))
+    assert chk.binding is flat[0] and chk.stable
+    # dt = "auto" stays well inside it
+    auto = check_scene(bodies_scene(66, [dict(position=[0, 0, 0.003])], floor=True, dt='"auto"'))
+    assert auto.stable and auto.margin > 4
 
 
 # ------------------------------------------------------------------------- engine
