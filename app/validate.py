@@ -253,7 +253,7 @@ MULTI_COUNTS = (10, 26, 66, 178)
 FIG_4_18_SPEED = 1.18
 
 
-def run_multisphere(k0: str = "mindlin", timed: int = 3, log=None) -> dict:
+def run_multisphere(k0: str = "mindlin", timed: int = 20, log=None) -> dict:
     """Table 4.3 A and B for the exact tablet and each multi-sphere tablet, and the Fig.
     4.18 timing case (plus the equal-volume sphere)."""
     rows = []
@@ -262,7 +262,7 @@ def run_multisphere(k0: str = "mindlin", timed: int = 3, log=None) -> dict:
             for shape in ("tablet",) + tuple(str(n) for n in MULTI_COUNTS):
                 if log is not None:
                     log(f"case {case}, X = {off:g} R1, {shape}")
-                r = rebound(off, case, k0, shape=shape, timed=1)
+                r = rebound(off, case, k0, shape=shape, timed=3)
                 r["thesis"] = (THESIS[case][k] if shape == "tablet" else THESIS_MULTI[case][int(shape)][k])
                 r["thesis_contacts"] = (1 if shape == "tablet" else THESIS_MULTI_CONTACTS[case][int(shape)][k])
                 rows.append(r)
@@ -287,8 +287,8 @@ def main_multisphere(args) -> int:
     print("Table 4.3 with multi-sphere tablets: spin about x after a 10 cm drop onto a fixed")
     print("identical body (rad/s; - = clockwise); K0 = mindlin, dt = 1e-6 s, Table 4.1 conditions.")
     print("Clumps: members placed by core/multisphere.py, the exact tablet's mass and inertia.")
-    print("ours / thesis; (most member contacts at once, ours / thesis); s/drop: engine seconds")
-    print("from first touch to full rebound")
+    print("ours / thesis; (most member contacts at once, ours / thesis); ms/drop: engine time from")
+    print("first touch to full rebound, fastest of 3, mean over the 5 offsets")
     for case in ("A", "B"):
         print(f"\ncase {case} ({'same orientation' if case == 'A' else 'moving tablet tilted 11.25 deg about x'})")
         print(f"  {'X':>6}  " + "  ".join(f"{s:>22}" for s in ["exact tablet"] + [f"{n} spheres" for n in MULTI_COUNTS]))
@@ -301,16 +301,17 @@ def main_multisphere(args) -> int:
                     cell += f" ({r['max_pair_contacts']}/{r['thesis_contacts']})"
                 line += f"{cell:>22}  "
             print(line)
-        print(f"  {'s/drop':>6}  " + "  ".join(
-            f"{np.mean([r['engine_seconds'] for r in rows if r['case'] == case and r['shape'] == s]):22.4f}"
+        print(f"  {'ms/drop':>6} " + "  ".join(
+            f"{1e3 * np.mean([r['engine_seconds'] for r in rows if r['case'] == case and r['shape'] == s]):22.3f}"
             for s in ("tablet",) + tuple(str(n) for n in MULTI_COUNTS)))
     print("\nFig. 4.18 timing case (v = (0, 0, -1.18) m/s at touch, X = 3R1/4, both flat): engine time")
-    print("from first touch to full rebound, fastest of 3 (one engine call, no per-step Python)")
+    print("from first touch to full rebound, fastest of 20 (one engine call, no per-step Python)")
     base = next(t for t in res["timing"] if t["shape"] == "tablet")["engine_seconds"]
-    print(f"  {'shape':>22} {'steps':>7} {'engine s':>10} {'x tablet':>9} {'spin_x':>8} {'contacts':>9}")
+    print(f"  {'shape':>22} {'steps':>7} {'engine s':>10} {'us/step':>8} {'x tablet':>9} {'spin_x':>8} {'contacts':>9}")
     for t in res["timing"]:
         name = {"sphere": "equal-volume sphere", "tablet": "exact tablet"}.get(t["shape"], f"{t['shape']} spheres")
         print(f"  {name:>22} {t['touch_steps']:7d} {t['engine_seconds']:10.5f} "
+              f"{1e6 * t['engine_seconds'] / t['touch_steps']:8.2f} "
               f"{t['engine_seconds'] / base:9.2f} {t['spin_x']:8.1f} {t['max_pair_contacts']:9d}")
     print("\nThe thesis gives Fig. 4.18 only as a chart (tablet ~1.5x a sphere; 66 and 178 spheres")
     print("'much larger'); its numbers are not in the text.")

@@ -1,6 +1,8 @@
 """Multi-sphere tablets: N identical spheres that fill the exact bi-convex tablet (the
 representations of Fig. 4.17, N = 10, 26, 66, 178), for comparing shape fidelity against
-run time.  Python side only: the engine has no multi-sphere kernels yet.
+run time.  A scene runs them with ``[particles] shape = "multisphere"`` and ``spheres =
+N``: the engine (core/_engine.pyx, SHAPE_CLUMP) takes the member centres and radius
+placed here as a rigid clump per body.
 
 The dissertation says only that "the number, the diameter of the spheres, and the
 locations of these spheres were determined to give the best representation of the
