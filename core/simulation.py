@@ -552,7 +552,8 @@ class Simulation:
                      + (", rotation, omega_body, domega" if self.is_tablet or self.is_clump else "")
                      + " (N x 3..9); mass, inv_mass, inertia, fixed"
                      + ("; members: body-frame offset, world position (N x spheres x 3)" if self.is_clump else ""))
-        lines.append("per-pair history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
+        lines.append(("per-member-pair" if self.is_clump else "per-pair")
+                     + " history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
         if self.walls:
             lines.append(f"per-wall history: {'N x spheres' if self.is_clump else 'N'} x {len(self.walls)} "
                          f"(delta_max, T, T*, slip sense)")
