@@ -191,6 +191,8 @@ def cmd_validate(args) -> int:
         from pancoat import validate_liquid
         return validate_liquid.main_liquid(args) if args.case == "liquid" else validate_liquid.main_sticking(args)
     from pancoat import validate
+    if args.case == "multisphere":
+        return validate.main_multisphere(args)
     return validate.main(args)
 
 
@@ -246,12 +248,15 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--json", metavar="FILE", help="also write the results to FILE")
     cv.add_argument("--plot", metavar="FILE.png", help="log-log plot of error vs wall time")
     cv.add_argument("--quiet", action="store_true", help="no progress lines")
+    cv.add_argument("--shapes", metavar="LIST", help="shape fidelity instead of dt: e.g. exact,10,26,66,178 "
+                    "runs the bodies as the exact tablet and as multi-sphere tablets at the scene's dt, "
+                    "errors against the exact tablet")
     cv.set_defaults(func=cmd_convergence)
     i = sub.add_parser("info", help="summarise an output file")
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
-    v.add_argument("case", choices=["collisions", "liquid", "sticking"])
+    v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere"])
     v.add_argument("--json", action="store_true")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")

@@ -35,7 +35,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .scene import Scene
-from .simulation import AUTO_DT_FRACTION_OF_CONTACT, choose_dt, liquid_stiffness, particle_count
+from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, liquid_stiffness,
+                         particle_count)
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
 MIN_STEPS_PER_CONTACT = 20
@@ -221,8 +222,10 @@ def check_scene(scene: Scene) -> Check:
     dt = ts.dt
     mat, geom = scene.material, scene.particles.geometry
     n = particle_count(scene)
-    m = geom.mass(mat.density)
-    inertia = geom.inertia(mat.density)
+    # a multi-sphere tablet: one member contact with the body's mass and inertia, the lever
+    # arms of the exact tablet's surface (the members reach it); several members touching
+    # at once stiffen the contact, so a flat landing has fewer steps per contact
+    m, inertia = body_mass_properties(scene)
     shape = scene.particles.shape
     bodies = scene.bodies
     n_free = sum(1 for b in bodies if not b.fixed) if bodies else n
@@ -254,6 +257,17 @@ def check_scene(scene: Scene) -> Check:
             lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
             limits.append(Limit(f"{label} normal", 2.0 * math.sqrt(m_eff / k2),
                                 f"2 sqrt(m_eff/k2), k2 = k1/e^2 = {k2:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg{lever}"))
+            if shape == "multisphere":
+                # a flat landing: every member of the outer layer touches at once, their
+                # springs in parallel (k2 times that many); stable well past auto's dt
+                c = scene.particles.clump().centres
+                k_at_once = int(np.sum(np.abs(c[:, 2] - c[:, 2].min()) < 1e-9 * scene.particles.diameter))
+                if k_at_once > 1:
+                    limits.append(Limit(f"{label} normal, {k_at_once} members at once",
+                                        2.0 * math.sqrt(m / movers / (k_at_once * k2)),
+                                        f"2 sqrt(m_eff/(n k2)), the {k_at_once} members of the outer layer "
+                                        f"landing flat together, m_eff = {m / movers * 1e6:.4g} mg "
+                                        f"(no lever arm)"))
             if mu > 0:
                 m_t = 1.0 / (movers * (1.0 / m + w_t))
                 limits.append(Limit(f"{label} tangential", 2.0 * math.sqrt(m_t / k0),
