@@ -124,8 +124,9 @@ def cmd_run(args) -> int:
         bar.finish()
         writer.close(complete=True)
         if not args.quiet:
+            wall = writer_wall(args.output)
             print(f"pancoat: wrote {args.output} ({writer.frames} frames, {sim.step} steps, "
-                  f"{writer_wall(args.output):.1f} s wall)", file=sys.stderr)
+                  f"{wall:.1f} s wall: {_time_split(wall, writer)})", file=sys.stderr)
     except NumericalFailure as e:
         bar.finish()
         writer.close(complete=False, failure=str(e))
@@ -141,6 +142,16 @@ def cmd_run(args) -> int:
     finally:
         stop.restore()
     return status
+
+
+def _time_split(wall: float, writer) -> str:
+    """'engine 97.9%, frames 1.2%, other 0.9%' of a run's wall time."""
+    if not wall > 0:
+        return "no time measured"
+    e, o = writer.engine_seconds, writer.output_seconds
+    rest = max(0.0, wall - e - o)
+    return (f"engine {100 * e / wall:.1f}%, frames {100 * o / wall:.1f}%, "
+            f"set-up and other {100 * rest / wall:.1f}%")
 
 
 def writer_wall(path) -> float:
@@ -167,6 +178,8 @@ def cmd_info(args) -> int:
                                     "energy only)"))
         print(f"  dt = {a['dt']:.4g} s, {a['steps']} steps, {a['wall_seconds']:.2f} s wall, "
               f"complete = {bool(a['complete'])}")
+        if "engine_seconds" in a:
+            print(f"  of the wall time: engine {a['engine_seconds']:.2f} s, frames {a['output_seconds']:.2f} s")
         if "failure" in a:
             print(f"  failure: {a['failure']}")
         if fr["time"].shape[0]:

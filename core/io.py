@@ -1,6 +1,8 @@
 """HDF5 output.  The layout is an interface other tools read; extend it, never rename.
 
 root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_seconds, complete;
+             engine_seconds, output_seconds (the wall time in the engine's steps and in
+             taking and writing frames);
              drum runs add settle_time = rotation_start (s the drum stood still first),
              settle_reason, and once the settle ends fill_fraction_reached (from the
              settled bed's free surface), settled_angle_deg, settled_mean_speed
@@ -58,6 +60,9 @@ class RunWriter:
         f.attrs["dt_reason"] = sim.timestep.reason
         f.attrs["steps"] = 0
         f.attrs["wall_seconds"] = 0.0
+        # where the wall time went (extends the root attrs): engine steps, frames
+        self.engine_seconds = self.output_seconds = 0.0
+        f.attrs["engine_seconds"] = f.attrs["output_seconds"] = 0.0
         f.attrs["complete"] = False
         if scene.drum is not None:
             f.attrs["settle_time"] = f.attrs["rotation_start"] = sim.rotation_start
@@ -121,9 +126,15 @@ class RunWriter:
         self._stamp()
         self.f.flush()
 
+    def note_timing(self, engine_seconds: float, output_seconds: float) -> None:
+        """The runner's split of the wall time so far (stamped with the next frame)."""
+        self.engine_seconds, self.output_seconds = engine_seconds, output_seconds
+
     def _stamp(self) -> None:
         self.f.attrs["steps"] = self.sim.step
         self.f.attrs["wall_seconds"] = _time.perf_counter() - self.t0
+        self.f.attrs["engine_seconds"] = self.engine_seconds
+        self.f.attrs["output_seconds"] = self.output_seconds
 
     def close(self, complete: bool, failure: str | None = None) -> None:
         if self.f is None:

@@ -23,6 +23,10 @@ class Progress:
     steps_per_second: float
     eta_seconds: float
     frames: int
+    #: wall time so far in the engine's steps (with the per-chunk guard) and in taking
+    #: and writing frames [s]; the rest of the wall time is Python around them
+    engine_seconds: float = 0.0
+    output_seconds: float = 0.0
 
     @property
     def fraction(self) -> float:
@@ -39,8 +43,12 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
     # [output].interval (default run.output_interval), as a whole number of steps
     every = max(1, int(round(scene.output.frame_interval(scene.run) / sim.dt)))
     frames = 0
+    engine_s = output_s = 0.0
+    timing = getattr(writer, "note_timing", None)
     if writer is not None and sim.step == 0:
+        t0 = time.perf_counter()
         writer.write(sim.frame(getattr(writer, "fields", None)))
+        output_s += time.perf_counter() - t0
         frames += 1
     t_start = time.perf_counter()
     step0 = sim.step
@@ -51,13 +59,18 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
         t0 = time.perf_counter()
         sim.run(n)
         spent = time.perf_counter() - t0
+        engine_s += spent
         # aim each chunk at CHUNK_SECONDS of wall time
         if spent > 0:
             chunk = max(1, min(int(chunk * min(4.0, CHUNK_SECONDS / spent)), 1 << 22))
         if sim.step % every == 0 and writer is not None:
+            t0 = time.perf_counter()
             writer.write(sim.frame(getattr(writer, "fields", None)))
+            output_s += time.perf_counter() - t0
             frames += 1
+        if timing is not None:
+            timing(engine_s, output_s)
         elapsed = time.perf_counter() - t_start
         rate = (sim.step - step0) / elapsed if elapsed > 0 else 0.0
         eta = (total - sim.step) / rate if rate > 0 else float("inf")
-        yield Progress(sim.time, duration, sim.step, rate, eta, frames)
+        yield Progress(sim.time, duration, sim.step, rate, eta, frames, engine_s, output_s)

@@ -49,6 +49,9 @@ def test_run_writes_the_documented_layout(small_scene, tmp_path):
         for a in ("pancoat_version", "scene", "dt", "steps", "wall_seconds", "complete"):
             assert a in f.attrs, a
         assert bool(f.attrs["complete"]) is True
+        # the wall time's split: engine and frames, both measured, within the whole
+        e, o, w = (float(f.attrs[k]) for k in ("engine_seconds", "output_seconds", "wall_seconds"))
+        assert 0 < e and 0 < o and e + o <= w
         n = 20
         assert f["particles/mass"].shape == (n,)
         assert f["particles/inertia"].shape == (n, 3)
