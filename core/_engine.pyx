@@ -1094,6 +1094,11 @@ cdef class Engine:
     cdef void _integrate(self, int i, int tid) noexcept nogil:
         cdef double dt = self.dt, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
         cdef double Ix, Iy, Iz, gx, gy, gz
+        cdef double* wb
+        cdef double* dw
+        cdef double* ow
+        cdef const double* Ib
+        cdef const double* iI
         cdef double* R = &self.rot[i, 0]
         cdef double* o = &self.ft[i, 0]
         cdef int t
@@ -1112,36 +1117,43 @@ cdef class Engine:
         tbx = R[0] * o[3] + R[3] * o[4] + R[6] * o[5]
         tby = R[1] * o[3] + R[4] * o[4] + R[7] * o[5]
         tbz = R[2] * o[3] + R[5] * o[4] + R[8] * o[5]
-        Ix = self.inertia[i, 0]; Iy = self.inertia[i, 1]; Iz = self.inertia[i, 2]
+        # (row pointers, as in _accumulate: indexed memoryview access reloads base and
+        # stride after every store)
+        wb = &self.omb[i, 0]
+        dw = &self.domega[i, 0]
+        Ib = &self.inertia[i, 0]
+        iI = &self.inv_inertia[i, 0]
+        Ix = Ib[0]; Iy = Ib[1]; Iz = Ib[2]
         # per-step constants of Eq. 2.9-2.11: tau/I and (I_j - I_k)/I_i, times dt
-        ax = self.inv_inertia[i, 0] * dt; ay = self.inv_inertia[i, 1] * dt; az = self.inv_inertia[i, 2] * dt
+        ax = iI[0] * dt; ay = iI[1] * dt; az = iI[2] * dt
         tbx *= ax; tby *= ay; tbz *= az
         gx = (Iy - Iz) * ax; gy = (Iz - Ix) * ay; gz = (Ix - Iy) * az
         # Eq. 2.8: extrapolate with the last increment; Eq. 2.9-2.11: predict
-        wx = self.omb[i, 0] + 0.5 * self.domega[i, 0]
-        wy = self.omb[i, 1] + 0.5 * self.domega[i, 1]
-        wz = self.omb[i, 2] + 0.5 * self.domega[i, 2]
+        wx = wb[0] + 0.5 * dw[0]
+        wy = wb[1] + 0.5 * dw[1]
+        wz = wb[2] + 0.5 * dw[2]
         dwx = tbx + gx * wy * wz
         dwy = tby + gy * wz * wx
         dwz = tbz + gz * wx * wy
         # Eq. 2.12: correct the mid-step estimate; Eq. 2.13-2.15: corrected increments
-        wx = self.omb[i, 0] + 0.5 * dwx
-        wy = self.omb[i, 1] + 0.5 * dwy
-        wz = self.omb[i, 2] + 0.5 * dwz
+        wx = wb[0] + 0.5 * dwx
+        wy = wb[1] + 0.5 * dwy
+        wz = wb[2] + 0.5 * dwz
         dwx = tbx + gx * wy * wz
         dwy = tby + gy * wz * wx
         dwz = tbz + gz * wx * wy
         # Eq. 2.16
-        wx = self.omb[i, 0] + dwx; wy = self.omb[i, 1] + dwy; wz = self.omb[i, 2] + dwz
-        self.omb[i, 0] = wx; self.omb[i, 1] = wy; self.omb[i, 2] = wz
-        self.domega[i, 0] = dwx; self.domega[i, 1] = dwy; self.domega[i, 2] = dwz
+        wx = wb[0] + dwx; wy = wb[1] + dwy; wz = wb[2] + dwz
+        wb[0] = wx; wb[1] = wy; wb[2] = wz
+        dw[0] = dwx; dw[1] = dwy; dw[2] = dwz
         # Eq. 2.50-2.52, the body-frame increment on the right
         if wx != 0.0 or wy != 0.0 or wz != 0.0:
             turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, True)
             quat_to_rot(&self.quat[i, 0], R)
-        self.omw[i, 0] = R[0] * wx + R[1] * wy + R[2] * wz
-        self.omw[i, 1] = R[3] * wx + R[4] * wy + R[5] * wz
-        self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz
+        ow = &self.omw[i, 0]
+        ow[0] = R[0] * wx + R[1] * wy + R[2] * wz
+        ow[1] = R[3] * wx + R[4] * wy + R[5] * wz
+        ow[2] = R[6] * wx + R[7] * wy + R[8] * wz
         self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
 
     cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
