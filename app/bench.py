@@ -77,9 +77,57 @@ def time_steps(sim: Simulation, steps: int, threads: int) -> dict:
                 contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
 
 
+def _callgrind(label_engines: dict, shape: str, state: dict, args) -> dict | None:
+    """Instruction counts inside Engine._advance for each engine (bench_variants), or
+    None when valgrind is missing or --callgrind-steps 0."""
+    from pancoat import bench_variants
+    steps = int(getattr(args, "callgrind_steps", 0) or 0)
+    if steps <= 0:
+        return None
+    if not bench_variants.callgrind_available():
+        print("  valgrind not found: no instruction counts (apt-get install valgrind)", file=sys.stderr)
+        return None
+    return bench_variants.callgrind_counts(state, drum_scene(shape, args.count), steps, label_engines,
+                                           parallel=int(getattr(args, "callgrind_jobs", 1) or 1))
+
+
+def _print_comparison(title: str, a_name: str, b_name: str, cost_name: str, out: dict) -> float | None:
+    """The two tables of a variant comparison: CPU time and instructions per particle-step.
+    Returns the largest instruction share (None without counts)."""
+    r0 = next(iter(out.values()))
+    print(f"\n{title}: CPU seconds per round of {r0['steps']} steps, {r0['rounds']} rounds, the two engines "
+          f"back to back in alternating order, 1 thread (the machine may be shared):")
+    print(f"{'case':<8} {a_name + ' min/median s':>22} {b_name + ' min/median s':>24} "
+          f"{cost_name + ' paired median [quartiles]':>36} {'of minima':>9}  same trajectory")
+    for shape, r in out.items():
+        t = r["timing"]
+        q = t["share_paired_quartiles"]
+        print(f"{shape:<8} {t['a_min']:>11.3f} / {t['a_median']:<8.3f} {t['b_min']:>13.3f} / {t['b_median']:<8.3f} "
+              f"{100 * t['share_paired_median']:>18.2f}% [{100 * q[0]:+6.2f}, {100 * q[1]:+6.2f}]% "
+              f"{100 * t['share_of_minima']:>8.2f}%  {r['same_trajectory']}")
+    counted = {s: r["callgrind"] for s, r in out.items() if r.get("callgrind")}
+    if not counted:
+        return None
+    worst = None
+    c0 = next(iter(counted.values()))
+    steps = next(iter(c0.values()))["steps"]
+    print(f"\n{title}: instructions per particle-step inside Engine._advance (callgrind, {steps} steps "
+          f"from the same bed; load-independent, one run is the measurement):")
+    print(f"{'case':<8} {a_name:>14} {b_name:>14} {cost_name:>12}  same end state  rebuilds")
+    for shape, c in counted.items():
+        a, b = c[a_name], c[b_name]
+        share = a["instructions"] / b["instructions"] - 1.0
+        worst = share if worst is None else max(worst, share)
+        out[shape]["instruction_share"] = share
+        print(f"{shape:<8} {a['per_particle_step']:>14.1f} {b['per_particle_step']:>14.1f} {100 * share:>11.2f}%  "
+              f"{str(a['checksum'] == b['checksum']):<14}  {a['rebuilds']}/{b['rebuilds']}")
+    return worst
+
+
 def guard_report(shapes, args) -> dict:
     """The run-time guard's cost on the prepared drum beds (app/bench_guard.py)."""
-    from pancoat import bench_guard
+    from pancoat import bench_guard, bench_variants
+    so = None
     try:
         parts = [p.strip() for p in args.guard_parts.split(",")] if getattr(args, "guard_parts", None) else None
         if parts:
@@ -90,39 +138,70 @@ def guard_report(shapes, args) -> dict:
                       file=sys.stderr)
                 raise SystemExit(2)
             print(f"  timing the guard parts: {', '.join(parts)}", file=sys.stderr)
-        engine_class = bench_guard.load_engine_class(bench_guard.build_guard_free(parts=parts))
+        so = bench_guard.build_guard_free(parts=parts)
+        engine_class = bench_guard.load_engine_class(so)
     except RuntimeError as e:
         print(f"pancoat bench --guard: {e}", file=sys.stderr)
         engine_class = None
+    rounds = int(getattr(args, "rounds", 31))
     out = {}
     for shape in shapes:
-        sim = prepare(shape, args.count, args.settle, args.spin)
-        sim.engine.set_threads(1)
-        out[shape] = bench_guard.guard_cost(sim, args.steps, guard_free=engine_class)
-    print(f"\nrun-time guard cost (1 thread; {args.steps} steps per round, 21 rounds, the two engines "
-          f"back to back in alternating order; CPU seconds; median of the paired ratios, [quartiles]; "
-          f"the machine may be shared):")
-    print(f"{'case':<8} {'with guard s':>12} {'without s':>10} {'guard cost':>11} {'[quartiles]':>17} "
-          f"{'Python energy check':>20}  same trajectory")
-    for shape, r in out.items():
-        w = float(np.median(r["with_guard_seconds"]))
-        if "guard_share" in r:
-            wo = float(np.median(r["without_guard_seconds"]))
-            q = r["guard_share_quartiles"]
-            print(f"{shape:<8} {w:12.3f} {wo:10.3f} {100 * r['guard_share']:10.2f}% "
-                  f"[{100 * q[0]:+6.2f}, {100 * q[1]:+6.2f}]% {100 * r['python_share']:19.3f}%  "
-                  f"{r['same_trajectory']}")
-        else:
-            print(f"{shape:<8} {w:12.3f} {'n/a':>10} {'n/a':>11} {'':>17} {100 * r['python_share']:19.3f}%")
-    limit = max((r.get("guard_share", 0.0) for r in out.values()), default=0.0)
-    print(f"target: under 2 % -> {'met' if limit < 0.02 else 'NOT met'} (largest {100 * limit:.2f} %)")
+        sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
+        out[shape] = bench_guard.guard_cost(sim, args.steps, rounds=rounds, guard_free=engine_class)
+        if engine_class is not None:
+            out[shape]["timing"]["rounds"] = rounds
+            out[shape]["callgrind"] = _callgrind({"with guard": None, "guard-free": (so, bench_guard.MODULE)},
+                                                 shape, state, args)
+    if engine_class is None:
+        for shape, r in out.items():
+            print(f"{shape}: with guard {np.median(r['with_guard_seconds']):.3f} s per round; no guard-free "
+                  f"engine to compare with")
+        return out
+    worst_ir = _print_comparison("run-time guard cost", "with guard", "guard-free", "guard cost", out)
+    print("\nthe Python energy check after each chunk (run() calls it; timed alone): "
+          + ", ".join(f"{s} {100 * r['python_share']:.3f}%" for s, r in out.items()))
+    wall = max(r["guard_share"] for r in out.values())
+    if worst_ir is not None:
+        py = max(r["python_share"] for r in out.values())
+        print(f"target: under 2 % -> {'met' if worst_ir + py < 0.02 else 'NOT met'} by instruction count "
+              f"(largest {100 * worst_ir:.2f} % + {100 * py:.3f} % Python); CPU time paired median largest "
+              f"{100 * wall:.2f} %")
+    else:
+        print(f"target: under 2 % -> {'met' if wall < 0.02 else 'NOT met'} by CPU time only (largest "
+              f"{100 * wall:.2f} %; run with valgrind for the load-independent count)")
+    return out
+
+
+def lean_report(shapes, args) -> dict:
+    """A dry scene in the engine with the liquid model against the liquid-free build
+    (app/bench_lean.py)."""
+    from pancoat import bench_lean, bench_variants
+    try:
+        so = bench_lean.build_liquid_free()
+    except RuntimeError as e:
+        print(f"pancoat bench --lean: {e}", file=sys.stderr)
+        raise SystemExit(1)
+    engine_class = bench_variants.load_engine_class(so, bench_lean.MODULE)
+    rounds = int(getattr(args, "rounds", 31))
+    out = {}
+    for shape in shapes:
+        sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
+        out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class)
+        out[shape]["callgrind"] = _callgrind({"normal": None, "liquid-free": (so, bench_lean.MODULE)},
+                                             shape, state, args)
+    _print_comparison("dry scene, engine with the liquid model vs the liquid-free build", "normal",
+                      "liquid-free", "liquid cost", out)
     return out
 
 
 def main(args) -> int:
-    if getattr(args, "guard", False):
+    if getattr(args, "guard", False) or getattr(args, "lean", False):
         shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
-        res = guard_report(shapes, args)
+        res = {}
+        if getattr(args, "guard", False):
+            res["guard"] = guard_report(shapes, args)
+        if getattr(args, "lean", False):
+            res["lean"] = lean_report(shapes, args)
         if getattr(args, "json", None):
             with open(args.json, "w") as f:
                 json.dump(res, f, indent=1)

@@ -267,6 +267,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--guard-parts", metavar="PART,...",
                    help='with --guard: delete only these parts ("speed bound", "overlap check", '
                         '"pair overlap tracking", "wall overlap tracking")')
+    b.add_argument("--lean", action="store_true",
+                   help="time the dry beds with the normal engine and a liquid-free engine build "
+                        "(is physics that is off free?)")
+    b.add_argument("--rounds", type=int, default=31,
+                   help="with --guard/--lean: alternating timing rounds (default 31)")
+    b.add_argument("--callgrind-steps", type=int, default=300, metavar="N",
+                   help="with --guard/--lean: steps counted under callgrind per engine (0: no "
+                        "instruction counts; default 300)")
+    b.add_argument("--callgrind-jobs", type=int, default=1, metavar="J",
+                   help="callgrind runs at once (default 1)")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
     a.add_argument("file", help="output file of pancoat run (.h5)")
