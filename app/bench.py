@@ -143,6 +143,13 @@ def guard_report(shapes, args) -> dict:
     except RuntimeError as e:
         print(f"pancoat bench --guard: {e}", file=sys.stderr)
         engine_class = None
+    cheaper = None
+    if getattr(args, "guard_cheaper", False) and engine_class is not None:
+        try:
+            cheaper = bench_guard.build_cheaper_guard()
+        except RuntimeError as e:
+            print(f"pancoat bench --guard-cheaper: {e}", file=sys.stderr)
+            raise SystemExit(1)
     rounds = int(getattr(args, "rounds", 31))
     out = {}
     for shape in shapes:
@@ -150,14 +157,24 @@ def guard_report(shapes, args) -> dict:
         out[shape] = bench_guard.guard_cost(sim, args.steps, rounds=rounds, guard_free=engine_class)
         if engine_class is not None:
             out[shape]["timing"]["rounds"] = rounds
-            out[shape]["callgrind"] = _callgrind({"with guard": None, "guard-free": (so, bench_guard.MODULE)},
-                                                 shape, state, args)
+            engines = {"with guard": None, "guard-free": (so, bench_guard.MODULE)}
+            if cheaper:
+                engines["cheaper guard"] = (cheaper, bench_guard.CHEAPER_MODULE)
+            out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
     if engine_class is None:
         for shape, r in out.items():
             print(f"{shape}: with guard {np.median(r['with_guard_seconds']):.3f} s per round; no guard-free "
                   f"engine to compare with")
         return out
     worst_ir = _print_comparison("run-time guard cost", "with guard", "guard-free", "guard cost", out)
+    for shape, r in out.items():
+        c = r.get("callgrind") or {}
+        if "cheaper guard" in c:
+            share = c["cheaper guard"]["instructions"] / c["guard-free"]["instructions"] - 1.0
+            r["cheaper_guard_instruction_share"] = share
+            print(f"{shape:<8} proposed cheaper speed bound (app/bench_guard.py CHEAPER_GUARD_PATCHES): "
+                  f"{c['cheaper guard']['per_particle_step']:.1f} instructions per particle-step, guard cost "
+                  f"{100 * share:.2f}%, same end state {c['cheaper guard']['checksum'] == c['guard-free']['checksum']}")
     print("\nthe Python energy check after each chunk (run() calls it; timed alone): "
           + ", ".join(f"{s} {100 * r['python_share']:.3f}%" for s, r in out.items()))
     wall = max(r["guard_share"] for r in out.values())

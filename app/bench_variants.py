@@ -77,12 +77,13 @@ def _find_so(out: str, module: str) -> str | None:
     return None
 
 
-def build_variant(src: str, kind: str, module: str, log=sys.stderr) -> str:
+def build_variant(src: str, kind: str, module: str, log=sys.stderr, profile: bool = False) -> str:
     """Path of the extension compiled from ``src`` as ``module`` (its last part names the
     .pyx), built on first use (about a minute) under build/<kind>/<hash>/ with the
     compiler flags of setup.py, so it differs from the installed engine only by the
-    patches."""
-    key = hashlib.sha256(src.encode()).hexdigest()[:12]
+    patches.  ``profile``: also -g and #line directives (as PANCOAT_PROFILE_BUILD=1 in
+    setup.py), so callgrind_annotate attributes instructions to .pyx lines."""
+    key = hashlib.sha256((src + ("|profile" if profile else "")).encode()).hexdigest()[:12]
     out = os.path.join(ROOT, "build", kind, key)
     os.makedirs(out, exist_ok=True)
     found = _find_so(out, module)
@@ -99,10 +100,10 @@ from Cython.Build import cythonize
 from setuptools import Extension, setup
 omp = ["-fopenmp"]
 ext = Extension({module!r}, [{pyx!r}], include_dirs=[numpy.get_include()],
-                extra_compile_args=["-O3", "-fno-math-errno", "-Wno-unused-function"] + omp,
+                extra_compile_args=["-O3", "-fno-math-errno", "-Wno-unused-function"] + omp + {["-g"] if profile else []!r},
                 extra_link_args=omp, define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")])
 setup(name={kind!r}, ext_modules=cythonize([ext], language_level=3,
-      include_path=[{os.path.join(ROOT, 'build', 'cython-include')!r}], quiet=True,
+      include_path=[{os.path.join(ROOT, 'build', 'cython-include')!r}], quiet=True, emit_linenums={profile!r},
       compiler_directives={{"boundscheck": False, "wraparound": False, "cdivision": True,
                             "initializedcheck": False}}),
       script_args=["build_ext", "--build-lib", {out!r}, "--build-temp", {os.path.join(out, 'tmp')!r}])
@@ -221,14 +222,15 @@ def callgrind_available() -> bool:
 
 
 def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=sys.stderr,
-                     parallel: int = 1) -> dict:
+                     parallel: int = 1, keep_dir: str | None = None) -> dict:
     """Instructions executed inside Engine._advance over ``steps`` steps from the
     prepared bed ``sim_state``, for each engine in ``engines`` (label -> (path of the
     .so, module name), or None for the installed engine), each in its own process under
     ``valgrind --tool=callgrind --collect-atstart=no --toggle-collect=*Engine__advance``.
     Instruction counts do not depend on the machine's load; one run per engine is the
     whole measurement.  Returns label -> dict(instructions, particle_steps, per_particle_step,
-    checksum of the final positions, status)."""
+    checksum of the final positions, status).  ``keep_dir``: copy the callgrind output
+    files there (<label>.callgrind, for callgrind_annotate)."""
     tmp = tempfile.mkdtemp(prefix="pancoat-callgrind-")
     try:
         np.savez(os.path.join(tmp, "state.npz"), **sim_state)
@@ -262,6 +264,9 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
                 ir = read_callgrind_total(procs[lb][1])
                 info.update(instructions=ir, per_particle_step=ir / max(1, info["particle_steps"]))
                 results[lb] = info
+                if keep_dir:
+                    os.makedirs(keep_dir, exist_ok=True)
+                    shutil.copy(procs[lb][1], os.path.join(keep_dir, f"{lb}.callgrind"))
         return results
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

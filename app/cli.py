@@ -267,6 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--guard-parts", metavar="PART,...",
                    help='with --guard: delete only these parts ("speed bound", "overlap check", '
                         '"pair overlap tracking", "wall overlap tracking")')
+    b.add_argument("--guard-cheaper", action="store_true",
+                   help="with --guard: also count the proposed cheaper speed bound (app/bench_guard.py)")
     b.add_argument("--lean", action="store_true",
                    help="time the dry beds with the normal engine and a liquid-free engine build "
                         "(is physics that is off free?)")

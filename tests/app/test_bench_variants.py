@@ -155,3 +155,12 @@ def test_callgrind_child_protocol_and_twin_determinism(tmp_path):
     a = bench_variants.twin(sim)
     a.engine.advance(40)
     assert not np.array_equal(a.state["position"], sim.state["position"])
+
+
+def test_the_cheaper_guard_proposal_still_applies():
+    """CHEAPER_GUARD_PATCHES is a proposal measured by `pancoat bench --guard
+    --guard-cheaper`. If this fails because core/_engine.pyx now has the proposed form,
+    delete CHEAPER_GUARD_PATCHES, build_cheaper_guard and --guard-cheaper."""
+    out = bench_variants.patched_source(bench_guard.CHEAPER_GUARD_PATCHES)
+    assert "v2 = self._leapfrog(i, o)" in out and out.count("self._after_move(i, tid, v2, ") == 2
+    assert "v2 = self.vel[i, 0] * self.vel[i, 0]" not in out
