@@ -220,8 +220,9 @@ def main(args) -> int:
         if getattr(args, "lean", False):
             res["lean"] = lean_report(shapes, args)
         if getattr(args, "json", None):
+            # --guard alone keeps its file layout (shape -> figures); both: {"guard", "lean"}
             with open(args.json, "w") as f:
-                json.dump(res, f, indent=1)
+                json.dump(res if len(res) > 1 else next(iter(res.values())), f, indent=1)
         return 0
     threads = [int(t) for t in str(args.threads).split(",") if t]
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "

@@ -222,7 +222,7 @@ def callgrind_available() -> bool:
 
 
 def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=sys.stderr,
-                     parallel: int = 1, keep_dir: str | None = None) -> dict:
+                     parallel: int = 1, keep_dir: str | None = None, extra_args=()) -> dict:
     """Instructions executed inside Engine._advance over ``steps`` steps from the
     prepared bed ``sim_state``, for each engine in ``engines`` (label -> (path of the
     .so, module name), or None for the installed engine), each in its own process under
@@ -230,7 +230,8 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
     Instruction counts do not depend on the machine's load; one run per engine is the
     whole measurement.  Returns label -> dict(instructions, particle_steps, per_particle_step,
     checksum of the final positions, status).  ``keep_dir``: copy the callgrind output
-    files there (<label>.callgrind, for callgrind_annotate)."""
+    files there (<label>.callgrind, for callgrind_annotate).  ``extra_args``: more
+    valgrind options (e.g. --cache-sim=yes --branch-sim=yes)."""
     tmp = tempfile.mkdtemp(prefix="pancoat-callgrind-")
     try:
         np.savez(os.path.join(tmp, "state.npz"), **sim_state)
@@ -245,7 +246,7 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
                 json.dump(spec, f)
             out = os.path.join(tmp, f"{label}.callgrind")
             cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--collect-atstart=no",
-                   f"--toggle-collect={ADVANCE_SYMBOL}", "--dump-instr=no",
+                   f"--toggle-collect={ADVANCE_SYMBOL}", "--dump-instr=no", *extra_args,
                    sys.executable, "-m", "pancoat.bench_variants", "callgrind-child", sp]
             procs[label] = (cmd, out)
         results = {}
