@@ -213,6 +213,9 @@ def lean_report(shapes, args) -> dict:
 
 def main(args) -> int:
     if getattr(args, "guard", False) or getattr(args, "lean", False):
+        if int(getattr(args, "rounds", 31)) < 1 or int(getattr(args, "callgrind_steps", 0) or 0) < 0:
+            print("pancoat bench: --rounds must be >= 1 and --callgrind-steps >= 0", file=sys.stderr)
+            return 2
         shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
         res = {}
         if getattr(args, "guard", False):
