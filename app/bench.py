@@ -199,15 +199,36 @@ def lean_report(shapes, args) -> dict:
         print(f"pancoat bench --lean: {e}", file=sys.stderr)
         raise SystemExit(1)
     engine_class = bench_variants.load_engine_class(so, bench_lean.MODULE)
+    split = split_class = None
+    if getattr(args, "lean_split", False):
+        try:
+            split = bench_lean.build_dry_wet_split()
+        except RuntimeError as e:
+            print(f"pancoat bench --lean-split: {e}", file=sys.stderr)
+            raise SystemExit(1)
+        split_class = bench_variants.load_engine_class(split, bench_lean.SPLIT_MODULE)
     rounds = int(getattr(args, "rounds", 31))
-    out = {}
+    out, split_out = {}, {}
     for shape in shapes:
         sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
         out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class)
-        out[shape]["callgrind"] = _callgrind({"normal": None, "liquid-free": (so, bench_lean.MODULE)},
-                                             shape, state, args)
+        engines = {"normal": None, "liquid-free": (so, bench_lean.MODULE)}
+        if split:
+            engines["dry/wet split"] = (split, bench_lean.SPLIT_MODULE)
+            split_out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class,
+                                                    normal=split_class)
+        out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
+        if split and out[shape]["callgrind"]:
+            split_out[shape]["callgrind"] = {
+                "dry/wet split": out[shape]["callgrind"]["dry/wet split"],
+                "liquid-free": out[shape]["callgrind"]["liquid-free"]}
     _print_comparison("dry scene, engine with the liquid model vs the liquid-free build", "normal",
                       "liquid-free", "liquid cost", out)
+    if split:
+        _print_comparison("dry scene, the proposed dry/wet split (app/bench_lean.py) vs the liquid-free build",
+                          "dry/wet split", "liquid-free", "split cost", split_out)
+        for shape in split_out:
+            out[shape]["dry_wet_split"] = split_out[shape]
     return out
 
 

@@ -110,15 +110,71 @@ def build_liquid_free(log=sys.stderr) -> str:
     return bench_variants.build_variant(liquid_free_source(), "liquid-free", MODULE, log=log)
 
 
-def lean_cost(sim, steps: int, rounds: int, liquid_free) -> dict:
-    """CPU time of ``steps`` steps per round with the normal engine and the liquid-free
-    one, both fresh twins of ``sim``'s state (so the same trajectory, checked at the
-    end), alternating, ``rounds`` rounds; engine.advance only (no Python checks)."""
+def lean_cost(sim, steps: int, rounds: int, liquid_free, normal=None) -> dict:
+    """CPU time of ``steps`` steps per round with the normal engine (or ``normal``) and
+    the liquid-free one, both fresh twins of ``sim``'s state (so the same trajectory,
+    checked at the end), alternating, ``rounds`` rounds; engine.advance only."""
     from pancoat.core.simulation import Engine
-    a = bench_variants.twin(sim, Engine)
+    a = bench_variants.twin(sim, normal or Engine)
     b = bench_variants.twin(sim, liquid_free)
     ta, tb = bench_variants.paired_times(lambda: a.engine.advance(steps), lambda: b.engine.advance(steps),
                                          rounds)
     same = all(np.array_equal(a.state[k], b.state[k]) for k in ("position", "velocity", "omega_world"))
     return dict(steps=steps, rounds=rounds, particles=sim.n, normal_seconds=ta, liquid_free_seconds=tb,
                 timing=bench_variants.timing_summary(ta, tb), same_trajectory=bool(same))
+
+
+#: the proposed fix, measured by `pancoat bench --lean --lean-split`: a dry and a wet copy
+#: of _pair and _walls, the step loop choosing once per step.  The dry copies have no
+#: call to the liquid code, so `&c` no longer escapes into a function the compiler
+#: cannot see, and the dry step compiles as in the liquid-free build.  Once the engine
+#: is split this way, the markers stop matching and the option fails loudly: delete it
+#: then (and update LIQUID_PATCHES to the split engine).
+SPLIT_MODULE = "pancoat.core._engine_dry_wet_split"
+_PAIR_DEF = "    cdef void _pair(self, int k, int tid) noexcept nogil:\n"
+_WALLS_DEF = "    cdef void _walls(self, int i, int tid) noexcept nogil:\n"
+_LIQUID_SECTION = "    # ------------------------------------------------------------------ liquid bridges\n"
+_PAIR_CALL = "        if self.liquid_on:\n            self._pair_liquid(k, tid, touching, &c)\n"
+_WALL_CALL = "            if self.liquid_walls:\n                self._wall_liquid(i, w, tid, touching, &c)\n"
+_LOOPS = ("            for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
+          "                self._pair(kp, threadid())\n"
+          "            for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
+          "                self._walls(ip, threadid())\n")
+_SPLIT_LOOPS = ("            # dry and wet copies of the contact loops: the dry ones have no call into\n"
+                "            # the liquid code, which would keep each contact in memory (bench --lean)\n"
+                "            if self.liquid_on:\n"
+                "                for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
+                "                    self._pair_wet(kp, threadid())\n"
+                "                for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
+                "                    self._walls_wet(ip, threadid())\n"
+                "            else:\n"
+                "                for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
+                "                    self._pair(kp, threadid())\n"
+                "                for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
+                "                    self._walls(ip, threadid())\n")
+
+
+def dry_wet_split_source(src: str | None = None) -> str:
+    """core/_engine.pyx with _pair/_walls split into dry copies (no liquid call) and
+    wet copies _pair_wet/_walls_wet (the call unconditional), chosen once per step."""
+    src = bench_variants.engine_source() if src is None else src
+    for what, text in (("_pair", _PAIR_DEF), ("_walls", _WALLS_DEF), ("liquid section", _LIQUID_SECTION),
+                       ("contact loops", _LOOPS)):
+        if src.count(text) != 1:
+            raise bench_variants.PatchError(f"cannot build the dry/wet split engine: the {what} text is not in "
+                                            f"core/_engine.pyx as expected; update app/bench_lean.py")
+    a, b, c = src.index(_PAIR_DEF), src.index(_WALLS_DEF), src.index(_LIQUID_SECTION)
+    pair, walls = src[a:b], src[b:c]
+    if pair.count(_PAIR_CALL) != 1 or walls.count(_WALL_CALL) != 1:
+        raise bench_variants.PatchError("cannot build the dry/wet split engine: the liquid calls in _pair/_walls "
+                                        "are not as expected; update app/bench_lean.py")
+    pair_wet = pair.replace("cdef void _pair(", "cdef void _pair_wet(").replace(
+        _PAIR_CALL, "        self._pair_liquid(k, tid, touching, &c)\n")
+    walls_wet = walls.replace("cdef void _walls(", "cdef void _walls_wet(")
+    out = (src[:a] + pair.replace(_PAIR_CALL, "") + pair_wet + walls.replace(_WALL_CALL, "") + walls_wet
+           + src[c:])
+    return out.replace(_LOOPS, _SPLIT_LOOPS)
+
+
+def build_dry_wet_split(log=sys.stderr) -> str:
+    return bench_variants.build_variant(dry_wet_split_source(), "dry-wet-split", SPLIT_MODULE, log=log)

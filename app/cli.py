@@ -272,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--lean", action="store_true",
                    help="time the dry beds with the normal engine and a liquid-free engine build "
                         "(is physics that is off free?)")
+    b.add_argument("--lean-split", action="store_true",
+                   help="with --lean: also measure the proposed dry/wet split of the contact loops "
+                        "(app/bench_lean.py)")
     b.add_argument("--rounds", type=int, default=31,
                    help="with --guard/--lean: alternating timing rounds (default 31)")
     b.add_argument("--callgrind-steps", type=int, default=300, metavar="N",

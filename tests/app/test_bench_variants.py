@@ -164,3 +164,16 @@ def test_the_cheaper_guard_proposal_still_applies():
     out = bench_variants.patched_source(bench_guard.CHEAPER_GUARD_PATCHES)
     assert "v2 = self._leapfrog(i, o)" in out and out.count("self._after_move(i, tid, v2, ") == 2
     assert "v2 = self.vel[i, 0] * self.vel[i, 0]" not in out
+
+
+def test_the_dry_wet_split_proposal_still_applies():
+    """`pancoat bench --lean --lean-split` measures a proposed engine edit. If this fails
+    because core/_engine.pyx is split that way now, delete dry_wet_split_source and
+    --lean-split, and update LIQUID_PATCHES."""
+    out = bench_lean.dry_wet_split_source()
+    refs = bench_lean.hot_liquid_refs(out)
+    # the dry copies are liquid-free; the step loop chooses once per step
+    assert not [r for r in refs if r[0] in ("_pair", "_walls")], refs
+    assert "cdef void _pair_wet(" in out and "cdef void _walls_wet(" in out
+    assert out.count("self._pair_liquid(k, tid, touching, &c)") == 1
+    assert "                    self._pair_wet(kp, threadid())\n" in out
