@@ -238,13 +238,13 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
         with open(os.path.join(tmp, "scene.toml"), "w") as f:
             f.write(scene_text)
         procs = {}
-        for label, eng in engines.items():
+        for idx, (label, eng) in enumerate(engines.items()):
             spec = dict(state=os.path.join(tmp, "state.npz"), scene=os.path.join(tmp, "scene.toml"),
                         steps=steps, engine=list(eng) if eng else None)
-            sp = os.path.join(tmp, f"{label}.json")
+            sp = os.path.join(tmp, f"engine{idx}.json")      # labels may hold any character
             with open(sp, "w") as f:
                 json.dump(spec, f)
-            out = os.path.join(tmp, f"{label}.callgrind")
+            out = os.path.join(tmp, f"engine{idx}.callgrind")
             cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--collect-atstart=no",
                    f"--toggle-collect={ADVANCE_SYMBOL}", "--dump-instr=no", *extra_args,
                    sys.executable, "-m", "pancoat.bench_variants", "callgrind-child", sp]
@@ -267,7 +267,8 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
                 results[lb] = info
                 if keep_dir:
                     os.makedirs(keep_dir, exist_ok=True)
-                    shutil.copy(procs[lb][1], os.path.join(keep_dir, f"{lb}.callgrind"))
+                    safe = re.sub(r"[^\w.-]+", "_", lb)
+                    shutil.copy(procs[lb][1], os.path.join(keep_dir, f"{safe}.callgrind"))
         return results
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
