@@ -90,10 +90,10 @@ CHEAPER_GUARD_PATCHES = (
      "        self._leapfrog(i, o)\n        # torque into the body frame",
      "        v2 = self._leapfrog(i, o)\n        # torque into the body frame"),
     ("tablet speed bound call",
-     "        self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz\n"
-     "        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)\n",
-     "        self.omw[i, 2] = R[6] * wx + R[7] * wy + R[8] * wz\n"
-     "        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)\n"),
+     "        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)\n\n"
+     "    cdef void _integrate_sphere(",
+     "        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)\n\n"
+     "    cdef void _integrate_sphere("),
     ("sphere integration passes |v|^2",
      "        cdef double wx, wy, wz\n        cdef double* w = &self.omw[i, 0]\n",
      "        cdef double wx, wy, wz, v2\n        cdef double* w = &self.omw[i, 0]\n"),

@@ -46,8 +46,8 @@ LIQUID_PATCHES = (
      "                        self.l_hint[p, k] = self.lo_hint[p, k]\n",
      ""),
     ("rebuild: list cutoff with the rupture gap",
-     "        cut = 2.0 * self.bound_radius + self.skin + self.liquid_reach\n",
-     "        cut = 2.0 * self.bound_radius + self.skin\n"),
+     " + self.skin + self.liquid_reach\n        cs = cut\n",
+     " + self.skin\n        cs = cut\n"),
     ("rebuild: merge bridge state of kept pairs",
      "                    if self.liquid_on:\n                        self.l_on[a] = self.lo_on[q]\n"
      "                        for k in range(3):\n"
@@ -72,6 +72,8 @@ LIQUID_PATCHES = (
 HOT_FUNCTIONS = ("_keep_pairs", "_rebuild", "_accumulate", "_surface_velocity", "_normal_force",
                  "_pair", "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",
                  "_advance")
+#: step functions that only some versions of the engine have (multi-sphere clumps)
+OPTIONAL_HOT_FUNCTIONS = ("_member_pair", "_member_walls")
 
 _DEF = re.compile(r"^    (?:cdef|cpdef|def)\b[^(]*?\b(\w+)\(", re.M)
 
@@ -87,7 +89,7 @@ def hot_liquid_refs(src: str) -> list[tuple[str, str]]:
             f"in app/bench_lean.py to the functions a step runs")
     out = []
     for (a, name), nxt in zip(starts, starts[1:] + [(len(src), "")]):
-        if name not in HOT_FUNCTIONS:
+        if name not in HOT_FUNCTIONS and name not in OPTIONAL_HOT_FUNCTIONS:
             continue
         for line in src[a:nxt[0]].splitlines():
             code = line.split("#", 1)[0]
@@ -136,30 +138,32 @@ _WALLS_DEF = "    cdef void _walls(self, int i, int tid) noexcept nogil:\n"
 _LIQUID_SECTION = "    # ------------------------------------------------------------------ liquid bridges\n"
 _PAIR_CALL = "        if self.liquid_on:\n            self._pair_liquid(k, tid, touching, &c)\n"
 _WALL_CALL = "            if self.liquid_walls:\n                self._wall_liquid(i, w, tid, touching, &c)\n"
-_LOOPS = ("            for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
-          "                self._pair(kp, threadid())\n"
-          "            for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
-          "                self._walls(ip, threadid())\n")
-_SPLIT_LOOPS = ("            # dry and wet copies of the contact loops: the dry ones have no call into\n"
-                "            # the liquid code, which would keep each contact in memory (bench --lean)\n"
-                "            if self.liquid_on:\n"
-                "                for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
-                "                    self._pair_wet(kp, threadid())\n"
-                "                for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
-                "                    self._walls_wet(ip, threadid())\n"
-                "            else:\n"
-                "                for kp in prange(self.npairs, num_threads=nth, schedule=\"static\"):\n"
-                "                    self._pair(kp, threadid())\n"
-                "                for ip in prange(n, num_threads=nth, schedule=\"static\"):\n"
-                "                    self._walls(ip, threadid())\n")
+# the two contact loops of the step, at whatever indentation they stand
+_LOOPS = re.compile(r'^( +)for kp in prange\(self\.npairs, num_threads=nth, schedule="static"\):\n'
+                    r'\1    self\._pair\(kp, threadid\(\)\)\n'
+                    r'\1for ip in prange\(n, num_threads=nth, schedule="static"\):\n'
+                    r'\1    self\._walls\(ip, threadid\(\)\)\n', re.M)
+
+
+def _split_loops(m) -> str:
+    d = m.group(1)
+    loops = lambda suffix, e: (f'{d}{e}for kp in prange(self.npairs, num_threads=nth, schedule="static"):\n'
+                               f'{d}{e}    self._pair{suffix}(kp, threadid())\n'
+                               f'{d}{e}for ip in prange(n, num_threads=nth, schedule="static"):\n'
+                               f'{d}{e}    self._walls{suffix}(ip, threadid())\n')
+    return (f"{d}# dry and wet copies of the contact loops: the dry ones have no call into\n"
+            f"{d}# the liquid code, which would keep each contact in memory (bench --lean)\n"
+            f"{d}if self.liquid_on:\n" + loops("_wet", "    ") + f"{d}else:\n" + loops("", "    "))
 
 
 def dry_wet_split_source(src: str | None = None) -> str:
     """core/_engine.pyx with _pair/_walls split into dry copies (no liquid call) and
     wet copies _pair_wet/_walls_wet (the call unconditional), chosen once per step."""
     src = bench_variants.engine_source() if src is None else src
-    for what, text in (("_pair", _PAIR_DEF), ("_walls", _WALLS_DEF), ("liquid section", _LIQUID_SECTION),
-                       ("contact loops", _LOOPS)):
+    if len(_LOOPS.findall(src)) != 1:
+        raise bench_variants.PatchError("cannot build the dry/wet split engine: the contact loops are not in "
+                                        "core/_engine.pyx as expected; update app/bench_lean.py")
+    for what, text in (("_pair", _PAIR_DEF), ("_walls", _WALLS_DEF), ("liquid section", _LIQUID_SECTION)):
         if src.count(text) != 1:
             raise bench_variants.PatchError(f"cannot build the dry/wet split engine: the {what} text is not in "
                                             f"core/_engine.pyx as expected; update app/bench_lean.py")
@@ -173,7 +177,7 @@ def dry_wet_split_source(src: str | None = None) -> str:
     walls_wet = walls.replace("cdef void _walls(", "cdef void _walls_wet(")
     out = (src[:a] + pair.replace(_PAIR_CALL, "") + pair_wet + walls.replace(_WALL_CALL, "") + walls_wet
            + src[c:])
-    return out.replace(_LOOPS, _SPLIT_LOOPS)
+    return _LOOPS.sub(_split_loops, out)
 
 
 def build_dry_wet_split(log=sys.stderr) -> str:
