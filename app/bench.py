@@ -143,13 +143,6 @@ def guard_report(shapes, args) -> dict:
     except RuntimeError as e:
         print(f"pancoat bench --guard: {e}", file=sys.stderr)
         engine_class = None
-    cheaper = None
-    if getattr(args, "guard_cheaper", False) and engine_class is not None:
-        try:
-            cheaper = bench_guard.build_cheaper_guard()
-        except RuntimeError as e:
-            print(f"pancoat bench --guard-cheaper: {e}", file=sys.stderr)
-            raise SystemExit(1)
     rounds = int(getattr(args, "rounds", 31))
     out = {}
     for shape in shapes:
@@ -158,8 +151,6 @@ def guard_report(shapes, args) -> dict:
         if engine_class is not None:
             out[shape]["timing"]["rounds"] = rounds
             engines = {"with guard": None, "guard-free": (so, bench_guard.MODULE)}
-            if cheaper:
-                engines["cheaper guard"] = (cheaper, bench_guard.CHEAPER_MODULE)
             out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
     if engine_class is None:
         for shape, r in out.items():
@@ -167,14 +158,6 @@ def guard_report(shapes, args) -> dict:
                   f"engine to compare with")
         return out
     worst_ir = _print_comparison("run-time guard cost", "with guard", "guard-free", "guard cost", out)
-    for shape, r in out.items():
-        c = r.get("callgrind") or {}
-        if "cheaper guard" in c:
-            share = c["cheaper guard"]["instructions"] / c["guard-free"]["instructions"] - 1.0
-            r["cheaper_guard_instruction_share"] = share
-            print(f"{shape:<8} proposed cheaper speed bound (app/bench_guard.py CHEAPER_GUARD_PATCHES): "
-                  f"{c['cheaper guard']['per_particle_step']:.1f} instructions per particle-step, guard cost "
-                  f"{100 * share:.2f}%, same end state {c['cheaper guard']['checksum'] == c['guard-free']['checksum']}")
     print("\nthe Python energy check after each chunk (run() calls it; timed alone): "
           + ", ".join(f"{s} {100 * r['python_share']:.3f}%" for s, r in out.items()))
     wall = max(r["guard_share"] for r in out.values())
@@ -199,36 +182,15 @@ def lean_report(shapes, args) -> dict:
         print(f"pancoat bench --lean: {e}", file=sys.stderr)
         raise SystemExit(1)
     engine_class = bench_variants.load_engine_class(so, bench_lean.MODULE)
-    split = split_class = None
-    if getattr(args, "lean_split", False):
-        try:
-            split = bench_lean.build_dry_wet_split()
-        except RuntimeError as e:
-            print(f"pancoat bench --lean-split: {e}", file=sys.stderr)
-            raise SystemExit(1)
-        split_class = bench_variants.load_engine_class(split, bench_lean.SPLIT_MODULE)
     rounds = int(getattr(args, "rounds", 31))
-    out, split_out = {}, {}
+    out = {}
     for shape in shapes:
         sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
         out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class)
         engines = {"normal": None, "liquid-free": (so, bench_lean.MODULE)}
-        if split:
-            engines["dry/wet split"] = (split, bench_lean.SPLIT_MODULE)
-            split_out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class,
-                                                    normal=split_class)
         out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
-        if split and out[shape]["callgrind"]:
-            split_out[shape]["callgrind"] = {
-                "dry/wet split": out[shape]["callgrind"]["dry/wet split"],
-                "liquid-free": out[shape]["callgrind"]["liquid-free"]}
     _print_comparison("dry scene, engine with the liquid model vs the liquid-free build", "normal",
                       "liquid-free", "liquid cost", out)
-    if split:
-        _print_comparison("dry scene, the proposed dry/wet split (app/bench_lean.py) vs the liquid-free build",
-                          "dry/wet split", "liquid-free", "split cost", split_out)
-        for shape in split_out:
-            out[shape]["dry_wet_split"] = split_out[shape]
     return out
 
 

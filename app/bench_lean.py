@@ -57,11 +57,12 @@ LIQUID_PATCHES = (
      "                    if self.liquid_on:\n                        self.l_on[a] = 0\n"
      "                        for k in range(3):\n                            self.l_hint[a, k] = 0.0\n",
      ""),
-    ("pair bridge",
-     "        if self.liquid_on:\n            self._pair_liquid(k, tid, touching, &c)\n",
-     ""),
-    ("wall bridge",
-     "            if self.liquid_walls:\n                self._wall_liquid(i, w, tid, touching, &c)\n",
+    ("the wet contact loops",
+     "            elif self.liquid_on:\n"
+     '                for kp in prange(self.npairs, num_threads=nth, schedule="static"):\n'
+     "                    self._pair_wet(kp, threadid())\n"
+     '                for ip in prange(n, num_threads=nth, schedule="static"):\n'
+     "                    self._walls_wet(ip, threadid())\n",
      ""),
     ("stage 3b",
      "            if self.liquid_on:\n                self._liquid_dashpots()\n",
@@ -70,7 +71,8 @@ LIQUID_PATCHES = (
 
 #: the functions a dry step runs (per step, per pair, per particle, per rebuild)
 HOT_FUNCTIONS = ("_keep_pairs", "_rebuild", "_accumulate", "_surface_velocity", "_normal_force",
-                 "_pair", "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",
+                 "_pair_contact", "_pair_response", "_pair", "_wall_contact", "_wall_response",
+                 "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",
                  "_advance")
 #: step functions that only some versions of the engine have (multi-sphere clumps)
 OPTIONAL_HOT_FUNCTIONS = ("_member_pair", "_member_walls")
@@ -124,61 +126,3 @@ def lean_cost(sim, steps: int, rounds: int, liquid_free, normal=None) -> dict:
     same = all(np.array_equal(a.state[k], b.state[k]) for k in ("position", "velocity", "omega_world"))
     return dict(steps=steps, rounds=rounds, particles=sim.n, normal_seconds=ta, liquid_free_seconds=tb,
                 timing=bench_variants.timing_summary(ta, tb), same_trajectory=bool(same))
-
-
-#: the proposed fix, measured by `pancoat bench --lean --lean-split`: a dry and a wet copy
-#: of _pair and _walls, the step loop choosing once per step.  The dry copies have no
-#: call to the liquid code, so `&c` no longer escapes into a function the compiler
-#: cannot see, and the dry step compiles as in the liquid-free build.  Once the engine
-#: is split this way, the markers stop matching and the option fails loudly: delete it
-#: then (and update LIQUID_PATCHES to the split engine).
-SPLIT_MODULE = "pancoat.core._engine_dry_wet_split"
-_PAIR_DEF = "    cdef void _pair(self, int k, int tid) noexcept nogil:\n"
-_WALLS_DEF = "    cdef void _walls(self, int i, int tid) noexcept nogil:\n"
-_LIQUID_SECTION = "    # ------------------------------------------------------------------ liquid bridges\n"
-_PAIR_CALL = "        if self.liquid_on:\n            self._pair_liquid(k, tid, touching, &c)\n"
-_WALL_CALL = "            if self.liquid_walls:\n                self._wall_liquid(i, w, tid, touching, &c)\n"
-# the two contact loops of the step, at whatever indentation they stand
-_LOOPS = re.compile(r'^( +)for kp in prange\(self\.npairs, num_threads=nth, schedule="static"\):\n'
-                    r'\1    self\._pair\(kp, threadid\(\)\)\n'
-                    r'\1for ip in prange\(n, num_threads=nth, schedule="static"\):\n'
-                    r'\1    self\._walls\(ip, threadid\(\)\)\n', re.M)
-
-
-def _split_loops(m) -> str:
-    d = m.group(1)
-    loops = lambda suffix, e: (f'{d}{e}for kp in prange(self.npairs, num_threads=nth, schedule="static"):\n'
-                               f'{d}{e}    self._pair{suffix}(kp, threadid())\n'
-                               f'{d}{e}for ip in prange(n, num_threads=nth, schedule="static"):\n'
-                               f'{d}{e}    self._walls{suffix}(ip, threadid())\n')
-    return (f"{d}# dry and wet copies of the contact loops: the dry ones have no call into\n"
-            f"{d}# the liquid code, which would keep each contact in memory (bench --lean)\n"
-            f"{d}if self.liquid_on:\n" + loops("_wet", "    ") + f"{d}else:\n" + loops("", "    "))
-
-
-def dry_wet_split_source(src: str | None = None) -> str:
-    """core/_engine.pyx with _pair/_walls split into dry copies (no liquid call) and
-    wet copies _pair_wet/_walls_wet (the call unconditional), chosen once per step."""
-    src = bench_variants.engine_source() if src is None else src
-    if len(_LOOPS.findall(src)) != 1:
-        raise bench_variants.PatchError("cannot build the dry/wet split engine: the contact loops are not in "
-                                        "core/_engine.pyx as expected; update app/bench_lean.py")
-    for what, text in (("_pair", _PAIR_DEF), ("_walls", _WALLS_DEF), ("liquid section", _LIQUID_SECTION)):
-        if src.count(text) != 1:
-            raise bench_variants.PatchError(f"cannot build the dry/wet split engine: the {what} text is not in "
-                                            f"core/_engine.pyx as expected; update app/bench_lean.py")
-    a, b, c = src.index(_PAIR_DEF), src.index(_WALLS_DEF), src.index(_LIQUID_SECTION)
-    pair, walls = src[a:b], src[b:c]
-    if pair.count(_PAIR_CALL) != 1 or walls.count(_WALL_CALL) != 1:
-        raise bench_variants.PatchError("cannot build the dry/wet split engine: the liquid calls in _pair/_walls "
-                                        "are not as expected; update app/bench_lean.py")
-    pair_wet = pair.replace("cdef void _pair(", "cdef void _pair_wet(").replace(
-        _PAIR_CALL, "        self._pair_liquid(k, tid, touching, &c)\n")
-    walls_wet = walls.replace("cdef void _walls(", "cdef void _walls_wet(")
-    out = (src[:a] + pair.replace(_PAIR_CALL, "") + pair_wet + walls.replace(_WALL_CALL, "") + walls_wet
-           + src[c:])
-    return _LOOPS.sub(_split_loops, out)
-
-
-def build_dry_wet_split(log=sys.stderr) -> str:
-    return bench_variants.build_variant(dry_wet_split_source(), "dry-wet-split", SPLIT_MODULE, log=log)

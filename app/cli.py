@@ -284,15 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time the run-time guard: the same steps with it and with a guard-free engine build")
     b.add_argument("--guard-parts", metavar="PART,...",
                    help='with --guard: delete only these parts ("speed bound", "overlap check", '
-                        '"pair overlap tracking", "wall overlap tracking")')
-    b.add_argument("--guard-cheaper", action="store_true",
-                   help="with --guard: also count the proposed cheaper speed bound (app/bench_guard.py)")
+                        '"pair overlap tracking", "wall overlap tracking", "clump overlap tracking", '
+                        '"clump wall overlap tracking")')
     b.add_argument("--lean", action="store_true",
                    help="time the dry beds with the normal engine and a liquid-free engine build "
                         "(is physics that is off free?)")
-    b.add_argument("--lean-split", action="store_true",
-                   help="with --lean: also measure the proposed dry/wet split of the contact loops "
-                        "(app/bench_lean.py)")
     b.add_argument("--rounds", type=int, default=31,
                    help="with --guard/--lean: alternating timing rounds (default 31)")
     b.add_argument("--callgrind-steps", type=int, default=300, metavar="N",

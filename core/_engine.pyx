@@ -499,29 +499,32 @@ cdef class Engine:
             return walton_braun_force(c.depth, dmax, &self.normal_law)
         return hertz_force(c.depth, v_approach, r_star, m_star, &self.normal_law, k_normal)
 
-    cdef void _pair(self, int k, int tid) noexcept nogil:
-        cdef int i = self.pair_i[k], j = self.pair_j[k], touching
-        cdef Contact c
-        cdef double va[3]
-        cdef double vb[3]
-        cdef double vrel[3]
-        cdef double f[3]
-        cdef double dx, dy, dz, rr, fn, kn, vn, m_star, r_star
+    cdef inline bint _pair_contact(self, int k, Contact* c) noexcept nogil:
+        """Narrow phase of listed pair k (kernel by shape), after a bounding-sphere test."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        cdef double dx, dy, dz, rr
         dx = self.pos[j, 0] - self.pos[i, 0]
         dy = self.pos[j, 1] - self.pos[i, 1]
         dz = self.pos[j, 2] - self.pos[i, 2]
         rr = 2.0 * self.bound_radius
-        touching = 0
         if dx * dx + dy * dy + dz * dz < rr * rr:
             if self.shape_kind == SHAPE_TABLET:
-                touching = tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                                &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
-                                                &self.h_cert[k, 0], &c)
-            else:
-                touching = sphere_sphere(self.sphere_radius, &self.pos[i, 0],
-                                         self.sphere_radius, &self.pos[j, 0], &c)
-        if self.liquid_on:
-            self._pair_liquid(k, tid, touching, &c)
+                return tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                            &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
+                                            &self.h_cert[k, 0], c)
+            return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
+                                 self.sphere_radius, &self.pos[j, 0], c)
+        return 0
+
+    cdef inline void _pair_response(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
+        """Pair k's contact force (normal law, Walton tangential history) on both bodies,
+        or its history cleared when the pair is apart."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        cdef double va[3]
+        cdef double vb[3]
+        cdef double vrel[3]
+        cdef double f[3]
+        cdef double fn, kn, vn, m_star, r_star
         if not touching:
             if self.h_dmax[k] != 0.0:
                 self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
@@ -539,7 +542,7 @@ cdef class Engine:
             r_star = 0.5 * self.sphere_radius
         else:
             m_star = 0.0; r_star = 0.0
-        fn = self._normal_force(&c, vn, r_star, m_star, &self.h_dmax[k], &kn)
+        fn = self._normal_force(c, vn, r_star, m_star, &self.h_dmax[k], &kn)
         walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
                           &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
         # on A: -fn n + T ; on B the opposite
@@ -550,65 +553,97 @@ cdef class Engine:
         f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
         self._accumulate(tid, j, f, c.point)
 
-    cdef void _walls(self, int i, int tid) noexcept nogil:
-        cdef int w, touching
+    # The step runs _pair/_walls (dry) or _pair_wet/_walls_wet (the scene has [liquid]),
+    # chosen once per step: a call into the liquid code, even one never taken, keeps each
+    # Contact in memory and cost a dry sphere step 2.5 % (pancoat bench --lean).
+    cdef void _pair(self, int k, int tid) noexcept nogil:
         cdef Contact c
+        self._pair_response(k, tid, self._pair_contact(k, &c), &c)
+
+    cdef void _pair_wet(self, int k, int tid) noexcept nogil:
+        cdef Contact c
+        cdef bint touching = self._pair_contact(k, &c)
+        self._pair_liquid(k, tid, touching, &c)
+        self._pair_response(k, tid, touching, &c)
+
+    cdef inline bint _wall_contact(self, int i, int w, Contact* c, double* r_star) noexcept nogil:
+        """Particle i against wall w (kernel by shape and wall kind, after a cheap
+        bounding-sphere reject); r_star is the radius the Hertz law uses there."""
+        cdef double radial2
+        if self.wall_kind[w] == WALL_PLANE:
+            r_star[0] = self.sphere_radius
+            if (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
+               (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
+               (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2] < self.bound_radius:
+                if self.shape_kind == SHAPE_TABLET:
+                    return tablet_plane(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                        self.wall_point[w], self.wall_normal[w], c)
+                return sphere_plane(self.sphere_radius, &self.pos[i, 0],
+                                    self.wall_point[w], self.wall_normal[w], c)
+            return 0
+        # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
+        r_star[0] = self.drum_r_star
+        radial2 = self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2]
+        if radial2 > (self.drum_radius - self.bound_radius) * (self.drum_radius - self.bound_radius):
+            if self.shape_kind == SHAPE_TABLET:
+                return tablet_drum(&self.tshape, &self.pos[i, 0], &self.rot[i, 0], self.drum_radius, c)
+            return sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, c)
+        return 0
+
+    cdef inline void _wall_response(self, int i, int w, int tid, bint touching, const Contact* c,
+                                    double r_star) noexcept nogil:
+        """The wall contact's force on particle i (the wall's surface velocity included), or
+        its history cleared when apart."""
         cdef double vp[3]
         cdef double vw[3]
         cdef double vrel[3]
         cdef double f[3]
-        cdef double fn, kn, vn, r_star, radial2
+        cdef double fn, kn, vn
+        if not touching:
+            if self.w_dmax[i, w] != 0.0:
+                self.w_dmax[i, w] = 0.0; self.w_tstar[i, w] = 0.0; self.w_dir[i, w] = 0
+                self.w_T[i, w, 0] = 0.0; self.w_T[i, w, 1] = 0.0; self.w_T[i, w, 2] = 0.0
+            return
+        if c.depth > self.maxdepth_t[tid]:
+            self.maxdepth_t[tid] = c.depth
+        self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
+        self._surface_velocity(i, c.point, vp)
+        if self.wall_moves[w]:
+            # drum and end walls turn about +y: v = omega e_y x p
+            vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
+        else:
+            vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
+        vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
+        vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+        fn = self._normal_force(c, vn, r_star, self.mass[i], &self.w_dmax[i, w], &kn)
+        walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
+                          &self.w_T[i, w, 0], &self.w_tstar[i, w], &self.w_dir[i, w])
+        f[0] = -fn * c.normal[0] + self.w_T[i, w, 0]
+        f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
+        f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
+        self._accumulate(tid, i, f, c.point)
+
+    cdef void _walls(self, int i, int tid) noexcept nogil:
+        cdef Contact c
+        cdef double r_star
+        cdef int w
         if self.fixed[i]:
             return
         for w in range(self.nwalls):
-            touching = 0
-            if self.wall_kind[w] == WALL_PLANE:
-                # cheap reject on the bounding sphere
-                if (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
-                   (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
-                   (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2] < self.bound_radius:
-                    if self.shape_kind == SHAPE_TABLET:
-                        touching = tablet_plane(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                                self.wall_point[w], self.wall_normal[w], &c)
-                    else:
-                        touching = sphere_plane(self.sphere_radius, &self.pos[i, 0],
-                                                self.wall_point[w], self.wall_normal[w], &c)
-                r_star = self.sphere_radius
-            else:
-                radial2 = self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2]
-                if radial2 > (self.drum_radius - self.bound_radius) * (self.drum_radius - self.bound_radius):
-                    if self.shape_kind == SHAPE_TABLET:
-                        touching = tablet_drum(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                               self.drum_radius, &c)
-                    else:
-                        touching = sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, &c)
-                # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
-                r_star = self.drum_r_star
+            self._wall_response(i, w, tid, self._wall_contact(i, w, &c, &r_star), &c, r_star)
+
+    cdef void _walls_wet(self, int i, int tid) noexcept nogil:
+        cdef Contact c
+        cdef double r_star
+        cdef int w
+        cdef bint touching
+        if self.fixed[i]:
+            return
+        for w in range(self.nwalls):
+            touching = self._wall_contact(i, w, &c, &r_star)
             if self.liquid_walls:
                 self._wall_liquid(i, w, tid, touching, &c)
-            if not touching:
-                if self.w_dmax[i, w] != 0.0:
-                    self.w_dmax[i, w] = 0.0; self.w_tstar[i, w] = 0.0; self.w_dir[i, w] = 0
-                    self.w_T[i, w, 0] = 0.0; self.w_T[i, w, 1] = 0.0; self.w_T[i, w, 2] = 0.0
-                continue
-            if c.depth > self.maxdepth_t[tid]:
-                self.maxdepth_t[tid] = c.depth
-            self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
-            self._surface_velocity(i, c.point, vp)
-            if self.wall_moves[w]:
-                # drum and end walls turn about +y: v = omega e_y x p
-                vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
-            else:
-                vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
-            vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
-            vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-            fn = self._normal_force(&c, vn, r_star, self.mass[i], &self.w_dmax[i, w], &kn)
-            walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
-                              &self.w_T[i, w, 0], &self.w_tstar[i, w], &self.w_dir[i, w])
-            f[0] = -fn * c.normal[0] + self.w_T[i, w, 0]
-            f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
-            f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
-            self._accumulate(tid, i, f, c.point)
+            self._wall_response(i, w, tid, touching, &c, r_star)
 
     # ------------------------------------------------------------------ clumps
     # Multi-sphere tablets (SHAPE_CLUMP): every member is a sphere of radius sphere_radius
@@ -1093,7 +1128,7 @@ cdef class Engine:
     # ------------------------------------------------------------------ integration
     cdef void _integrate(self, int i, int tid) noexcept nogil:
         cdef double dt = self.dt, ax, ay, az, tbx, tby, tbz, wx, wy, wz, dwx, dwy, dwz
-        cdef double Ix, Iy, Iz, gx, gy, gz
+        cdef double Ix, Iy, Iz, gx, gy, gz, v2
         cdef double* wb
         cdef double* dw
         cdef double* ow
@@ -1112,7 +1147,7 @@ cdef class Engine:
         if self.shape_kind == SHAPE_SPHERE:
             self._integrate_sphere(i, tid, o)
             return
-        self._leapfrog(i, o)
+        v2 = self._leapfrog(i, o)
         # torque into the body frame: tau_b = R^T tau
         tbx = R[0] * o[3] + R[3] * o[4] + R[6] * o[5]
         tby = R[1] * o[3] + R[4] * o[4] + R[7] * o[5]
@@ -1154,7 +1189,7 @@ cdef class Engine:
         ow[0] = R[0] * wx + R[1] * wy + R[2] * wz
         ow[1] = R[3] * wx + R[4] * wy + R[5] * wz
         ow[2] = R[6] * wx + R[7] * wy + R[8] * wz
-        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
+        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
 
     cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
         """Spheres: isotropic inertia makes Euler's equations (2.5-2.7) free of gyroscopic
@@ -1165,7 +1200,7 @@ cdef class Engine:
         cdef double wx, wy, wz
         cdef double* w = &self.omw[i, 0]
         cdef double* wb = &self.omb[i, 0]
-        self._leapfrog(i, o)
+        cdef double v2 = self._leapfrog(i, o)
         wx = w[0] + o[3] * ii
         wy = w[1] + o[4] * ii
         wz = w[2] + o[5] * ii
@@ -1173,28 +1208,31 @@ cdef class Engine:
         wb[0] = wx; wb[1] = wy; wb[2] = wz   # any frame will do
         # the orientation only feeds the output: the world-frame increment on the left
         turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False)
-        self._after_move(i, tid, wx * wx + wy * wy + wz * wz)
+        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
 
-    cdef inline void _leapfrog(self, int i, const double* o) noexcept nogil:
-        """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt."""
-        cdef double dt = self.dt, im = self.inv_mass[i]
+    cdef inline double _leapfrog(self, int i, const double* o) noexcept nogil:
+        """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt.
+        Returns |v(n+1/2)|^2 for the guard's speed bound from registers (reloading vel[i]
+        afterwards costs: any double* store may alias it)."""
+        cdef double dt = self.dt, im = self.inv_mass[i], vx, vy, vz
         cdef double* v = &self.vel[i, 0]
         cdef double* x = &self.pos[i, 0]
-        v[0] += (self.gravity[0] + o[0] * im) * dt
-        v[1] += (self.gravity[1] + o[1] * im) * dt
-        v[2] += (self.gravity[2] + o[2] * im) * dt
-        x[0] += v[0] * dt
-        x[1] += v[1] * dt
-        x[2] += v[2] * dt
+        vx = v[0] + (self.gravity[0] + o[0] * im) * dt
+        vy = v[1] + (self.gravity[1] + o[1] * im) * dt
+        vz = v[2] + (self.gravity[2] + o[2] * im) * dt
+        v[0] = vx; v[1] = vy; v[2] = vz
+        x[0] += vx * dt
+        x[1] += vy * dt
+        x[2] += vz * dt
+        return vx * vx + vy * vy + vz * vz
 
-    cdef inline void _after_move(self, int i, int tid, double w2) noexcept nogil:
+    cdef inline void _after_move(self, int i, int tid, double v2, double w2) noexcept nogil:
         """The guard's speed check and the neighbour list's displacement check, folded into
         the integration so they cost a few compares.  NaN fails every comparison, so
-        "not (v2 <= limit)" catches non-finite state too."""
-        cdef double v2, dx, dy, dz, dd
-        v2 = self.vel[i, 0] * self.vel[i, 0] + self.vel[i, 1] * self.vel[i, 1] \
-            + self.vel[i, 2] * self.vel[i, 2] + w2 * self.bound_radius * self.bound_radius
-        if not (v2 <= self.speed_limit2):
+        "not (... <= limit)" catches non-finite state too.  v2 = |v|^2 (from _leapfrog),
+        w2 = |omega|^2."""
+        cdef double dx, dy, dz, dd
+        if not (v2 + w2 * self.bound_radius * self.bound_radius <= self.speed_limit2):
             if self.bad_t[tid] < 0:
                 self.bad_t[tid] = i
         dx = self.pos[i, 0] - self.pos_built[i, 0]
@@ -1243,6 +1281,11 @@ cdef class Engine:
                     self._member_pair(kp, threadid())
                 for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
                     self._member_walls(ip, threadid())
+            elif self.liquid_on:
+                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+                    self._pair_wet(kp, threadid())
+                for ip in prange(n, num_threads=nth, schedule="static"):
+                    self._walls_wet(ip, threadid())
             else:
                 for kp in prange(self.npairs, num_threads=nth, schedule="static"):
                     self._pair(kp, threadid())

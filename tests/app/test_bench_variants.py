@@ -24,32 +24,35 @@ def test_guard_patches_apply_once_each_to_the_current_engine():
         assert src.count(old) == 1, what
     out = bench_guard._patched_source()
     assert "self.maxdepth_t[tid] = c.depth" not in out
-    assert "if not (v2 <= self.speed_limit2):" not in out
+    speed = "<= self.speed_limit2):"
+    assert speed not in out
     # a part alone deletes only that part
     one = bench_guard._patched_source(parts=["speed bound"])
-    assert "if not (v2 <= self.speed_limit2):" not in one and "self.maxdepth_t[tid] = c.depth" in one
+    assert speed not in one and "self.maxdepth_t[tid] = c.depth" in one
 
 
 def test_liquid_patches_apply_and_leave_no_liquid_code_in_the_step():
     src = bench_variants.engine_source()
     before = bench_lean.hot_liquid_refs(src)
     # the check must see the branches the patches delete, or it proves nothing
-    assert {f for f, _ in before} == {"_keep_pairs", "_rebuild", "_pair", "_walls", "_advance"}, before
+    assert {f for f, _ in before} == {"_keep_pairs", "_rebuild", "_advance"}, before
+    # the dry contact functions call no liquid code at all (the wet copies are separate)
+    assert not [r for r in before if r[0] in ("_pair", "_walls", "_pair_response", "_wall_response")]
     for what, old, new in bench_lean.LIQUID_PATCHES:
         assert src.count(old) == 1, what
     out = bench_lean.liquid_free_source()
     assert bench_lean.hot_liquid_refs(out) == []
     # the liquid model itself is still there (dead code), the dry step only lost its branches
-    assert "cdef void _pair_liquid(" in out and "self._pair_liquid(" not in out
+    assert "cdef void _pair_liquid(" in out and "self._pair_wet(" not in out
     assert "self._liquid_dashpots()" not in out
     assert 'raise ValueError("the liquid-free bench engine cannot run a scene with [liquid]")' in out
 
 
 def test_an_engine_edit_that_moves_a_patched_text_fails_loudly():
     src = bench_variants.engine_source().replace(
-        "        if self.liquid_on:\n            self._pair_liquid(k, tid, touching, &c)\n",
-        "        if self.liquid_on and touching >= 0:\n            self._pair_liquid(k, tid, touching, &c)\n")
-    with pytest.raises(bench_variants.PatchError, match="pair bridge"):
+        "            elif self.liquid_on:\n",
+        "            elif self.liquid_on and n > 0:\n")
+    with pytest.raises(bench_variants.PatchError, match="the wet contact loops"):
         bench_lean.liquid_free_source(src)
 
 
@@ -155,25 +158,3 @@ def test_callgrind_child_protocol_and_twin_determinism(tmp_path):
     a = bench_variants.twin(sim)
     a.engine.advance(40)
     assert not np.array_equal(a.state["position"], sim.state["position"])
-
-
-def test_the_cheaper_guard_proposal_still_applies():
-    """CHEAPER_GUARD_PATCHES is a proposal measured by `pancoat bench --guard
-    --guard-cheaper`. If this fails because core/_engine.pyx now has the proposed form,
-    delete CHEAPER_GUARD_PATCHES, build_cheaper_guard and --guard-cheaper."""
-    out = bench_variants.patched_source(bench_guard.CHEAPER_GUARD_PATCHES)
-    assert "v2 = self._leapfrog(i, o)" in out and out.count("self._after_move(i, tid, v2, ") == 2
-    assert "v2 = self.vel[i, 0] * self.vel[i, 0]" not in out
-
-
-def test_the_dry_wet_split_proposal_still_applies():
-    """`pancoat bench --lean --lean-split` measures a proposed engine edit. If this fails
-    because core/_engine.pyx is split that way now, delete dry_wet_split_source and
-    --lean-split, and update LIQUID_PATCHES."""
-    out = bench_lean.dry_wet_split_source()
-    refs = bench_lean.hot_liquid_refs(out)
-    # the dry copies are liquid-free; the step loop chooses once per step
-    assert not [r for r in refs if r[0] in ("_pair", "_walls")], refs
-    assert "cdef void _pair_wet(" in out and "cdef void _walls_wet(" in out
-    assert out.count("self._pair_liquid(k, tid, touching, &c)") == 1
-    assert "                    self._pair_wet(kp, threadid())\n" in out
