@@ -516,42 +516,48 @@ cdef class Engine:
                                  self.sphere_radius, &self.pos[j, 0], c)
         return 0
 
-    cdef inline void _pair_response(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
-        """Pair k's contact force (normal law, Walton tangential history) on both bodies,
-        or its history cleared when the pair is apart."""
-        cdef int i = self.pair_i[k], j = self.pair_j[k]
+    cdef inline void _pair_force(self, int k, int tid, int i, int j, const Contact* c,
+                                 double r_star, double m_star) noexcept nogil:
+        """The contact force between bodies i and j at c (normal law, Walton tangential
+        history in pair slot k), on both: -fn n + T on i, the opposite on j."""
         cdef double va[3]
         cdef double vb[3]
         cdef double vrel[3]
         cdef double f[3]
-        cdef double fn, kn, vn, m_star, r_star
-        if not touching:
-            if self.h_dmax[k] != 0.0:
-                self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
-                self.h_T[k, 0] = 0.0; self.h_T[k, 1] = 0.0; self.h_T[k, 2] = 0.0
-            return
-        if c.depth > self.maxdepth_t[tid]:
-            self.maxdepth_t[tid] = c.depth
-        self.counts_t[tid, c.pair_class] += 1
+        cdef double fn, kn, vn
         self._surface_velocity(i, c.point, va)
         self._surface_velocity(j, c.point, vb)
         vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
         vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-        if self.normal_law.model == NORMAL_HERTZ:
-            m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
-            r_star = 0.5 * self.sphere_radius
-        else:
-            m_star = 0.0; r_star = 0.0
         fn = self._normal_force(c, vn, r_star, m_star, &self.h_dmax[k], &kn)
         walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
                           &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
-        # on A: -fn n + T ; on B the opposite
         f[0] = -fn * c.normal[0] + self.h_T[k, 0]
         f[1] = -fn * c.normal[1] + self.h_T[k, 1]
         f[2] = -fn * c.normal[2] + self.h_T[k, 2]
         self._accumulate(tid, i, f, c.point)
         f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
         self._accumulate(tid, j, f, c.point)
+
+    cdef inline void _clear_pair_history(self, int k) noexcept nogil:
+        if self.h_dmax[k] != 0.0:
+            self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
+            self.h_T[k, 0] = 0.0; self.h_T[k, 1] = 0.0; self.h_T[k, 2] = 0.0
+
+    cdef inline void _pair_response(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
+        """Pair k's contact force on both bodies, or its history cleared when apart."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        if not touching:
+            self._clear_pair_history(k)
+            return
+        if c.depth > self.maxdepth_t[tid]:
+            self.maxdepth_t[tid] = c.depth
+        self.counts_t[tid, c.pair_class] += 1
+        if self.normal_law.model == NORMAL_HERTZ:
+            self._pair_force(k, tid, i, j, c, 0.5 * self.sphere_radius,
+                             1.0 / (self.inv_mass[i] + self.inv_mass[j]))
+        else:
+            self._pair_force(k, tid, i, j, c, 0.0, 0.0)
 
     # The step runs _pair/_walls (dry) or _pair_wet/_walls_wet (the scene has [liquid]),
     # chosen once per step: a call into the liquid code, even one never taken, keeps each
@@ -590,23 +596,15 @@ cdef class Engine:
             return sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, c)
         return 0
 
-    cdef inline void _wall_response(self, int i, int w, int tid, bint touching, const Contact* c,
-                                    double r_star) noexcept nogil:
-        """The wall contact's force on particle i (the wall's surface velocity included), or
-        its history cleared when apart."""
+    cdef inline void _wall_force(self, int h, int w, int tid, int i, const Contact* c,
+                                 double r_star) noexcept nogil:
+        """The force of wall w on body i at c (the wall's surface velocity included;
+        history in wall slot h: the particle, or the clump member, that touches)."""
         cdef double vp[3]
         cdef double vw[3]
         cdef double vrel[3]
         cdef double f[3]
         cdef double fn, kn, vn
-        if not touching:
-            if self.w_dmax[i, w] != 0.0:
-                self.w_dmax[i, w] = 0.0; self.w_tstar[i, w] = 0.0; self.w_dir[i, w] = 0
-                self.w_T[i, w, 0] = 0.0; self.w_T[i, w, 1] = 0.0; self.w_T[i, w, 2] = 0.0
-            return
-        if c.depth > self.maxdepth_t[tid]:
-            self.maxdepth_t[tid] = c.depth
-        self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
         self._surface_velocity(i, c.point, vp)
         if self.wall_moves[w]:
             # drum and end walls turn about +y: v = omega e_y x p
@@ -615,13 +613,29 @@ cdef class Engine:
             vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
         vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
         vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-        fn = self._normal_force(c, vn, r_star, self.mass[i], &self.w_dmax[i, w], &kn)
+        fn = self._normal_force(c, vn, r_star, self.mass[i], &self.w_dmax[h, w], &kn)
         walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
-                          &self.w_T[i, w, 0], &self.w_tstar[i, w], &self.w_dir[i, w])
-        f[0] = -fn * c.normal[0] + self.w_T[i, w, 0]
-        f[1] = -fn * c.normal[1] + self.w_T[i, w, 1]
-        f[2] = -fn * c.normal[2] + self.w_T[i, w, 2]
+                          &self.w_T[h, w, 0], &self.w_tstar[h, w], &self.w_dir[h, w])
+        f[0] = -fn * c.normal[0] + self.w_T[h, w, 0]
+        f[1] = -fn * c.normal[1] + self.w_T[h, w, 1]
+        f[2] = -fn * c.normal[2] + self.w_T[h, w, 2]
         self._accumulate(tid, i, f, c.point)
+
+    cdef inline void _clear_wall_history(self, int h, int w) noexcept nogil:
+        if self.w_dmax[h, w] != 0.0:
+            self.w_dmax[h, w] = 0.0; self.w_tstar[h, w] = 0.0; self.w_dir[h, w] = 0
+            self.w_T[h, w, 0] = 0.0; self.w_T[h, w, 1] = 0.0; self.w_T[h, w, 2] = 0.0
+
+    cdef inline void _wall_response(self, int i, int w, int tid, bint touching, const Contact* c,
+                                    double r_star) noexcept nogil:
+        """The wall contact's force on particle i, or its history cleared when apart."""
+        if not touching:
+            self._clear_wall_history(i, w)
+            return
+        if c.depth > self.maxdepth_t[tid]:
+            self.maxdepth_t[tid] = c.depth
+        self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
+        self._wall_force(i, w, tid, i, c, r_star)
 
     cdef void _walls(self, int i, int tid) noexcept nogil:
         cdef Contact c
@@ -676,47 +690,23 @@ cdef class Engine:
         return mx
 
     cdef void _member_pair(self, int k, int tid) noexcept nogil:
-        """Listed member pair k (members of two different bodies)."""
-        cdef int a = self.pair_i[k], b = self.pair_j[k], i, j
+        """Listed member pair k (members of two different bodies); walton-braun only
+        (scene.py refuses hertz for clumps)."""
+        cdef int a = self.pair_i[k], b = self.pair_j[k]
         cdef Contact c
-        cdef double va[3]
-        cdef double vb[3]
-        cdef double vrel[3]
-        cdef double f[3]
-        cdef double fn, kn, vn, m_star, r_star
         if not sphere_sphere(self.sphere_radius, &self.mpos[a, 0], self.sphere_radius, &self.mpos[b, 0], &c):
-            if self.h_dmax[k] != 0.0:
-                self.h_dmax[k] = 0.0; self.h_tstar[k] = 0.0; self.h_dir[k] = 0
-                self.h_T[k, 0] = 0.0; self.h_T[k, 1] = 0.0; self.h_T[k, 2] = 0.0
+            self._clear_pair_history(k)
             return
-        i = self.mbody[a]; j = self.mbody[b]
         if c.depth > self.maxdepth_t[tid]:
             self.maxdepth_t[tid] = c.depth
         self.counts_t[tid, PAIR_PATCH_PATCH] += 1
-        self._surface_velocity(i, c.point, va)
-        self._surface_velocity(j, c.point, vb)
-        vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
-        vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-        m_star = 0.0; r_star = 0.0           # walton-braun only (scene.py refuses hertz here)
-        fn = self._normal_force(&c, vn, r_star, m_star, &self.h_dmax[k], &kn)
-        walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
-                          &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
-        f[0] = -fn * c.normal[0] + self.h_T[k, 0]
-        f[1] = -fn * c.normal[1] + self.h_T[k, 1]
-        f[2] = -fn * c.normal[2] + self.h_T[k, 2]
-        self._accumulate(tid, i, f, c.point)
-        f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
-        self._accumulate(tid, j, f, c.point)
+        self._pair_force(k, tid, self.mbody[a], self.mbody[b], &c, 0.0, 0.0)
 
     cdef void _member_walls(self, int a, int tid) noexcept nogil:
         """Member a against every wall (history per member and wall)."""
         cdef int w, touching, i = self.mbody[a]
         cdef Contact c
-        cdef double vp[3]
-        cdef double vw[3]
-        cdef double vrel[3]
-        cdef double f[3]
-        cdef double fn, kn, vn, radial2, rm = self.sphere_radius
+        cdef double radial2, rm = self.sphere_radius
         cdef const double* x = &self.mpos[a, 0]
         if self.fixed[i]:
             return
@@ -732,27 +722,12 @@ cdef class Engine:
                 if radial2 > (self.drum_radius - rm) * (self.drum_radius - rm):
                     touching = sphere_drum(rm, x, self.drum_radius, &c)
             if not touching:
-                if self.w_dmax[a, w] != 0.0:
-                    self.w_dmax[a, w] = 0.0; self.w_tstar[a, w] = 0.0; self.w_dir[a, w] = 0
-                    self.w_T[a, w, 0] = 0.0; self.w_T[a, w, 1] = 0.0; self.w_T[a, w, 2] = 0.0
+                self._clear_wall_history(a, w)
                 continue
             if c.depth > self.maxdepth_t[tid]:
                 self.maxdepth_t[tid] = c.depth
             self.counts_t[tid, 3] += 1
-            self._surface_velocity(i, c.point, vp)
-            if self.wall_moves[w]:
-                vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
-            else:
-                vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
-            vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
-            vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
-            fn = self._normal_force(&c, vn, 0.0, self.mass[i], &self.w_dmax[a, w], &kn)
-            walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
-                              &self.w_T[a, w, 0], &self.w_tstar[a, w], &self.w_dir[a, w])
-            f[0] = -fn * c.normal[0] + self.w_T[a, w, 0]
-            f[1] = -fn * c.normal[1] + self.w_T[a, w, 1]
-            f[2] = -fn * c.normal[2] + self.w_T[a, w, 2]
-            self._accumulate(tid, i, f, c.point)
+            self._wall_force(a, w, tid, i, &c, 0.0)
 
     def member_positions(self):
         """World positions of all members now (N_bodies x members, 3), for tests and views."""
