@@ -41,7 +41,7 @@ GUARD_PATCHES = (
      "            self.counts_t[tid, 3] += 1",
      "            self.counts_t[tid, 3] += 1"),
     ("speed bound",
-     "        if not (v2 + w2 * self.bound_radius * self.bound_radius <= self.speed_limit2):\n"
+     "        if not (v2 <= self.speed_limit2):\n"
      "            if self.bad_t[tid] < 0:\n                self.bad_t[tid] = i\n",
      ""),
     ("overlap check",

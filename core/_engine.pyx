@@ -1164,7 +1164,7 @@ cdef class Engine:
         ow[0] = R[0] * wx + R[1] * wy + R[2] * wz
         ow[1] = R[3] * wx + R[4] * wy + R[5] * wz
         ow[2] = R[6] * wx + R[7] * wy + R[8] * wz
-        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
+        self._after_move(i, tid, v2)
 
     cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
         """Spheres: isotropic inertia makes Euler's equations (2.5-2.7) free of gyroscopic
@@ -1183,7 +1183,7 @@ cdef class Engine:
         wb[0] = wx; wb[1] = wy; wb[2] = wz   # any frame will do
         # the orientation only feeds the output: the world-frame increment on the left
         turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False)
-        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
+        self._after_move(i, tid, v2)
 
     cdef inline double _leapfrog(self, int i, const double* o) noexcept nogil:
         """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt.
@@ -1201,13 +1201,15 @@ cdef class Engine:
         x[2] += vz * dt
         return vx * vx + vy * vy + vz * vz
 
-    cdef inline void _after_move(self, int i, int tid, double v2, double w2) noexcept nogil:
+    cdef inline void _after_move(self, int i, int tid, double v2) noexcept nogil:
         """The guard's speed check and the neighbour list's displacement check, folded into
         the integration so they cost a few compares.  NaN fails every comparison, so
-        "not (... <= limit)" catches non-finite state too.  v2 = |v|^2 (from _leapfrog),
-        w2 = |omega|^2."""
+        "not (v2 <= limit)" catches a non-finite velocity too.  v2 = |v|^2 from _leapfrog.
+        A spin alone is not bounded here (it cost 0.6 % of a sphere step): a runaway spin
+        drives the contact forces and so the speeds, and a non-finite one is caught by
+        Simulation's energy check after every chunk, before any frame is written."""
         cdef double dx, dy, dz, dd
-        if not (v2 + w2 * self.bound_radius * self.bound_radius <= self.speed_limit2):
+        if not (v2 <= self.speed_limit2):
             if self.bad_t[tid] < 0:
                 self.bad_t[tid] = i
         dx = self.pos[i, 0] - self.pos_built[i, 0]

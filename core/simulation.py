@@ -443,8 +443,16 @@ class Simulation:
     def _advance(self, steps: int) -> None:
         status, _ = self.engine.advance(int(steps))
         if status == 0:
-            if not self.energy_source and self.n:
+            if self.n:
+                # O(N) once per chunk: the check that nothing non-finite (a spin, which the
+                # engine's per-step speed bound does not look at) reaches a frame
                 e = sum(self.energy())
+                if not math.isfinite(e):
+                    raise NumericalFailure(
+                        f"the particles' energy is not finite ({e}): a speed or spin ran away",
+                        f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) "
+                        f"or use dt = \"auto\".", self.time)
+            if not self.energy_source and self.n:
                 if e - self.initial_energy > self.energy_margin:
                     raise NumericalFailure(
                         f"energy grew from {self.initial_energy:.4g} J to {e:.4g} J with no source "

@@ -24,7 +24,7 @@ def test_guard_patches_apply_once_each_to_the_current_engine():
         assert src.count(old) == 1, what
     out = bench_guard._patched_source()
     assert "self.maxdepth_t[tid] = c.depth" not in out
-    speed = "<= self.speed_limit2):"
+    speed = "if not (v2 <= self.speed_limit2):"
     assert speed not in out
     # a part alone deletes only that part
     one = bench_guard._patched_source(parts=["speed bound"])

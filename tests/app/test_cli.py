@@ -152,3 +152,45 @@ def test_explain_lists_stages_and_what_is_left_out(small_scene):
                 "--set", "particles.diameter=0.008", "--set", "particles.center_thickness=0.008")
     # a sphere with tablet keys is refused, naming the key
     assert r.returncode == 2
+
+
+SPIN = """
+gravity = [0, 0, 0]
+[run]
+duration = 0.1
+dt = 5e-5
+output_interval = 1e-3
+[particles]
+shape = "tablet"
+edge_thickness = 3.2e-3
+center_thickness = 5.1e-3
+diameter = 8.0e-3
+[drum]
+diameter = 0.1
+width = 0.03
+speed_rpm = 10
+settle_time = 0.0
+[[body]]
+position = [0.0, 0.0, 0.0]
+angular_velocity = [3e4, 0, 1e5]
+"""
+
+
+def test_a_runaway_spin_stops_the_run_before_any_non_finite_frame(tmp_path):
+    """A free tablet spun at 1e5 rad/s with dt = 5e-5 s: the explicit gyroscopic step
+    grows the spin without bound while the speed stays zero (so the per-step speed bound
+    never sees it) and the turning drum makes the energy-growth check inapplicable.  The
+    per-chunk finiteness check must stop it: exit status 3, and every frame written is
+    finite."""
+    scene = tmp_path / "spin.toml"
+    scene.write_text(SPIN)
+    out = tmp_path / "spin.h5"
+    r = pancoat("run", str(scene), "-o", str(out), "--quiet")
+    assert r.returncode == 3, r.stderr
+    assert "not finite" in r.stderr and "run.dt" in r.stderr
+    with h5py.File(out, "r") as f:
+        assert bool(f.attrs["complete"]) is False
+        fr = f["frames"]
+        assert fr["time"].shape[0] >= 2
+        for k in ("position", "orientation", "velocity", "angular_velocity"):
+            assert np.all(np.isfinite(fr[k][()])), k
