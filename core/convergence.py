@@ -85,6 +85,16 @@ def metrics_for(kind: str) -> tuple:
     return COLLISION_METRICS if kind == "collision" else DRUM_METRICS
 
 
+def _chosen_metrics(kind: str, metrics) -> tuple:
+    """The metrics asked for (default: all of the scene kind's); refuses the others."""
+    allowed = metrics_for(kind)
+    metrics = tuple(metrics) if metrics else allowed
+    bad = [m for m in metrics if m not in allowed]
+    if bad:
+        raise ValueError(f"--metric {','.join(bad)}: not a metric of a {kind} scene (allowed: {', '.join(allowed)})")
+    return metrics
+
+
 @dataclass
 class RunResult:
     dt: float
@@ -267,11 +277,7 @@ def study(scene_source, dts, reference_dt=None, metrics=None, overrides=(), incl
     way is abandoned, its temporary file removed)."""
     base = load_scene(scene_source, overrides=overrides)
     kind = scene_kind(base)
-    allowed = metrics_for(kind)
-    metrics = tuple(metrics) if metrics else allowed
-    bad = [m for m in metrics if m not in allowed]
-    if bad:
-        raise ValueError(f"--metric {','.join(bad)}: not a metric of a {kind} scene (allowed: {', '.join(allowed)})")
+    metrics = _chosen_metrics(kind, metrics)
     dts = sorted(float(d) for d in dts)
     ref_dt = float(reference_dt) if reference_dt is not None else dts[0] / 4.0
     plan = [(dt, f"{dt:g}") for dt in dts]
@@ -448,11 +454,7 @@ def shape_study(scene_source, shapes, metrics=None, overrides=(), log=None, work
         raise ValueError(f'--shapes: particles.shape = "{base.particles.shape}": needs a tablet '
                          f'("tablet" or "multisphere") to represent')
     kind = scene_kind(base)
-    allowed = metrics_for(kind)
-    metrics = tuple(metrics) if metrics else allowed
-    bad = [m for m in metrics if m not in allowed]
-    if bad:
-        raise ValueError(f"--metric {','.join(bad)}: not a metric of a {kind} scene (allowed: {', '.join(allowed)})")
+    metrics = _chosen_metrics(kind, metrics)
     exact = load_scene(scene_source, overrides=tuple(overrides) + _shape_overrides("exact"))
     dt = choose_dt(exact).dt
     plan = ["exact"] + [s for s in shapes if s != "exact"]
