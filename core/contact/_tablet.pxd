@@ -1052,7 +1052,7 @@ cdef inline void tablet_shape_finish(TabletShape* s) noexcept nogil:
         s.rim_sub_rho[k] = h0 - s.rim_sub_u[k] * c0
 
 
-cdef inline void _tt_sub_piece(const TabletShape* s, int f, int k, double rp, double rq,
+cdef inline void _tt_sub_piece(const TabletShape* s, int f, int k,
                                double* u, double* rho, double* lo, double* hi) noexcept nogil:
     """Feature f's k-th bounding piece: centre offset u along the axis, radius rho, zone
     [lo, hi] of c.  A patch is one piece (its own sphere); a rim has RIM_SUBZONES."""
@@ -1071,8 +1071,7 @@ cdef inline void _tt_sub_piece(const TabletShape* s, int f, int k, double rp, do
 
 
 cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const double* d,
-                                  const double* a, const double* b, double rp, double rq,
-                                  double v) noexcept nogil:
+                                  const double* a, const double* b, double v) noexcept nogil:
     """The LB of region pair (fa, fb) with each rim's region cut into its sub-zones (the
     chord bound of a narrower band is tighter: its gap below the rim's support shrinks
     with the square of the band's width): the least sub-piece LB, f >= rho_a + rho_b -
@@ -1083,9 +1082,9 @@ cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const do
     cdef int na = RIM_SUBZONES if fa > FEAT_BOTTOM_CAP else 1
     cdef int nb = RIM_SUBZONES if fb > FEAT_BOTTOM_CAP else 1
     for i in range(na):
-        _tt_sub_piece(s, fa, i, rp, rq, &ua, &ra, &loa, &hia)
+        _tt_sub_piece(s, fa, i, &ua, &ra, &loa, &hia)
         for j in range(nb):
-            _tt_sub_piece(s, fb, j, rp, rq, &ub, &rb, &lob, &hib)
+            _tt_sub_piece(s, fb, j, &ub, &rb, &lob, &hib)
             E[0] = d[0] + ub * b[0] - ua * a[0]
             E[1] = d[1] + ub * b[1] - ua * a[1]
             E[2] = d[2] + ub * b[2] - ua * a[2]
@@ -1121,7 +1120,7 @@ cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, cons
                 continue
             lb = _tt_piece_lb(s, ia, ib, d, a, b, rp, rq, m)
             if lb < v and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
-                lr = _tt_refined_lb(s, ia, ib, d, a, b, rp, rq, v)
+                lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
                 if lr > lb:
                     lb = lr
             if lb < m:
