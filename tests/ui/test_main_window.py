@@ -50,7 +50,11 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
     qtbot.waitUntil(lambda: win.images_shown >= 3 and len(win.plots.t_ke) >= 3
                     and len(win.plots.t_angle) >= 2, timeout=30000)
     assert win.plots.profile_now.getData()[0] is not None and len(win.plots.profile_now.getData()[0]) > 3
-    assert win.heartbeat - beat0 >= 10, "the event loop stalled during the run"
+    # the GUI's event loop keeps turning while the worker runs (its timer ticks every
+    # 20 ms); a stalled loop would not reach 10 ticks in 5 s.  Counted while the run is
+    # going, not over a fixed window: a faster engine reaches the frames above sooner.
+    qtbot.waitUntil(lambda: win.heartbeat - beat0 >= 10, timeout=5000)
+    assert win.run_state == "running", "the event loop stalled during the run"
     assert "steps/s" in win.status.text() and "ETA" in win.status.text()
     assert 0 < win.progress.value() < 1000
     img = win.view.image
