@@ -143,6 +143,7 @@ cdef class Engine:
     cdef signed char[::1] h_dir, o_dir
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
+    cdef unsigned char[::1] wall_near        # per body: bit w set if wall w may touch before the next build
     cdef double[:, :, ::1] w_T
     cdef signed char[:, ::1] w_dir
     # --- per-thread reductions
@@ -247,6 +248,7 @@ cdef class Engine:
         nb = max(self.bp_n, 1)     # wall history per body, or per member for clumps
         self.w_dmax = np.zeros((nb, nw)); self.w_tstar = np.zeros((nb, nw))
         self.w_T = np.zeros((nb, nw, 3)); self.w_dir = np.zeros((nb, nw), dtype=np.int8)
+        self.wall_near = np.zeros(max(self.n, 1), dtype=np.uint8)
         self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
         self.rebuilds = 0
@@ -356,6 +358,7 @@ cdef class Engine:
         cdef int* cidx
         if n < 2:
             self.npairs = 0
+            self._near_walls()
             return 0
         for k in range(3):
             lo[k] = self.bp_pos[0, k]; hi[k] = self.bp_pos[0, k]
@@ -462,8 +465,39 @@ cdef class Engine:
             for k in range(3):
                 self.bp_built[i, k] = self.bp_pos[i, k]
         free(head); free(nxt); free(cidx)
+        self._near_walls()
         self.rebuilds += 1
         return ST_OK
+
+    cdef void _near_walls(self) noexcept nogil:
+        """The walls' counterpart of the pair list: bit w of wall_near[i] is set when wall w
+        is within the bounding radius plus the skin of body i's position now.  Until the
+        next build no body moves more than skin/2, so an unset bit is a wall that
+        _wall_contact would reject; the dry step skips it (most bodies touch no wall).  A
+        dropped wall's history is cleared, as a rejected contact's would be.  Clumps and
+        the wet step, whose wall bridges reach farther, test every wall."""
+        cdef int i, w
+        cdef unsigned char m
+        cdef double h, reach, inner
+        if self.shape_kind == SHAPE_CLUMP:
+            return
+        reach = self.bound_radius + self.skin
+        inner = self.drum_radius - reach
+        for i in range(self.n):
+            m = 0
+            if not self.fixed[i]:
+                for w in range(self.nwalls):
+                    if self.wall_kind[w] == WALL_PLANE:
+                        h = ((self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0]
+                             + (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1]
+                             + (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2])
+                        if h < reach:
+                            m |= <unsigned char>(1 << w)
+                    elif inner <= 0.0 or self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2] > inner * inner:
+                        m |= <unsigned char>(1 << w)
+                    if not (m & (1 << w)):
+                        self._clear_wall_history(i, w)
+            self.wall_near[i] = m
 
     # ------------------------------------------------------------------ contacts
     cdef inline void _accumulate(self, int tid, int i, const double* f, const double* p) noexcept nogil:
@@ -641,10 +675,12 @@ cdef class Engine:
         cdef Contact c
         cdef double r_star
         cdef int w
-        if self.fixed[i]:
+        cdef unsigned char near = self.wall_near[i]     # 0 for fixed bodies (_near_walls)
+        if near == 0:
             return
         for w in range(self.nwalls):
-            self._wall_response(i, w, tid, self._wall_contact(i, w, &c, &r_star), &c, r_star)
+            if near & (1 << w):
+                self._wall_response(i, w, tid, self._wall_contact(i, w, &c, &r_star), &c, r_star)
 
     cdef void _walls_wet(self, int i, int tid) noexcept nogil:
         cdef Contact c
