@@ -149,8 +149,11 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
     T[0] = s * tx + k0 * dperpx
     T[1] = s * ty + k0 * dperpy
     T[2] = s * tz + k0 * dperpz
-    # Eq. 2.36: Amontons' cap.
-    tmag = sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
-    if tmag > mu_fn:
-        limit = mu_fn / tmag
-        T[0] *= limit; T[1] *= limit; T[2] *= limit
+    # Eq. 2.36: Amontons' cap (the root only near or over it: a sticking contact, the
+    # common case, is told from the squares; the 1e-12 covers their rounding)
+    tmag = T[0] * T[0] + T[1] * T[1] + T[2] * T[2]
+    if tmag > mu_fn * mu_fn * (1.0 - 1e-12):
+        tmag = sqrt(tmag)
+        if tmag > mu_fn:
+            limit = mu_fn / tmag
+            T[0] *= limit; T[1] *= limit; T[2] *= limit

@@ -1050,6 +1050,10 @@ cdef inline void tablet_shape_finish(TabletShape* s) noexcept nogil:
         s.rim_sub_hi[k] = c1
         s.rim_sub_u[k] = (h1 - h0) / (c1 - c0) if c1 - c0 > 1e-12 else 0.0
         s.rim_sub_rho[k] = h0 - s.rim_sub_u[k] * c0
+    s.chord_rp = _tt_chord(s, &s.chord_rq)
+    s.drift_K = s.Z
+    if fabs(s.half_edge + s.chord_rq) > s.drift_K:
+        s.drift_K = fabs(s.half_edge + s.chord_rq)
 
 
 cdef inline void _tt_sub_piece(const TabletShape* s, int f, int k,
@@ -1197,14 +1201,13 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
                              const double* b, int fa, int fb, double* cache) noexcept nogil:
     """After a full search that found a contact with features (fa, fb): store the
     certificate, or mark the cache empty when none holds."""
-    cdef double rq, rp, m, v
+    cdef double m, v
     cdef double n[3]
     cdef int k
     cache[0] = 0.0
-    rp = _tt_chord(s, &rq)
-    if rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n):
+    if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n):
         return
-    m = _tt_least_other_lb(s, fa, fb, d, a, b, rp, rq, v)
+    m = _tt_least_other_lb(s, fa, fb, d, a, b, s.chord_rp, s.chord_rq, v)
     if not (v <= m):
         # near a region boundary the neighbouring piece's bound is below v; such contacts
         # usually stay there, so do not try again for a while (searching is cheaper than
@@ -1217,19 +1220,40 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
         cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
 
 
+cdef inline double _tt_drift2(const double* d, const double* a, const double* b,
+                             const double* cache, double K) noexcept nogil:
+    """3 (|d - d0|^2 + K^2 |a - a0|^2 + K^2 |b - b0|^2): by Cauchy-Schwarz its square root
+    bounds the drift delta = |d - d0| + K (|a - a0| + |b - b0|) without three square
+    roots, so most steps of a certificate are checked from squares alone."""
+    cdef double x0 = d[0] - cache[2], x1 = d[1] - cache[3], x2 = d[2] - cache[4]
+    cdef double y0 = a[0] - cache[5], y1 = a[1] - cache[6], y2 = a[2] - cache[7]
+    cdef double z0 = b[0] - cache[8], z1 = b[1] - cache[9], z2 = b[2] - cache[10]
+    return 3.0 * ((x0 * x0 + x1 * x1 + x2 * x2)
+                  + K * K * ((y0 * y0 + y1 * y1 + y2 * y2) + (z0 * z0 + z1 * z1 + z2 * z2)))
+
+
+cdef inline double _tt_drift(const double* d, const double* a, const double* b,
+                             const double* cache, double K) noexcept nogil:
+    """The drift delta = |d - d0| + K (|a - a0| + |b - b0|) since the certificate's pose."""
+    return (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
+            + K * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
+                   + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
+
+
 cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, const double* Ra,
                                       const double* xb, const double* Rb, double* n_hint,
                                       double* cache, Contact* c) noexcept nogil:
     """tablet_tablet with the per-pair certificate `cache` (TT_CACHE doubles, zeroed =
     empty; see above): same result (to rounding), most steps of a lasting contact at the
-    cost of one closed form."""
+    cost of one closed form.  A pair kept apart by its certificate reports depth < 0, an
+    upper bound of -gap (not the gap itself)."""
     cdef double a[3]
     cdef double b[3]
     cdef double d[3]
     cdef double n[3]
     cdef double PA[3]
     cdef double PB[3]
-    cdef double v, delta, K, rp, rq, m
+    cdef double v, delta, m, x, slack
     cdef int code, fa, fb, k
     cdef bint touching, certified
     a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
@@ -1237,35 +1261,34 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
     code = <int>cache[0]
     if code == TT_APART:
-        delta = (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
-                 + s.bounding_radius * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
-                                        + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
-        if delta < cache[1]:
+        m = cache[1]
+        x = _tt_drift2(d, a, b, cache, s.bounding_radius)
+        # the squares first (the 1e-12 covers rounding): delta <= sqrt(x) < m, and
+        # sqrt(x) <= (x + m^2) / 2m gives the reported bound without a root
+        if x < m * m * (1.0 - 1e-12):
+            delta = (x + m * m) / (2.0 * m)
+        else:
+            delta = _tt_drift(d, a, b, cache, s.bounding_radius)
+        if delta < m:
             cache[11] = TT_BY_BOUND
-            c.depth = delta - cache[1]      # an upper bound of -gap, as the search reports
+            c.depth = delta - m             # an upper bound of -gap
             c.normal[0] = n_hint[0]; c.normal[1] = n_hint[1]; c.normal[2] = n_hint[2]
             return 0
         code = 0
     if code > 0:
         fa = (code - 1) // 5
         fb = (code - 1) % 5
-        K = s.Z
-        _tt_chord(s, &v)
-        v = fabs(s.half_edge + v)
-        if v > K:
-            K = v
-        delta = (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
-                 + K * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
-                        + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
         certified = 0
         if _tt_piece_value(s, fa, fb, d, a, b, &v, n):
-            certified = v <= cache[1] - delta - 1e-15 * s.R1
+            slack = cache[1] - 1e-15 * s.R1 - v
+            certified = slack > 0.0 and _tt_drift2(d, a, b, cache, s.drift_K) < slack * slack * (1.0 - 1e-12)
+            if not certified:
+                certified = v <= cache[1] - _tt_drift(d, a, b, cache, s.drift_K) - 1e-15 * s.R1
             cache[11] = TT_BY_BOUND
             if not certified:
                 cache[11] = TT_BY_RENEWED_BOUND
                 # the pose has drifted: renew the bounds here before searching
-                rp = _tt_chord(s, &rq)
-                m = _tt_least_other_lb(s, fa, fb, d, a, b, rp, rq, v)
+                m = _tt_least_other_lb(s, fa, fb, d, a, b, s.chord_rp, s.chord_rq, v)
                 certified = v <= m
                 if certified:
                     cache[1] = m

@@ -47,6 +47,12 @@ cdef struct TabletShape:
     double rim_sub_rho[RIM_SUBZONES]
     double rim_sub_lo[RIM_SUBZONES]
     double rim_sub_hi[RIM_SUBZONES]
+    # the certificate's constants (_tablet.pxd, tablet_tablet_cached), from the fields above:
+    # the rim chord bound's r p and r q (chord_rp < -1e299: no certificate for this shape)
+    # and K, the largest axial offset of a bounding ball's centre (its drift bound)
+    double chord_rp
+    double chord_rq
+    double drift_K
 
 cdef struct Contact:
     double depth         # overlap (> 0 in contact); for nearby separated pairs -gap
