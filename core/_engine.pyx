@@ -16,6 +16,7 @@ Step order (written down once; `Simulation.run` calls `Engine.advance` in chunks
      speed) is folded into the loops above, so it costs a compare per particle.
 State is structure-of-arrays numpy memory owned by the Python `Simulation`.
 """
+cimport cython
 from libc.math cimport sqrt, fabs, cos, sin, floor
 from libc.stdlib cimport malloc, free, calloc
 from libc.string cimport memset
@@ -99,6 +100,9 @@ cdef inline void turn_quaternion(double* q, double wx, double wy, double wz, dou
     q[0] *= nq; q[1] *= nq; q[2] *= nq; q[3] *= nq
 
 
+# final: the step's cdef methods are then called directly, not through the vtable, so the
+# compiler can inline them into the OpenMP loops
+@cython.final
 cdef class Engine:
     # --- sizes and settings
     cdef public int n, shape_kind, nthreads, nwalls
