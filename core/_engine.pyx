@@ -40,6 +40,9 @@ cdef enum:
     WALL_PLANE = 0
     WALL_DRUM = 1
 
+cdef enum:
+    RENORM_EVERY = 64    # steps between quaternion renormalisations (a power of two)
+
 # Status codes of advance(); the Python layer turns them into messages.
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -68,21 +71,23 @@ cdef inline void quat_to_rot(const double* q, double* R) noexcept nogil:
 
 
 cdef inline void turn_quaternion(double* q, double wx, double wy, double wz, double dt,
-                                 bint body_frame) noexcept nogil:
-    """Turn unit quaternion q by the rotation of angle |w| dt about w (Eq. 2.50-2.52) and
-    renormalise.  A body-frame w multiplies on the right (q <- q dq), a world-frame w on
-    the left (q <- dq q)."""
-    cdef double th = sqrt(wx * wx + wy * wy + wz * wz) * dt, s, cw, ex, ey, ez
+                                 bint body_frame, bint renormalise) noexcept nogil:
+    """Turn unit quaternion q by the rotation of angle |w| dt about w (Eq. 2.50-2.52).  A
+    body-frame w multiplies on the right (q <- q dq), a world-frame w on the left
+    (q <- dq q).  dq is a unit quaternion to round-off, so |q| only drifts by rounding
+    (~1e-16 a step): the caller renormalises every RENORM_EVERY steps, not every step."""
+    cdef double th2 = (wx * wx + wy * wy + wz * wz) * (dt * dt), th, s, cw, ex, ey, ez
     cdef double qw = q[0], qx = q[1], qy = q[2], qz = q[3], nq
-    if th == 0.0:
+    if th2 == 0.0:
         return
-    if th < 1e-2:
-        # series of cos(th/2) and sin(th/2)/th, exact to round-off below 1e-2 rad (next
-        # terms ~th^6/46080) and far cheaper than sin and cos every step
-        s = th * th
+    if th2 < 1e-4:
+        # series of cos(th/2) and sin(th/2)/th in th^2, exact to round-off below 1e-2
+        # rad (next terms ~th^6/46080) and far cheaper than sin and cos every step
+        s = th2
         cw = 1.0 - s * (0.125 - s * (1.0 / 384.0))
         s = (0.5 - s * (1.0 / 48.0 - s * (1.0 / 3840.0))) * dt
     else:
+        th = sqrt(th2)
         cw = cos(0.5 * th)
         s = sin(0.5 * th) / (th / dt)
     ex = wx * s; ey = wy * s; ez = wz * s
@@ -96,8 +101,9 @@ cdef inline void turn_quaternion(double* q, double wx, double wy, double wz, dou
         q[1] = cw * qx + ex * qw + ey * qz - ez * qy
         q[2] = cw * qy - ex * qz + ey * qw + ez * qx
         q[3] = cw * qz + ex * qy - ey * qx + ez * qw
-    nq = 1.0 / sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    q[0] *= nq; q[1] *= nq; q[2] *= nq; q[3] *= nq
+    if renormalise:
+        nq = 1.0 / sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        q[0] *= nq; q[1] *= nq; q[2] *= nq; q[3] *= nq
 
 
 # final: the step's cdef methods are then called directly, not through the vtable, so the
@@ -1198,7 +1204,7 @@ cdef class Engine:
         dw[0] = dwx; dw[1] = dwy; dw[2] = dwz
         # Eq. 2.50-2.52, the body-frame increment on the right
         if wx != 0.0 or wy != 0.0 or wz != 0.0:
-            turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, True)
+            turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, True, (self.step & (RENORM_EVERY - 1)) == 0)
             quat_to_rot(&self.quat[i, 0], R)
         ow = &self.omw[i, 0]
         ow[0] = R[0] * wx + R[1] * wy + R[2] * wz
@@ -1222,7 +1228,7 @@ cdef class Engine:
         w[0] = wx; w[1] = wy; w[2] = wz
         wb[0] = wx; wb[1] = wy; wb[2] = wz   # any frame will do
         # the orientation only feeds the output: the world-frame increment on the left
-        turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False)
+        turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False, (self.step & (RENORM_EVERY - 1)) == 0)
         self._after_move(i, tid, v2)
 
     cdef inline double _leapfrog(self, int i, const double* o) noexcept nogil:
