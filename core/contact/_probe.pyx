@@ -489,6 +489,8 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
     cdef double b[3]
     cdef double d[3]
     cdef double n[3]
+    cdef double pa[3]
+    cdef double pb[3]
     cdef double v, rq, rp
     cdef int ia, ib, k
     cdef Contact c
@@ -502,7 +504,7 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
         F[i, 0] = c.feature_a; F[i, 1] = c.feature_b
         for k in range(3):
             a[k] = RA[i, 3 * k + 2]; b[k] = RB[i, 3 * k + 2]; d[k] = XB[i, k] - XA[i, k]
-        if tk._tt_piece_value(&s, c.feature_a, c.feature_b, d, a, b, &v, n):
+        if tk._tt_piece_value(&s, c.feature_a, c.feature_b, d, a, b, &v, n, pa, pb):
             V[i] = v
         for ia in range(5):
             for ib in range(5):

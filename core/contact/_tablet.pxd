@@ -1136,14 +1136,16 @@ cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, cons
 
 cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double* v,
-                                 double* n) noexcept nogil:
-    """v_W and n_W of a patch-patch or rim-patch piece; 0 when this piece's closed form is
-    not a certified bound here (rim region test or patch centre inside the rim cylinder)."""
+                                 double* n, double* pa, double* pb) noexcept nogil:
+    """v_W and n_W of a patch-patch or rim-patch piece, and the piece's two touching points
+    pa (on A, in n) and pb (on B, in -n) relative to A's centre; 0 when this piece's
+    closed form is not a certified bound here (rim region test or patch centre inside
+    the rim cylinder).  Where it is certified these are the support points."""
     cdef double w[3]
     cdef double cr[3]
     cdef double cp[3]
     cdef const double* ax
-    cdef double L, wa, rho2, rho, k, sg, sn, Rp, chi
+    cdef double L, wa, rho2, rho, k, sg, sn, Rp, Ra, Rb, chi
     cdef double r = s.rim_radius
     cdef int fp
     if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
@@ -1153,8 +1155,17 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
         L = sqrt(_tb_dot(w, w))
         if not (L > 0.0):
             return 0
-        v[0] = (s.R1 if fa == FEAT_BAND else s.R2) + (s.R1 if fb == FEAT_BAND else s.R2) - L
+        Ra = s.R1 if fa == FEAT_BAND else s.R2
+        Rb = s.R1 if fb == FEAT_BAND else s.R2
+        v[0] = Ra + Rb - L
         n[0] = w[0] / L; n[1] = w[1] / L; n[2] = w[2] / L
+        # each ball's point along the line of centres
+        pa[0] = <double>(fa - 1) * s.Z * a[0] + Ra * n[0]
+        pa[1] = <double>(fa - 1) * s.Z * a[1] + Ra * n[1]
+        pa[2] = <double>(fa - 1) * s.Z * a[2] + Ra * n[2]
+        pb[0] = d[0] + <double>(fb - 1) * s.Z * b[0] - Rb * n[0]
+        pb[1] = d[1] + <double>(fb - 1) * s.Z * b[1] - Rb * n[1]
+        pb[2] = d[2] + <double>(fb - 1) * s.Z * b[2] - Rb * n[2]
         return 1
     if fa > FEAT_BOTTOM_CAP and fb > FEAT_BOTTOM_CAP:
         return 0
@@ -1194,6 +1205,15 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
     n[0] = sn * (wa * ax[0] + k * w[0]) / L
     n[1] = sn * (wa * ax[1] + k * w[1]) / L
     n[2] = sn * (wa * ax[2] + k * w[2]) / L
+    # the rim's point nearest the patch centre (towards it in the rim plane), and the
+    # patch's point along n from its centre
+    k = r / rho
+    if sn > 0.0:
+        pa[0] = cr[0] + k * w[0]; pa[1] = cr[1] + k * w[1]; pa[2] = cr[2] + k * w[2]
+        pb[0] = cp[0] - Rp * n[0]; pb[1] = cp[1] - Rp * n[1]; pb[2] = cp[2] - Rp * n[2]
+    else:
+        pb[0] = cr[0] + k * w[0]; pb[1] = cr[1] + k * w[1]; pb[2] = cr[2] + k * w[2]
+        pa[0] = cp[0] + Rp * n[0]; pa[1] = cp[1] + Rp * n[1]; pa[2] = cp[2] + Rp * n[2]
     return 1
 
 
@@ -1203,9 +1223,11 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
     certificate, or mark the cache empty when none holds."""
     cdef double m, v
     cdef double n[3]
+    cdef double pa[3]
+    cdef double pb[3]
     cdef int k
     cache[0] = 0.0
-    if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n):
+    if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n, pa, pb):
         return
     m = _tt_least_other_lb(s, fa, fb, d, a, b, s.chord_rp, s.chord_rq, v)
     if not (v <= m):
@@ -1279,7 +1301,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
         fa = (code - 1) // 5
         fb = (code - 1) % 5
         certified = 0
-        if _tt_piece_value(s, fa, fb, d, a, b, &v, n):
+        if _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB):
             slack = cache[1] - 1e-15 * s.R1 - v
             certified = slack > 0.0 and _tt_drift2(d, a, b, cache, s.drift_K) < slack * slack * (1.0 - 1e-12)
             if not certified:
@@ -1295,7 +1317,11 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
                     for k in range(3):
                         cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
         if certified:
-            _tt_points(s, xa, a, xb, b, n, PA, PB, &fa, &fb)
+            # the certified piece's own points are the support points (its features
+            # carry them; only on a region's boundary could _tt_points name the
+            # neighbouring feature, for the same point)
+            for k in range(3):
+                PA[k] += xa[k]; PB[k] += xa[k]
             _tt_fill(s, v, n, PA, PB, fa, fb, n_hint, c)
             return v > 0.0
     touching = tablet_tablet_ex(s, xa, Ra, xb, Rb, n_hint, c, 0.0)

@@ -616,6 +616,8 @@ def test_certified_steps_equal_a_full_search(name):
         np.testing.assert_allclose(seq["depth"][h], ref["depth"][h], rtol=0, atol=1e-12 * scale)
         dots = np.sum(seq["normal"][h] * ref["normal"][h], axis=1)
         assert np.all(dots > 1 - 1e-9), trial
+        # the certified path takes its contact point from the piece, not the support search
+        np.testing.assert_allclose(seq["point"][h], ref["point"][h], rtol=0, atol=1e-9 * scale)
         # where it says "apart", its depth is still an upper bound of -gap (<= 0)
         assert np.all(seq["depth"][~h] <= 0.0)
         hits += int(h.sum())
