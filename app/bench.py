@@ -3,8 +3,9 @@
 1500 tablets (L1 3.2, L2 5.1, L3 8 mm, rho 1200) and 1500 equal-volume spheres
 (7.56 mm) in the 29 cm x 10.5 cm drum at 6 rpm, both with the full physics (rotation,
 Walton-Braun normal, Walton tangential history, moving walls).  Untimed: settle with
-the drum at rest, then turn it; timed: a fixed number of steps at dt = 5e-6 s, on each
-thread count asked for.  Prints particle-steps/s and the tablet/sphere cost ratio.
+the drum at rest, then turn it (by default 0.3 s and 1.0 s, as the peer decks of
+../shared/peer-bench prepare LIGGGHTS and Yade, so the timed bed flows as theirs does);
+timed: a fixed number of steps at dt = 5e-6 s, on each thread count asked for.  Prints particle-steps/s and the tablet/sphere cost ratio.
 """
 from __future__ import annotations
 
@@ -52,6 +53,7 @@ def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr) 
     sim = Simulation(load_scene(drum_scene(shape, count)))
     omega = sim.engine.omega
     t0 = time.perf_counter()
+    sim.engine.set_threads(os.cpu_count() or 1)     # untimed: every core (timing sets its own)
     sim.engine.omega = 0.0
     sim.run(int(round(settle / DT)))
     sim.engine.omega = omega

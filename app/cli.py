@@ -276,7 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=2000, help="timed steps per case")
     b.add_argument("--threads", default="1,2", help="thread counts to time")
     b.add_argument("--settle", type=float, default=0.3, help="untimed settling time [s]")
-    b.add_argument("--spin", type=float, default=0.3, help="untimed rotation before timing [s]")
+    b.add_argument("--spin", type=float, default=1.0,
+                   help="untimed rotation before timing [s] (default 1.0: the peer decks' "
+                        "preparation, ../shared/peer-bench, a bed already flowing)")
     b.add_argument("--count", type=int, default=1500)
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
