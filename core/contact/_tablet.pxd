@@ -934,18 +934,31 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 # the separation means gap >= -f(n0), and f(n0) grows by at most |d - d0| + rb (|a - a0| +
 # |b - b0|) (a body point moves by at most |a - a0| times its distance from the centre
 # when the axis turns from a0 to a), so the pair needs no look until that reaches -f(n0).
+# When the drift has used up the margin the bounds are renewed at the current pose.  Each
+# piece's own LB, kept at [12 + 5 ia + ib], moves by at most |d - d0| + K_A |a - a0| +
+# K_B |b - b0| (K = 0 for the band's ball, which sits at the centre), so a renewal only
+# recomputes the pieces whose kept bound, so lowered, has come within _tt_headroom() of v;
+# the others keep the lowered value (valid at the new pose by the triangle inequality).
 # Cache layout (TT_CACHE doubles per pair): [0] winner code (0 = none, < 0: steps to wait
 # before trying to certify again, TT_APART: separated by a gap of at least [1]), [1] margin
 # min_{P != W} LB_P, [2:5] d0, [5:8] a0, [8:11] b0, [11] how the last call went
-# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling).
+# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling), [12:37] the
+# pieces' LBs at (d0, a0, b0).
 
 cdef enum:
-    TT_CACHE = 12
+    TT_CACHE = 37
+    TT_PIECES = 12
     TT_BY_SEARCH = 0
     TT_BY_BOUND = 1
     TT_BY_RENEWED_BOUND = 2
     TT_RETRY_AFTER = 16    # steps of plain search after a failed certification
     TT_APART = 100
+
+
+cdef inline double _tt_headroom() noexcept nogil:
+    """TT_HEADROOM, in R1: a renewal recomputes a piece's bound once its kept value is
+    within this of v (smaller: cheaper renewals, more of them)."""
+    return 0.002
 
 
 cdef inline double _tt_chord(const TabletShape* s, double* rq) noexcept nogil:
@@ -1134,6 +1147,48 @@ cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, cons
     return m
 
 
+cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const double* d,
+                                 const double* a, const double* b, double v, double* cache,
+                                 bint renew) noexcept nogil:
+    """_tt_least_other_lb that also keeps each piece's LB in cache[TT_PIECES + 5 ia + ib].
+    renew: the kept values refer to the cache's pose (d0, a0, b0); each is lowered by its
+    piece's drift bound and recomputed only when that falls within _tt_headroom() R1 of v
+    (the larger of the two is kept).  Stops early (the certificate has failed) as soon as
+    a bound is below v; the kept values are then incomplete, and the caller drops them."""
+    cdef double m = 1e300, lb, lr, keep = -1e300, enough = v + _tt_headroom() * s.R1
+    cdef double dd = 0.0, da = 0.0, db = 0.0, ka, kb
+    cdef double* plb = &cache[TT_PIECES]
+    cdef int ia, ib
+    if renew:
+        dd = _tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
+        da = _tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
+        db = _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])
+    for ia in range(5):
+        ka = 0.0 if ia == FEAT_BAND else s.drift_K
+        for ib in range(5):
+            if ia == fa and ib == fb:
+                continue
+            if renew:
+                kb = 0.0 if ib == FEAT_BAND else s.drift_K
+                keep = plb[5 * ia + ib] - (dd + ka * da + kb * db)
+            if keep >= enough:
+                lb = keep
+            else:
+                lb = _tt_piece_lb(s, ia, ib, d, a, b, s.chord_rp, s.chord_rq, enough)
+                if lb < enough and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
+                    lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
+                    if lr > lb:
+                        lb = lr
+                if keep > lb:
+                    lb = keep
+            plb[5 * ia + ib] = lb
+            if lb < m:
+                m = lb
+                if m < v:
+                    return m
+    return m
+
+
 cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double* v,
                                  double* n, double* pa, double* pb) noexcept nogil:
@@ -1229,7 +1284,7 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
     cache[0] = 0.0
     if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n, pa, pb):
         return
-    m = _tt_least_other_lb(s, fa, fb, d, a, b, s.chord_rp, s.chord_rq, v)
+    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, 0)
     if not (v <= m):
         # near a region boundary the neighbouring piece's bound is below v; such contacts
         # usually stay there, so do not try again for a while (searching is cheaper than
@@ -1310,7 +1365,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             if not certified:
                 cache[11] = TT_BY_RENEWED_BOUND
                 # the pose has drifted: renew the bounds here before searching
-                m = _tt_least_other_lb(s, fa, fb, d, a, b, s.chord_rp, s.chord_rq, v)
+                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, 1)
                 certified = v <= m
                 if certified:
                     cache[1] = m

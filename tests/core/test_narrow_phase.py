@@ -606,7 +606,7 @@ def test_certified_steps_equal_a_full_search(name):
     sh = shape_of(name)
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     scale = sh["bounding_radius"]
-    hits = certified = total = 0
+    hits = certified = renewed = total = 0
     for trial in range(60):
         xa, qa, xb, qb = _trajectory(rng, sh, 150, 4e-5 * scale, 2e-4)
         seq = P.tablet_tablet_sequence(sh, xa, qa, xb, qb)
@@ -622,12 +622,15 @@ def test_certified_steps_equal_a_full_search(name):
         assert np.all(seq["depth"][~h] <= 0.0)
         hits += int(h.sum())
         certified += int(np.sum(seq["how"][h] > 0))
+        renewed += int(np.sum(seq["how"][h] == 2))
         total += len(h)
     assert hits > 1000
     if sh["flat"]:
         assert certified == 0          # flat faces always search (documented)
     elif name != "thin":               # near-flat caps: bounds too weak to certify (it searches)
         assert certified > 0.3 * hits, (certified, hits)
+        # and renewals (kept piece bounds, lowered by their drift) are part of it
+        assert renewed > 0.01 * hits, (renewed, hits)
 
 
 @pytest.mark.parametrize("latitude", [0.0, 0.15, 0.25, 0.32])
