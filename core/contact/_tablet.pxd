@@ -1119,42 +1119,20 @@ cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const do
     return m
 
 
-cdef inline double _tt_least_other_lb(const TabletShape* s, int fa, int fb, const double* d,
-                                      const double* a, const double* b, double rp,
-                                      double rq, double v) noexcept nogil:
-    """min over the region pairs other than (fa, fb) of their LB; stops early (returning
-    that LB) as soon as one is below v, since the certificate has then failed.  A rim's
-    piece whose whole-region bound is below v is first tried again with its sub-zones
-    (_tt_refined_lb): the whole-region chord sags up to ~r (1 - cos(w/2)) below the rim's
-    support (w the region's width in latitude, 41 deg for the 3.2/5.1/8 mm tablet: 0.26
-    mm), far more than a contact's depth, so without it a contact whose normal is within
-    ~20 deg of a rim's region would never be certified."""
-    cdef double m = 1e300, lb, lr
-    cdef int ia, ib
-    for ia in range(5):
-        for ib in range(5):
-            if ia == fa and ib == fb:
-                continue
-            lb = _tt_piece_lb(s, ia, ib, d, a, b, rp, rq, m)
-            if lb < v and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
-                lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
-                if lr > lb:
-                    lb = lr
-            if lb < m:
-                m = lb
-                if m < v:
-                    return m
-    return m
-
-
 cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double v, double* cache,
                                  bint renew) noexcept nogil:
-    """_tt_least_other_lb that also keeps each piece's LB in cache[TT_PIECES + 5 ia + ib].
-    renew: the kept values refer to the cache's pose (d0, a0, b0); each is lowered by its
-    piece's drift bound and recomputed only when that falls within _tt_headroom() R1 of v
-    (the larger of the two is kept).  Stops early (the certificate has failed) as soon as
-    a bound is below v; the kept values are then incomplete, and the caller drops them."""
+    """min over the region pairs other than (fa, fb) of their LB, each kept in
+    cache[TT_PIECES + 5 ia + ib].  Stops early (returning that LB) as soon as one is below
+    v: the certificate has then failed, the kept values are incomplete, and the caller
+    drops them.  A rim's piece whose whole-region bound is not clearly above v is tried
+    again with its sub-zones (_tt_refined_lb): the whole-region chord sags up to
+    ~r (1 - cos(w/2)) below the rim's support (w the region's width in latitude, 41 deg
+    for the 3.2/5.1/8 mm tablet: 0.26 mm), far more than a contact's depth, so without
+    it a contact whose normal is within ~20 deg of a rim's region would never be
+    certified.  renew: the kept values refer to the cache's pose (d0, a0, b0); each is
+    lowered by its piece's drift bound and recomputed only when that falls within
+    _tt_headroom() R1 of v (the larger of the two is kept)."""
     cdef double m = 1e300, lb, lr, keep = -1e300, enough = v + _tt_headroom() * s.R1
     cdef double dd = 0.0, da = 0.0, db = 0.0, ka, kb
     cdef double* plb = &cache[TT_PIECES]
