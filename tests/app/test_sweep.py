@@ -279,11 +279,9 @@ def test_sweep_survives_a_killed_worker(tmp_path):
 
 def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path):
     write(tmp_path, "base.toml", BASE)
-    # two short cases finish first; the two long ones are running when Ctrl-C comes (long
-    # enough, ~10 s each, that a loaded machine's late Ctrl-C still finds them running:
-    # at 1.0 s of drum time they once finished first)
+    # two short cases finish first; the two long ones are running when Ctrl-C comes
     sweep = write(tmp_path, "c.toml", 'scene = "base.toml"\nmode = "zip"\n[axes]\n'
-                                      '"drum.speed_rpm" = [4, 8, 12, 16]\n"run.duration" = [0.05, 0.06, 4.0, 4.4]\n')
+                                      '"drum.speed_rpm" = [4, 8, 12, 16]\n"run.duration" = [0.05, 0.06, 1.0, 1.1]\n')
     out = tmp_path / "out"
     p = subprocess.Popen([PY, "-m", "pancoat", "sweep", str(sweep), "-o", str(out), "--workers", "2"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -296,7 +294,7 @@ def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path):
     assert "Traceback" not in err
     kept = rows_of(out / "summary.csv")
     assert 1 <= len(kept) < 4 and all(r["status"] == "done" for r in kept.values())
-    stopped = out / "cases" / "drum.speed_rpm=16__run.duration=4.4.h5"
+    stopped = out / "cases" / "drum.speed_rpm=16__run.duration=1.1.h5"
     assert stopped.name[:-3] not in kept
     if stopped.exists():                # it had started: closed cleanly, marked incomplete
         with h5py.File(stopped, "r") as f:
