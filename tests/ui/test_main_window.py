@@ -46,10 +46,15 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
     qtbot.mouseClick(win.run_btn, Qt.LeftButton)
     assert win.run_state == "running" and not win.run_btn.isEnabled()
     beat0 = win.heartbeat
-    # frames are drawn, and the profile, angle and energy plots fill while it runs
+    # frames are drawn, and the profile, angle and energy plots fill while it runs (the
+    # profile shows the latest frame's surface, which a frame between two good ones may
+    # lack: wait for one that has it rather than look at one moment)
+    def profile_points():
+        x = win.plots.profile_now.getData()[0]
+        return 0 if x is None else len(x)
     qtbot.waitUntil(lambda: win.images_shown >= 3 and len(win.plots.t_ke) >= 3
-                    and len(win.plots.t_angle) >= 2, timeout=30000)
-    assert win.plots.profile_now.getData()[0] is not None and len(win.plots.profile_now.getData()[0]) > 3
+                    and len(win.plots.t_angle) >= 2 and profile_points() > 3, timeout=30000)
+    assert profile_points() > 3
     # the GUI's event loop keeps turning while the worker runs (its timer ticks every
     # 20 ms); a stalled loop would not reach 10 ticks in 5 s.  Counted while the run is
     # going, not over a fixed window: a faster engine reaches the frames above sooner.
