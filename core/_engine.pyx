@@ -25,7 +25,7 @@ from cython.parallel cimport prange, threadid
 import numpy as np
 
 from pancoat.core.contact._types cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, tablet_shape_finish
+from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_SLOTS, tablet_shape_finish
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
@@ -150,6 +150,7 @@ cdef class Engine:
     cdef double[::1] h_dmax, h_tstar, o_dmax, o_tstar
     cdef double[:, ::1] h_T, h_hint, o_T, o_hint
     cdef double[:, ::1] h_cert, o_cert     # tablet pairs: narrow-phase certificate (TT_CACHE)
+    cdef double[:, ::1] h_plb, o_plb       # and its kept piece bounds (TT_PIECE_SLOTS; read at renewals)
     cdef signed char[::1] h_dir, o_dir
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
@@ -304,10 +305,14 @@ cdef class Engine:
         # certificates depend only on the pair's pose, so they are carried like the history
         # (a rebuild or a growth then changes nothing in the trajectory)
         cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
+        plb = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_PIECE_SLOTS))
         if m > 0 and self.shape_kind == SHAPE_TABLET:
             cert[:m] = self.h_cert[:m]
+            plb[:m] = self.h_plb[:m]
         self.h_cert = cert
         self.o_cert = np.zeros_like(cert)
+        self.h_plb = plb
+        self.o_plb = np.zeros_like(plb)
         self.old_i = np.zeros(capacity, np.int32); self.old_j = np.zeros(capacity, np.int32)
         self.o_dmax = np.zeros(capacity); self.o_tstar = np.zeros(capacity)
         self.o_T = np.zeros((capacity, 3)); self.o_hint = np.zeros((capacity, 3))
@@ -333,6 +338,8 @@ cdef class Engine:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.o_cert[p, k] = self.h_cert[p, k]
+                    for k in range(TT_PIECE_SLOTS):
+                        self.o_plb[p, k] = self.h_plb[p, k]
             if self.liquid_on:
                 for p in range(count):
                     self.lo_on[p] = self.l_on[p]
@@ -349,6 +356,8 @@ cdef class Engine:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.h_cert[p, k] = self.o_cert[p, k]
+                    for k in range(TT_PIECE_SLOTS):
+                        self.h_plb[p, k] = self.o_plb[p, k]
             if self.liquid_on:
                 for p in range(count):
                     self.l_on[p] = self.lo_on[p]
@@ -456,6 +465,8 @@ cdef class Engine:
                     if self.shape_kind == SHAPE_TABLET:
                         for k in range(TT_CACHE):
                             self.h_cert[a, k] = self.o_cert[q, k]
+                        for k in range(TT_PIECE_SLOTS):
+                            self.h_plb[a, k] = self.o_plb[q, k]
                     if self.liquid_on:
                         self.l_on[a] = self.lo_on[q]
                         for k in range(3):
@@ -555,7 +566,7 @@ cdef class Engine:
             if self.shape_kind == SHAPE_TABLET:
                 return tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
                                             &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
-                                            &self.h_cert[k, 0], c)
+                                            &self.h_cert[k, 0], &self.h_plb[k, 0], c)
             return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
                                  self.sphere_radius, &self.pos[j, 0], c)
         return 0

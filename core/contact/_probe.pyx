@@ -182,6 +182,7 @@ def tablet_tablet_sequence(shape, xa, qa, xb, qb):
     cdef double[:, ::1] RB = RB_
     cdef double hint[3]
     cdef double cert[tk.TT_CACHE]
+    cdef double plb[tk.TT_PIECE_SLOTS]
     cdef _Sink out = _Sink(M)
     cdef Contact c
     cdef bint hit
@@ -193,7 +194,7 @@ def tablet_tablet_sequence(shape, xa, qa, xb, qb):
     for i in range(M):
         _clear(&c)
         hit = tk.tablet_tablet_cached(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0],
-                                      hint, cert, &c)
+                                      hint, cert, plb, &c)
         how[i] = <int>cert[11]
         out.put(i, &c, hit)
     out.o["how"] = how_a

@@ -935,19 +935,19 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 # |b - b0|) (a body point moves by at most |a - a0| times its distance from the centre
 # when the axis turns from a0 to a), so the pair needs no look until that reaches -f(n0).
 # When the drift has used up the margin the bounds are renewed at the current pose.  Each
-# piece's own LB, kept at [12 + 5 ia + ib], moves by at most |d - d0| + K_A |a - a0| +
+# piece's own LB, kept in the pair's second array (TT_PIECE_SLOTS doubles, at 5 ia + ib;
+# read only at renewals, so the per-step check's row stays small), moves by at most |d - d0| + K_A |a - a0| +
 # K_B |b - b0| (K = 0 for the band's ball, which sits at the centre), so a renewal only
 # recomputes the pieces whose kept bound, so lowered, has come within _tt_headroom() of v;
 # the others keep the lowered value (valid at the new pose by the triangle inequality).
 # Cache layout (TT_CACHE doubles per pair): [0] winner code (0 = none, < 0: steps to wait
 # before trying to certify again, TT_APART: separated by a gap of at least [1]), [1] margin
 # min_{P != W} LB_P, [2:5] d0, [5:8] a0, [8:11] b0, [11] how the last call went
-# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling), [12:37] the
-# pieces' LBs at (d0, a0, b0).
+# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling).
 
 cdef enum:
-    TT_CACHE = 37
-    TT_PIECES = 12
+    TT_CACHE = 12
+    TT_PIECE_SLOTS = 25    # the kept piece bounds (a second per-pair array)
     TT_BY_SEARCH = 0
     TT_BY_BOUND = 1
     TT_BY_RENEWED_BOUND = 2
@@ -1120,10 +1120,10 @@ cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const do
 
 
 cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const double* d,
-                                 const double* a, const double* b, double v, double* cache,
-                                 bint renew) noexcept nogil:
+                                 const double* a, const double* b, double v, const double* cache,
+                                 double* plb, bint renew) noexcept nogil:
     """min over the region pairs other than (fa, fb) of their LB, each kept in
-    cache[TT_PIECES + 5 ia + ib].  Stops early (returning that LB) as soon as one is below
+    plb[5 ia + ib].  Stops early (returning that LB) as soon as one is below
     v: the certificate has then failed, the kept values are incomplete, and the caller
     drops them.  A rim's piece whose whole-region bound is not clearly above v is tried
     again with its sub-zones (_tt_refined_lb): the whole-region chord sags up to
@@ -1135,7 +1135,6 @@ cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const dou
     _tt_headroom() R1 of v (the larger of the two is kept)."""
     cdef double m = 1e300, lb, lr, keep = -1e300, enough = v + _tt_headroom() * s.R1
     cdef double dd = 0.0, da = 0.0, db = 0.0, ka, kb
-    cdef double* plb = &cache[TT_PIECES]
     cdef int ia, ib
     if renew:
         dd = _tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
@@ -1251,7 +1250,8 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
 
 
 cdef inline void _tt_certify(const TabletShape* s, const double* d, const double* a,
-                             const double* b, int fa, int fb, double* cache) noexcept nogil:
+                             const double* b, int fa, int fb, double* cache,
+                             double* plb) noexcept nogil:
     """After a full search that found a contact with features (fa, fb): store the
     certificate, or mark the cache empty when none holds."""
     cdef double m, v
@@ -1262,7 +1262,7 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
     cache[0] = 0.0
     if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n, pa, pb):
         return
-    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, 0)
+    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 0)
     if not (v <= m):
         # near a region boundary the neighbouring piece's bound is below v; such contacts
         # usually stay there, so do not try again for a while (searching is cheaper than
@@ -1297,9 +1297,9 @@ cdef inline double _tt_drift(const double* d, const double* a, const double* b,
 
 cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, const double* Ra,
                                       const double* xb, const double* Rb, double* n_hint,
-                                      double* cache, Contact* c) noexcept nogil:
+                                      double* cache, double* plb, Contact* c) noexcept nogil:
     """tablet_tablet with the per-pair certificate `cache` (TT_CACHE doubles, zeroed =
-    empty; see above): same result (to rounding), most steps of a lasting contact at the
+    empty) and its kept piece bounds `plb` (TT_PIECE_SLOTS; see above): same result (to rounding), most steps of a lasting contact at the
     cost of one closed form.  A pair kept apart by its certificate reports depth < 0, an
     upper bound of -gap (not the gap itself)."""
     cdef double a[3]
@@ -1343,7 +1343,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             if not certified:
                 cache[11] = TT_BY_RENEWED_BOUND
                 # the pose has drifted: renew the bounds here before searching
-                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, 1)
+                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1)
                 certified = v <= m
                 if certified:
                     cache[1] = m
@@ -1362,7 +1362,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     if code < 0:
         cache[0] = code + 1          # count down to the next attempt
     elif touching and not s.flat:
-        _tt_certify(s, d, a, b, c.feature_a, c.feature_b, cache)
+        _tt_certify(s, d, a, b, c.feature_a, c.feature_b, cache, plb)
     elif not touching and c.depth < 0.0:
         # proven apart by at least -depth: skip the pair until it may have closed that
         # (only worth a slot when the gap is more than a little motion)
