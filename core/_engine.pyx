@@ -152,6 +152,14 @@ cdef class Engine:
     cdef double[:, ::1] h_cert, o_cert     # tablet pairs: narrow-phase certificate (TT_CACHE)
     cdef double[:, ::1] h_plb, o_plb       # and its kept piece bounds (TT_PIECE_SLOTS; read at renewals)
     cdef signed char[::1] h_dir, o_dir
+    # dry pairs proven apart wait out their gap: pair k is skipped while the motion budget
+    # (a bound on how far any pair has closed since the run's start) is below h_skip[k]
+    cdef double[::1] h_skip
+    cdef int[::1] active                    # this step's pairs to evaluate
+    cdef public double motion               # the budget [m], from 0 at each advance()
+    cdef double rot_reach                   # the drift's lever for a turn (tablets: bounding radius)
+    cdef double[::1] vmax2_t, wmax2_t       # per thread, this step: largest |v|^2, |omega|^2
+    cdef public long long pair_evals        # listed pairs evaluated, summed over steps
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
     cdef unsigned char[::1] wall_near        # per body: bit w set if wall w may touch before the next build
@@ -262,6 +270,8 @@ cdef class Engine:
         self.wall_near = np.zeros(max(self.n, 1), dtype=np.uint8)
         self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
+        self.pair_evals = 0
+        self.rot_reach = self.bound_radius if self.shape_kind == SHAPE_TABLET else 0.0
         self.rebuilds = 0
         self.need_rebuild = 1
         for k in range(self.n):
@@ -279,6 +289,8 @@ cdef class Engine:
         self.maxdepth_t = np.zeros(self.nthreads)
         self.maxdisp_t = np.zeros(self.nthreads)
         self.bad_t = np.full(self.nthreads, -1, dtype=np.int32)
+        self.vmax2_t = np.zeros(self.nthreads)
+        self.wmax2_t = np.zeros(self.nthreads)
         if self.liquid_on:
             self.lq_ft = np.zeros((self.nthreads, max(self.n, 1), 6))
             self.lq_diss_t = np.zeros(self.nthreads)
@@ -317,6 +329,8 @@ cdef class Engine:
         self.o_dmax = np.zeros(capacity); self.o_tstar = np.zeros(capacity)
         self.o_T = np.zeros((capacity, 3)); self.o_hint = np.zeros((capacity, 3))
         self.o_dir = np.zeros(capacity, np.int8)
+        self.h_skip = np.zeros(capacity)     # 0: evaluate at the next step
+        self.active = np.zeros(capacity, np.int32)
         self.capacity = capacity
         self.npairs = m
         if self.liquid_on:
@@ -482,6 +496,8 @@ cdef class Engine:
                         for k in range(3):
                             self.l_hint[a, k] = 0.0
         self.npairs = m
+        for a in range(m):
+            self.h_skip[a] = 0.0        # the waits refer to the old list: all pairs again
         for i in range(n):
             for k in range(3):
                 self.bp_built[i, k] = self.bp_pos[i, k]
@@ -569,6 +585,7 @@ cdef class Engine:
                                             &self.h_cert[k, 0], &self.h_plb[k, 0], c)
             return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
                                  self.sphere_radius, &self.pos[j, 0], c)
+        c.depth = rr - sqrt(dx * dx + dy * dy + dz * dz)    # minus the bounding spheres' gap
         return 0
 
     cdef inline void _pair_force(self, int k, int tid, int i, int j, const Contact* c,
@@ -618,8 +635,14 @@ cdef class Engine:
     # chosen once per step: a call into the liquid code, even one never taken, keeps each
     # Contact in memory and cost a dry sphere step 2.5 % (pancoat bench --lean).
     cdef void _pair(self, int k, int tid) noexcept nogil:
+        """Dry pair k.  Apart, the kernels' depth is <= -gap (exact, or a bound), and
+        the pair cannot close before the budget has grown by that gap: it waits."""
         cdef Contact c
-        self._pair_response(k, tid, self._pair_contact(k, &c), &c)
+        cdef bint touching = self._pair_contact(k, &c)
+        self._pair_response(k, tid, touching, &c)
+        if not touching and c.depth < 0.0:
+            # (the 1e-12 bounding radii cover the rounding of the gap and of the budget)
+            self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
 
     cdef void _pair_wet(self, int k, int tid) noexcept nogil:
         cdef Contact c
@@ -1221,7 +1244,7 @@ cdef class Engine:
         ow[0] = R[0] * wx + R[1] * wy + R[2] * wz
         ow[1] = R[3] * wx + R[4] * wy + R[5] * wz
         ow[2] = R[6] * wx + R[7] * wy + R[8] * wz
-        self._after_move(i, tid, v2)
+        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
 
     cdef void _integrate_sphere(self, int i, int tid, double* o) noexcept nogil:
         """Spheres: isotropic inertia makes Euler's equations (2.5-2.7) free of gyroscopic
@@ -1240,7 +1263,7 @@ cdef class Engine:
         wb[0] = wx; wb[1] = wy; wb[2] = wz   # any frame will do
         # the orientation only feeds the output: the world-frame increment on the left
         turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False, (self.step & (RENORM_EVERY - 1)) == 0)
-        self._after_move(i, tid, v2)
+        self._after_move(i, tid, v2, wx * wx + wy * wy + wz * wz)
 
     cdef inline double _leapfrog(self, int i, const double* o) noexcept nogil:
         """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt.
@@ -1258,13 +1281,14 @@ cdef class Engine:
         x[2] += vz * dt
         return vx * vx + vy * vy + vz * vz
 
-    cdef inline void _after_move(self, int i, int tid, double v2) noexcept nogil:
+    cdef inline void _after_move(self, int i, int tid, double v2, double w2) noexcept nogil:
         """The guard's speed check and the neighbour list's displacement check, folded into
         the integration so they cost a few compares.  NaN fails every comparison, so
         "not (v2 <= limit)" catches a non-finite velocity too.  v2 = |v|^2 from _leapfrog.
         A spin alone is not bounded here (it cost 0.6 % of a sphere step): a runaway spin
         drives the contact forces and so the speeds, and a non-finite one is caught by
-        Simulation's energy check after every chunk, before any frame is written."""
+        Simulation's energy check after every chunk, before any frame is written.
+        The largest |v|^2 and |omega|^2 feed the motion budget of the pairs kept apart."""
         cdef double dx, dy, dz, dd
         if not (v2 <= self.speed_limit2):
             if self.bad_t[tid] < 0:
@@ -1275,6 +1299,10 @@ cdef class Engine:
         dd = dx * dx + dy * dy + dz * dz
         if dd > self.maxdisp_t[tid]:
             self.maxdisp_t[tid] = dd
+        if v2 > self.vmax2_t[tid]:
+            self.vmax2_t[tid] = v2
+        if w2 > self.wmax2_t[tid]:
+            self.wmax2_t[tid] = w2
 
     cdef void _omega_world_all(self):
         cdef int i
@@ -1288,8 +1316,8 @@ cdef class Engine:
     # ------------------------------------------------------------------ the loop
     cdef int _advance(self, long long nsteps, long long* done) noexcept nogil:
         cdef long long s
-        cdef int k, i, t, st, nth = self.nthreads, n = self.n, bad, kp, ip
-        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx
+        cdef int k, i, t, st, nth = self.nthreads, n = self.n, bad, kp, ip, m
+        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx, budget, vm, wm
         done[0] = 0
         for s in range(nsteps):
             if self.shape_kind == SHAPE_CLUMP:
@@ -1307,6 +1335,8 @@ cdef class Engine:
                     self.counts_t[t, k] = 0
                 self.maxdepth_t[t] = 0.0
                 self.maxdisp_t[t] = 0.0
+                self.vmax2_t[t] = 0.0
+                self.wmax2_t[t] = 0.0
             for i in range(n):
                 self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
                 self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
@@ -1321,8 +1351,16 @@ cdef class Engine:
                 for ip in prange(n, num_threads=nth, schedule="static"):
                     self._walls_wet(ip, threadid())
             else:
-                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
-                    self._pair(kp, threadid())
+                # the pairs whose wait is over (branch-free: a list walk that skips would
+                # mispredict on every other pair)
+                m = 0
+                budget = self.motion
+                for kp in range(self.npairs):
+                    self.active[m] = kp
+                    m += self.h_skip[kp] <= budget
+                self.pair_evals += m
+                for kp in prange(m, num_threads=nth, schedule="static"):
+                    self._pair(self.active[kp], threadid())
                 for ip in prange(n, num_threads=nth, schedule="static"):
                     self._walls(ip, threadid())
             md = 0.0
@@ -1337,6 +1375,17 @@ cdef class Engine:
                 self._liquid_dashpots()
             for ip in prange(n, num_threads=nth, schedule="static"):
                 self._integrate(ip, threadid())
+            # the budget: in this step's move no pair closed by more than the two bodies'
+            # largest displacement and, for a tablet's certificate, turn times its lever
+            # (chord <= arc); the 1e-6 and 1e-14 m cover rounding
+            vm = 0.0
+            wm = 0.0
+            for t in range(nth):
+                if self.vmax2_t[t] > vm:
+                    vm = self.vmax2_t[t]
+                if self.wmax2_t[t] > wm:
+                    wm = self.wmax2_t[t]
+            self.motion += (2.0 * (1.0 + 1e-6) * self.dt) * (sqrt(vm) + self.rot_reach * sqrt(wm)) + 1e-14
             self.step += 1
             done[0] += 1
             self.drum_angle += self.omega * self.dt
@@ -1362,7 +1411,11 @@ cdef class Engine:
     def advance(self, long long nsteps):
         """Run nsteps with the GIL released; returns (status, steps_done)."""
         cdef long long done = 0, total = 0
-        cdef int st
+        cdef int st, k
+        # the state may have been changed between calls: every pair is evaluated again
+        self.motion = 0.0
+        for k in range(self.npairs):
+            self.h_skip[k] = 0.0
         while True:
             with nogil:
                 st = self._advance(nsteps - total, &done)
