@@ -100,13 +100,8 @@ cdef inline int _tb_feat(const TabletShape* s, double c) noexcept nogil:
 
 
 cdef inline double _tb_feat_radius(const TabletShape* s, int f) noexcept nogil:
-    if f == FEAT_BAND:
-        return s.R1
-    if f == FEAT_TOP_CAP or f == FEAT_BOTTOM_CAP:
-        if s.flat:
-            return 1e300
-        return s.R2
-    return 0.0
+    """Contact.radius_* of tablet feature f: R1, R2 (1e300 flat) or 0 for a rim."""
+    return s.feat_radius[f]
 
 
 cdef inline void _tb_offset(const TabletShape* s, const double* a, const double* n,
@@ -176,12 +171,9 @@ cdef inline void tablet_support(const TabletShape* s, const double* x, const dou
 
 
 cdef inline int _tb_pair_class(int fa, int fb) noexcept nogil:
-    cdef int k = 0
-    if fa == FEAT_TOP_RIM or fa == FEAT_BOTTOM_RIM:
-        k += 1
-    if fb == FEAT_TOP_RIM or fb == FEAT_BOTTOM_RIM:
-        k += 1
-    return k          # PAIR_PATCH_PATCH, PAIR_RIM_PATCH, PAIR_RIM_RIM
+    # PAIR_PATCH_PATCH, PAIR_RIM_PATCH, PAIR_RIM_RIM: the rims are the features 3 and 4
+    # (counted without a branch: the feature pair changes from one pair to the next)
+    return (<unsigned int>(fa - FEAT_TOP_RIM) <= 1) + (<unsigned int>(fb - FEAT_TOP_RIM) <= 1)
 
 
 # ---------------------------------------------------------------- tablet - tablet
@@ -1064,6 +1056,13 @@ cdef inline void tablet_shape_finish(TabletShape* s) noexcept nogil:
         s.rim_sub_u[k] = (h1 - h0) / (c1 - c0) if c1 - c0 > 1e-12 else 0.0
         s.rim_sub_rho[k] = h0 - s.rim_sub_u[k] * c0
     s.chord_rp = _tt_chord(s, &s.chord_rq)
+    for k in range(5):
+        s.feat_radius[k] = 0.0; s.ball_u[k] = 0.0; s.ball_R[k] = 0.0
+    s.feat_radius[FEAT_BAND] = s.R1
+    s.feat_radius[FEAT_TOP_CAP] = 1e300 if s.flat else s.R2
+    s.feat_radius[FEAT_BOTTOM_CAP] = s.feat_radius[FEAT_TOP_CAP]
+    s.ball_u[FEAT_TOP_CAP] = -s.Z; s.ball_u[FEAT_BOTTOM_CAP] = s.Z
+    s.ball_R[FEAT_BAND] = s.R1; s.ball_R[FEAT_TOP_CAP] = s.R2; s.ball_R[FEAT_BOTTOM_CAP] = s.R2
     s.drift_K = s.Z
     if fabs(s.half_edge + s.chord_rq) > s.drift_K:
         s.drift_K = fabs(s.half_edge + s.chord_rq)
@@ -1177,27 +1176,26 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
     cdef double cr[3]
     cdef double cp[3]
     cdef const double* ax
-    cdef double L, wa, rho2, rho, k, sg, sn, Rp, Ra, Rb, chi
+    cdef double L, wa, rho2, rho, k, sg, sn, Rp, Ra, Rb, chi, ua, ub
     cdef double r = s.rim_radius
     cdef int fp
     if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
-        w[0] = d[0] + <double>(fb - 1) * s.Z * b[0] - <double>(fa - 1) * s.Z * a[0]
-        w[1] = d[1] + <double>(fb - 1) * s.Z * b[1] - <double>(fa - 1) * s.Z * a[1]
-        w[2] = d[2] + <double>(fb - 1) * s.Z * b[2] - <double>(fa - 1) * s.Z * a[2]
+        # the two balls' centres, A's relative to its centre (offsets from the tables: a
+        # branch on the feature would mispredict from one pair to the next)
+        ua = s.ball_u[fa]; ub = s.ball_u[fb]
+        cp[0] = ua * a[0]; cp[1] = ua * a[1]; cp[2] = ua * a[2]
+        cr[0] = d[0] + ub * b[0]; cr[1] = d[1] + ub * b[1]; cr[2] = d[2] + ub * b[2]
+        w[0] = cr[0] - cp[0]; w[1] = cr[1] - cp[1]; w[2] = cr[2] - cp[2]
         L = sqrt(_tb_dot(w, w))
         if not (L > 0.0):
             return 0
-        Ra = s.R1 if fa == FEAT_BAND else s.R2
-        Rb = s.R1 if fb == FEAT_BAND else s.R2
+        Ra = s.ball_R[fa]
+        Rb = s.ball_R[fb]
         v[0] = Ra + Rb - L
         n[0] = w[0] / L; n[1] = w[1] / L; n[2] = w[2] / L
         # each ball's point along the line of centres
-        pa[0] = <double>(fa - 1) * s.Z * a[0] + Ra * n[0]
-        pa[1] = <double>(fa - 1) * s.Z * a[1] + Ra * n[1]
-        pa[2] = <double>(fa - 1) * s.Z * a[2] + Ra * n[2]
-        pb[0] = d[0] + <double>(fb - 1) * s.Z * b[0] - Rb * n[0]
-        pb[1] = d[1] + <double>(fb - 1) * s.Z * b[1] - Rb * n[1]
-        pb[2] = d[2] + <double>(fb - 1) * s.Z * b[2] - Rb * n[2]
+        pa[0] = cp[0] + Ra * n[0]; pa[1] = cp[1] + Ra * n[1]; pa[2] = cp[2] + Ra * n[2]
+        pb[0] = cr[0] - Rb * n[0]; pb[1] = cr[1] - Rb * n[1]; pb[2] = cr[2] - Rb * n[2]
         return 1
     if fa > FEAT_BOTTOM_CAP and fb > FEAT_BOTTOM_CAP:
         return 0
@@ -1219,7 +1217,7 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
         cr[2] = d[2] + sg * s.half_edge * b[2]
         cp[0] = <double>(fp - 1) * s.Z * a[0]; cp[1] = <double>(fp - 1) * s.Z * a[1]
         cp[2] = <double>(fp - 1) * s.Z * a[2]
-    Rp = s.R1 if fp == FEAT_BAND else s.R2
+    Rp = s.ball_R[fp]
     w[0] = cp[0] - cr[0]; w[1] = cp[1] - cr[1]; w[2] = cp[2] - cr[2]
     wa = _tb_dot(w, ax)
     w[0] -= wa * ax[0]; w[1] -= wa * ax[1]; w[2] -= wa * ax[2]

@@ -53,6 +53,12 @@ cdef struct TabletShape:
     double chord_rp
     double chord_rq
     double drift_K
+    # per tablet feature (FEAT_TOP_CAP .. FEAT_BOTTOM_RIM), so the kernels look them up
+    # instead of branching on the feature: Contact.radius_* of the feature, and a patch's
+    # ball (centre offset along the axis, radius; 0 for the rims)
+    double feat_radius[5]
+    double ball_u[5]
+    double ball_R[5]
 
 cdef struct Contact:
     double depth         # overlap (> 0 in contact); for nearby separated pairs -gap
