@@ -160,6 +160,7 @@ cdef class Engine:
     cdef double rot_reach                   # the drift's lever for a turn (tablets: bounding radius)
     cdef double[::1] vmax2_t, wmax2_t       # per thread, this step: largest |v|^2, |omega|^2
     cdef public long long pair_evals        # listed pairs evaluated, summed over steps
+    cdef public bint wait_apart             # 0: every listed pair every step (tests compare)
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
     cdef unsigned char[::1] wall_near        # per body: bit w set if wall w may touch before the next build
@@ -271,6 +272,7 @@ cdef class Engine:
         self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
         self.pair_evals = 0
+        self.wait_apart = 1
         self.rot_reach = self.bound_radius if self.shape_kind == SHAPE_TABLET else 0.0
         self.rebuilds = 0
         self.need_rebuild = 1
@@ -640,7 +642,7 @@ cdef class Engine:
         cdef Contact c
         cdef bint touching = self._pair_contact(k, &c)
         self._pair_response(k, tid, touching, &c)
-        if not touching and c.depth < 0.0:
+        if not touching and c.depth < 0.0 and self.wait_apart:
             # (the 1e-12 bounding radii cover the rounding of the gap and of the budget)
             self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
 

@@ -221,3 +221,25 @@ def test_tangential_law_cube_root_is_accurate():
     assert np.all(np.abs(y - ref)[ours] <= np.spacing(ref[ours]))
     np.testing.assert_allclose(y[~ours], ref[~ours], rtol=1e-15, atol=0)
     assert y[x == 0.0][0] == 0.0 and y[x == 1.0][0] == 1.0
+
+
+@pytest.mark.parametrize("shape", ["tablet", "sphere"])
+def test_pairs_kept_apart_by_the_motion_budget_change_nothing(shape):
+    """A dry pair proven apart is not evaluated again until the motion budget says it may
+    have closed.  If that budget were too small a contact would start late and the run
+    would differ: the run must equal, bit for bit, one that evaluates every listed pair
+    every step, while evaluating far fewer."""
+    from pancoat.bench import drum_scene
+    states, evals = [], []
+    for wait in (True, False):
+        sim = Simulation(load_scene(drum_scene(shape, 300)))
+        sim.engine.wait_apart = wait
+        sim.engine.set_threads(1)
+        p0 = sim.engine.pair_evals
+        sim.run(40000)     # the random fill falls and lands: contacts start and end
+        assert sim.engine.counts()[:3].sum() > 100
+        evals.append(sim.engine.pair_evals - p0)
+        states.append(np.concatenate([np.ravel(sim.state[k]) for k in
+                                      ("position", "velocity", "orientation", "omega_body")]))
+    assert np.array_equal(states[0], states[1])
+    assert evals[0] < 0.8 * evals[1], evals
