@@ -25,28 +25,28 @@ from pancoat import bench_variants
 #: (what, text in core/_engine.pyx, replacement): the guard's statements, deleted
 GUARD_PATCHES = (
     ("pair overlap tracking",
-     "        if c.depth > self.maxdepth_t[tid]:\n            self.maxdepth_t[tid] = c.depth\n"
+     "        if c.depth > self.maxdepth_t[tid, 0]:\n            self.maxdepth_t[tid, 0] = c.depth\n"
      "        self.counts_t[tid, c.pair_class] += 1",
      "        self.counts_t[tid, c.pair_class] += 1"),
     ("wall overlap tracking",
-     "        if c.depth > self.maxdepth_t[tid]:\n            self.maxdepth_t[tid] = c.depth\n"
+     "        if c.depth > self.maxdepth_t[tid, 0]:\n            self.maxdepth_t[tid, 0] = c.depth\n"
      "        self.counts_t[tid, 3 +",
      "        self.counts_t[tid, 3 +"),
     ("clump overlap tracking",
-     "        if c.depth > self.maxdepth_t[tid]:\n            self.maxdepth_t[tid] = c.depth\n"
+     "        if c.depth > self.maxdepth_t[tid, 0]:\n            self.maxdepth_t[tid, 0] = c.depth\n"
      "        self.counts_t[tid, PAIR_PATCH_PATCH] += 1",
      "        self.counts_t[tid, PAIR_PATCH_PATCH] += 1"),
     ("clump wall overlap tracking",
-     "            if c.depth > self.maxdepth_t[tid]:\n                self.maxdepth_t[tid] = c.depth\n"
+     "            if c.depth > self.maxdepth_t[tid, 0]:\n                self.maxdepth_t[tid, 0] = c.depth\n"
      "            self.counts_t[tid, 3] += 1",
      "            self.counts_t[tid, 3] += 1"),
     ("speed bound",
      "        if not (v2 <= self.speed_limit2):\n"
-     "            if self.bad_t[tid] < 0:\n                self.bad_t[tid] = i\n",
+     "            if self.bad_t[tid, 0] < 0:\n                self.bad_t[tid, 0] = i\n",
      ""),
     ("overlap check",
-     "            md = 0.0\n            for t in range(nth):\n                if self.maxdepth_t[t] > md:\n"
-     "                    md = self.maxdepth_t[t]\n            if not (md <= self.depth_limit):\n"
+     "            md = 0.0\n            for t in range(nth):\n                if self.maxdepth_t[t, 0] > md:\n"
+     "                    md = self.maxdepth_t[t, 0]\n            if not (md <= self.depth_limit):\n"
      "                self.fail_status = ST_OVERLAP\n                self.fail_value = md\n"
      "                return ST_OVERLAP\n",
      ""),

@@ -61,6 +61,7 @@ COUNT_COLUMNS = ("particle-particle patch-patch", "particle-particle rim-patch",
 cdef enum:
     NCOUNT = 5
     MAXWALLS = 4
+    THREAD_PAD = 16    # 128 bytes of doubles: a cache line and its prefetched neighbour
 
 
 cdef inline void quat_to_rot(const double* q, double* R) noexcept nogil:
@@ -158,7 +159,7 @@ cdef class Engine:
     cdef int[::1] active                    # this step's pairs to evaluate
     cdef public double motion               # the budget [m], from 0 at each advance()
     cdef double rot_reach                   # the drift's lever for a turn (tablets: bounding radius)
-    cdef double[::1] vmax2_t, wmax2_t       # per thread, this step: largest |v|^2, |omega|^2
+    cdef double[:, ::1] vmax2_t, wmax2_t    # per thread, this step: largest |v|^2, |omega|^2
     cdef public long long pair_evals        # listed pairs evaluated, summed over steps
     cdef public bint wait_apart             # 0: every listed pair every step (tests compare)
     # --- wall history, (N, nwalls)
@@ -168,8 +169,11 @@ cdef class Engine:
     cdef signed char[:, ::1] w_dir
     # --- per-thread reductions
     cdef long long[:, ::1] counts_t
-    cdef double[::1] maxdepth_t, maxdisp_t
-    cdef int[::1] bad_t
+    # the per-thread tallies are rows of THREAD_PAD entries ([tid, 0]): side by side, two
+    # threads' entries would share a cache line, which then moves between the cores at
+    # every contact (false sharing)
+    cdef double[:, ::1] maxdepth_t, maxdisp_t
+    cdef int[:, ::1] bad_t
     cdef public int fail_status, fail_particle
     cdef public double fail_value
     cdef int need_rebuild
@@ -187,7 +191,7 @@ cdef class Engine:
     cdef double[:, :, ::1] lw_geo
     cdef double[:, :, ::1] lq_ft             # dashpot forces per thread (nthreads, N, 6)
     cdef int[::1] lq_k                       # bridges per particle (mass split)
-    cdef double[::1] lq_diss_t               # energy taken by bridges, per thread [J]
+    cdef double[:, ::1] lq_diss_t            # energy taken by bridges, per thread [J]
 
     def __init__(self, dict p):
         """Engine from a plain dict of arrays and numbers built by `Simulation`."""
@@ -287,15 +291,15 @@ cdef class Engine:
         for a given thread count: each thread sums its own forces, reduced in order)."""
         self.nthreads = max(1, nthreads)
         self.ft_extra = np.zeros((max(self.nthreads - 1, 1), max(self.n, 1), 6))
-        self.counts_t = np.zeros((self.nthreads, NCOUNT), dtype=np.int64)
-        self.maxdepth_t = np.zeros(self.nthreads)
-        self.maxdisp_t = np.zeros(self.nthreads)
-        self.bad_t = np.full(self.nthreads, -1, dtype=np.int32)
-        self.vmax2_t = np.zeros(self.nthreads)
-        self.wmax2_t = np.zeros(self.nthreads)
+        self.counts_t = np.zeros((self.nthreads, THREAD_PAD), dtype=np.int64)
+        self.maxdepth_t = np.zeros((self.nthreads, THREAD_PAD))
+        self.maxdisp_t = np.zeros((self.nthreads, THREAD_PAD))
+        self.bad_t = np.full((self.nthreads, 2 * THREAD_PAD), -1, dtype=np.int32)
+        self.vmax2_t = np.zeros((self.nthreads, THREAD_PAD))
+        self.wmax2_t = np.zeros((self.nthreads, THREAD_PAD))
         if self.liquid_on:
             self.lq_ft = np.zeros((self.nthreads, max(self.n, 1), 6))
-            self.lq_diss_t = np.zeros(self.nthreads)
+            self.lq_diss_t = np.zeros((self.nthreads, THREAD_PAD))
 
     cdef void _set_tangent(self, int which, dict d):
         cdef TangentLaw* law = &self.pair_tangent if which == 0 else &self.wall_tangent
@@ -624,8 +628,8 @@ cdef class Engine:
         if not touching:
             self._clear_pair_history(k)
             return
-        if c.depth > self.maxdepth_t[tid]:
-            self.maxdepth_t[tid] = c.depth
+        if c.depth > self.maxdepth_t[tid, 0]:
+            self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, c.pair_class] += 1
         if self.normal_law.model == NORMAL_HERTZ:
             self._pair_force(k, tid, i, j, c, 0.5 * self.sphere_radius,
@@ -712,8 +716,8 @@ cdef class Engine:
         if not touching:
             self._clear_wall_history(i, w)
             return
-        if c.depth > self.maxdepth_t[tid]:
-            self.maxdepth_t[tid] = c.depth
+        if c.depth > self.maxdepth_t[tid, 0]:
+            self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
         self._wall_force(i, w, tid, i, c, r_star)
 
@@ -779,8 +783,8 @@ cdef class Engine:
         if not sphere_sphere(self.sphere_radius, &self.mpos[a, 0], self.sphere_radius, &self.mpos[b, 0], &c):
             self._clear_pair_history(k)
             return
-        if c.depth > self.maxdepth_t[tid]:
-            self.maxdepth_t[tid] = c.depth
+        if c.depth > self.maxdepth_t[tid, 0]:
+            self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, PAIR_PATCH_PATCH] += 1
         self._pair_force(k, tid, self.mbody[a], self.mbody[b], &c, 0.0, 0.0)
 
@@ -806,8 +810,8 @@ cdef class Engine:
             if not touching:
                 self._clear_wall_history(a, w)
                 continue
-            if c.depth > self.maxdepth_t[tid]:
-                self.maxdepth_t[tid] = c.depth
+            if c.depth > self.maxdepth_t[tid, 0]:
+                self.maxdepth_t[tid, 0] = c.depth
             self.counts_t[tid, 3] += 1
             self._wall_force(a, w, tid, i, &c, 0.0)
 
@@ -868,7 +872,7 @@ cdef class Engine:
                 f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
                 self._accumulate(tid, ib, f, g.point)
             # the attraction takes energy while the surfaces part (separation speed > 0)
-            self.lq_diss_t[tid] += fc * self._separation_speed(ia, ib, g.normal, g.point, wall) * self.dt
+            self.lq_diss_t[tid, 0] += fc * self._separation_speed(ia, ib, g.normal, g.point, wall) * self.dt
 
     cdef inline double _separation_speed(self, int ia, int ib, const double* n, const double* p,
                                          int wall) noexcept nogil:
@@ -1086,7 +1090,7 @@ cdef class Engine:
         jn = 0.0
         if c_n > 0.0 and wn > 0.0:
             jn = dashpot_impulse(u, an, c_n, wn, dt, &u_end)
-            self.lq_diss_t[tid] += jn * 0.5 * (u + u_end)
+            self.lq_diss_t[tid, 0] += jn * 0.5 * (u + u_end)
             for m in range(3):
                 vrel[m] -= jn * resp[m]
         # tangential, along the relative slip (or, at rest, the way the forces push it)
@@ -1112,7 +1116,7 @@ cdef class Engine:
                 wt = resp[0] * t[0] + resp[1] * t[1] + resp[2] * t[2]
                 if wt > 0.0:
                     jt = dashpot_impulse(nrm, at, c_t, wt, dt, &u_end)
-                    self.lq_diss_t[tid] += jt * 0.5 * (nrm + u_end)
+                    self.lq_diss_t[tid, 0] += jt * 0.5 * (nrm + u_end)
         if jn == 0.0 and jt == 0.0:
             return
         # impulse J along n and t on A (toward B's motion), -J on B, as forces over dt
@@ -1179,7 +1183,7 @@ cdef class Engine:
     def bridge_dissipation(self):
         """Energy taken by the bridges so far [J]: viscous (J (u + u_end)/2 per dashpot
         and step) plus the capillary force's work while surfaces part."""
-        return float(np.sum(np.asarray(self.lq_diss_t))) if self.liquid_on else 0.0
+        return float(np.sum(np.asarray(self.lq_diss_t)[:, 0])) if self.liquid_on else 0.0
 
 
     # ------------------------------------------------------------------ integration
@@ -1293,18 +1297,18 @@ cdef class Engine:
         The largest |v|^2 and |omega|^2 feed the motion budget of the pairs kept apart."""
         cdef double dx, dy, dz, dd
         if not (v2 <= self.speed_limit2):
-            if self.bad_t[tid] < 0:
-                self.bad_t[tid] = i
+            if self.bad_t[tid, 0] < 0:
+                self.bad_t[tid, 0] = i
         dx = self.pos[i, 0] - self.pos_built[i, 0]
         dy = self.pos[i, 1] - self.pos_built[i, 1]
         dz = self.pos[i, 2] - self.pos_built[i, 2]
         dd = dx * dx + dy * dy + dz * dz
-        if dd > self.maxdisp_t[tid]:
-            self.maxdisp_t[tid] = dd
-        if v2 > self.vmax2_t[tid]:
-            self.vmax2_t[tid] = v2
-        if w2 > self.wmax2_t[tid]:
-            self.wmax2_t[tid] = w2
+        if dd > self.maxdisp_t[tid, 0]:
+            self.maxdisp_t[tid, 0] = dd
+        if v2 > self.vmax2_t[tid, 0]:
+            self.vmax2_t[tid, 0] = v2
+        if w2 > self.wmax2_t[tid, 0]:
+            self.wmax2_t[tid, 0] = w2
 
     cdef void _omega_world_all(self):
         cdef int i
@@ -1335,10 +1339,10 @@ cdef class Engine:
             for t in range(nth):
                 for k in range(NCOUNT):
                     self.counts_t[t, k] = 0
-                self.maxdepth_t[t] = 0.0
-                self.maxdisp_t[t] = 0.0
-                self.vmax2_t[t] = 0.0
-                self.wmax2_t[t] = 0.0
+                self.maxdepth_t[t, 0] = 0.0
+                self.maxdisp_t[t, 0] = 0.0
+                self.vmax2_t[t, 0] = 0.0
+                self.wmax2_t[t, 0] = 0.0
             for i in range(n):
                 self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
                 self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
@@ -1367,8 +1371,8 @@ cdef class Engine:
                     self._walls(ip, threadid())
             md = 0.0
             for t in range(nth):
-                if self.maxdepth_t[t] > md:
-                    md = self.maxdepth_t[t]
+                if self.maxdepth_t[t, 0] > md:
+                    md = self.maxdepth_t[t, 0]
             if not (md <= self.depth_limit):
                 self.fail_status = ST_OVERLAP
                 self.fail_value = md
@@ -1383,10 +1387,10 @@ cdef class Engine:
             vm = 0.0
             wm = 0.0
             for t in range(nth):
-                if self.vmax2_t[t] > vm:
-                    vm = self.vmax2_t[t]
-                if self.wmax2_t[t] > wm:
-                    wm = self.wmax2_t[t]
+                if self.vmax2_t[t, 0] > vm:
+                    vm = self.vmax2_t[t, 0]
+                if self.wmax2_t[t, 0] > wm:
+                    wm = self.wmax2_t[t, 0]
             self.motion += (2.0 * (1.0 + 1e-6) * self.dt) * (sqrt(vm) + self.rot_reach * sqrt(wm)) + 1e-14
             self.step += 1
             done[0] += 1
@@ -1394,10 +1398,10 @@ cdef class Engine:
             bad = -1
             mx = 0.0
             for t in range(nth):
-                if self.bad_t[t] >= 0 and bad < 0:
-                    bad = self.bad_t[t]
-                if self.maxdisp_t[t] > mx:
-                    mx = self.maxdisp_t[t]
+                if self.bad_t[t, 0] >= 0 and bad < 0:
+                    bad = self.bad_t[t, 0]
+                if self.maxdisp_t[t, 0] > mx:
+                    mx = self.maxdisp_t[t, 0]
             if bad >= 0:
                 self.fail_particle = bad
                 self.fail_status = ST_NONFINITE
@@ -1430,10 +1434,10 @@ cdef class Engine:
     # ------------------------------------------------------------------ read-outs
     def counts(self):
         """Active contacts of the last step per COUNT_COLUMNS entry."""
-        return np.asarray(self.counts_t).sum(axis=0)
+        return np.asarray(self.counts_t)[:, :NCOUNT].sum(axis=0)
 
     def max_depth(self):
-        return float(np.max(np.asarray(self.maxdepth_t)))
+        return float(np.max(np.asarray(self.maxdepth_t)[:, 0]))
 
     def energy(self):
         """(kinetic, potential) [J]: translational + rotational, and -m g.x."""

@@ -23,12 +23,12 @@ def test_guard_patches_apply_once_each_to_the_current_engine():
     for what, old, new in bench_guard.GUARD_PATCHES:
         assert src.count(old) == 1, what
     out = bench_guard._patched_source()
-    assert "self.maxdepth_t[tid] = c.depth" not in out
+    assert "self.maxdepth_t[tid, 0] = c.depth" not in out
     speed = "if not (v2 <= self.speed_limit2):"
     assert speed not in out
     # a part alone deletes only that part
     one = bench_guard._patched_source(parts=["speed bound"])
-    assert speed not in one and "self.maxdepth_t[tid] = c.depth" in one
+    assert speed not in one and "self.maxdepth_t[tid, 0] = c.depth" in one
 
 
 def test_liquid_patches_apply_and_leave_no_liquid_code_in_the_step():
