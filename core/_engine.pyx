@@ -20,7 +20,18 @@ cimport cython
 from libc.math cimport sqrt, fabs, cos, sin, floor
 from libc.stdlib cimport malloc, free, calloc
 from libc.string cimport memset
-from cython.parallel cimport prange, threadid
+from cython.parallel cimport prange, threadid, parallel
+
+cdef extern from *:
+    """
+    #ifdef _OPENMP
+    #include <omp.h>
+    static int pancoat_team_size(void) { return omp_get_num_threads(); }
+    #else
+    static int pancoat_team_size(void) { return 1; }
+    #endif
+    """
+    int pancoat_team_size() noexcept nogil
 
 import numpy as np
 
@@ -161,6 +172,7 @@ cdef class Engine:
     cdef double rot_reach                   # the drift's lever for a turn (tablets: bounding radius)
     cdef double[:, ::1] vmax2_t, wmax2_t    # per thread, this step: largest |v|^2, |omega|^2
     cdef public long long pair_evals        # listed pairs evaluated, summed over steps
+    cdef long long[:, ::1] evals_t          # this step's, per thread (THREAD_PAD rows)
     cdef public bint wait_apart             # 0: every listed pair every step (tests compare)
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
@@ -296,6 +308,7 @@ cdef class Engine:
         self.maxdisp_t = np.zeros((self.nthreads, THREAD_PAD))
         self.bad_t = np.full((self.nthreads, 2 * THREAD_PAD), -1, dtype=np.int32)
         self.vmax2_t = np.zeros((self.nthreads, THREAD_PAD))
+        self.evals_t = np.zeros((self.nthreads, THREAD_PAD), dtype=np.int64)
         self.wmax2_t = np.zeros((self.nthreads, THREAD_PAD))
         if self.liquid_on:
             self.lq_ft = np.zeros((self.nthreads, max(self.n, 1), 6))
@@ -1320,10 +1333,43 @@ cdef class Engine:
             self.omw[i, 2] = R[6] * self.omb[i, 0] + R[7] * self.omb[i, 1] + R[8] * self.omb[i, 2]
 
     # ------------------------------------------------------------------ the loop
+    cdef void _dry_contacts(self) noexcept nogil:
+        """The contacts of a dry step in one parallel region, with no barrier inside: each
+        thread takes a contiguous share of the listed pairs, lists those whose wait is
+        over (branch-free: a walk that skipped would mispredict on every other pair),
+        evaluates them, then takes its share of the bodies' walls.  Only thread 0 writes
+        ft (the others have ft_extra), so it zeroes ft first itself."""
+        cdef int nth = self.nthreads, n = self.n, npairs = self.npairs
+        cdef int tid, team, lo, hi, mm, kp, ip
+        cdef double budget = self.motion
+        with parallel(num_threads=nth):
+            tid = threadid()
+            team = pancoat_team_size()      # OpenMP may grant fewer threads than asked
+            if tid == 0:
+                for ip in range(n):
+                    self.ft[ip, 0] = 0.0; self.ft[ip, 1] = 0.0; self.ft[ip, 2] = 0.0
+                    self.ft[ip, 3] = 0.0; self.ft[ip, 4] = 0.0; self.ft[ip, 5] = 0.0
+            lo = <int>((<long long>npairs * tid) // team)
+            hi = <int>((<long long>npairs * (tid + 1)) // team)
+            mm = lo
+            for kp in range(lo, hi):
+                self.active[mm] = kp
+                mm = mm + (self.h_skip[kp] <= budget)
+            self.evals_t[tid, 0] = mm - lo
+            for kp in range(lo, mm):
+                self._pair(self.active[kp], tid)
+            lo = <int>((<long long>n * tid) // team)
+            hi = <int>((<long long>n * (tid + 1)) // team)
+            for ip in range(lo, hi):
+                self._walls(ip, tid)
+        for tid in range(nth):
+            self.pair_evals += self.evals_t[tid, 0]
+            self.evals_t[tid, 0] = 0
+
     cdef int _advance(self, long long nsteps, long long* done) noexcept nogil:
         cdef long long s
         cdef int k, i, t, st, nth = self.nthreads, n = self.n, bad, kp, ip, m
-        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx, budget, vm, wm
+        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx, vm, wm
         done[0] = 0
         for s in range(nsteps):
             if self.shape_kind == SHAPE_CLUMP:
@@ -1343,9 +1389,12 @@ cdef class Engine:
                 self.maxdisp_t[t, 0] = 0.0
                 self.vmax2_t[t, 0] = 0.0
                 self.wmax2_t[t, 0] = 0.0
-            for i in range(n):
-                self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
-                self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
+            if self.shape_kind != SHAPE_CLUMP and not self.liquid_on:
+                self._dry_contacts()     # zeroes ft itself, in the parallel region
+            else:
+                for i in range(n):
+                    self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
+                    self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
             if self.shape_kind == SHAPE_CLUMP:
                 for kp in prange(self.npairs, num_threads=nth, schedule="static"):
                     self._member_pair(kp, threadid())
@@ -1356,19 +1405,6 @@ cdef class Engine:
                     self._pair_wet(kp, threadid())
                 for ip in prange(n, num_threads=nth, schedule="static"):
                     self._walls_wet(ip, threadid())
-            else:
-                # the pairs whose wait is over (branch-free: a list walk that skips would
-                # mispredict on every other pair)
-                m = 0
-                budget = self.motion
-                for kp in range(self.npairs):
-                    self.active[m] = kp
-                    m += self.h_skip[kp] <= budget
-                self.pair_evals += m
-                for kp in prange(m, num_threads=nth, schedule="static"):
-                    self._pair(self.active[kp], threadid())
-                for ip in prange(n, num_threads=nth, schedule="static"):
-                    self._walls(ip, threadid())
             md = 0.0
             for t in range(nth):
                 if self.maxdepth_t[t, 0] > md:

@@ -243,3 +243,28 @@ def test_pairs_kept_apart_by_the_motion_budget_change_nothing(shape):
                                       ("position", "velocity", "orientation", "omega_body")]))
     assert np.array_equal(states[0], states[1])
     assert evals[0] < 0.8 * evals[1], evals
+
+
+@pytest.mark.parametrize("shape", ["tablet", "sphere"])
+def test_two_threads_agree_with_one(shape):
+    """Two threads split the listed pairs and the bodies between them and sum their
+    forces in their own buffers: the same step as one thread up to the order of the
+    sums.  From one landed bed (many contacts), 300 steps on one and on two threads
+    agree to round-off, and a thread's share of pairs or walls that went missing would
+    show at once (a granular bed is chaotic, so the comparison is kept short)."""
+    from pancoat.bench import drum_scene
+    text = drum_scene(shape, 300)
+    base = Simulation(load_scene(text))
+    base.engine.set_threads(1)
+    base.run(30000)
+    out = []
+    for threads in (1, 2):
+        sim = Simulation(load_scene(text))
+        for k, v in sim.state.items():
+            np.copyto(v, base.state[k])
+        sim.engine.set_threads(threads)
+        sim.run(300)
+        out.append((np.array(sim.state["position"]), sim.engine.counts()))
+    assert out[0][1][:3].sum() > 150
+    assert np.array_equal(out[0][1], out[1][1])
+    assert np.max(np.abs(out[0][0] - out[1][0])) < 1e-12
