@@ -59,6 +59,7 @@ LIQUID_PATCHES = (
      ""),
     ("the wet contact loops",
      "            elif self.liquid_on:\n"
+     "                self._zero_ft()\n"
      '                for kp in prange(self.npairs, num_threads=nth, schedule="static"):\n'
      "                    self._pair_wet(kp, threadid())\n"
      '                for ip in prange(n, num_threads=nth, schedule="static"):\n'
@@ -74,7 +75,7 @@ HOT_FUNCTIONS = ("_keep_pairs", "_rebuild", "_accumulate", "_surface_velocity", 
                  "_pair_contact", "_pair_force", "_pair_response", "_pair", "_wall_contact",
                  "_wall_force", "_wall_response",
                  "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",
-                 "_advance")
+                 "_dry_contacts", "_zero_ft", "_advance")
 #: step functions that only some versions of the engine have (multi-sphere clumps)
 OPTIONAL_HOT_FUNCTIONS = ("_member_pair", "_member_walls")
 

@@ -1333,6 +1333,12 @@ cdef class Engine:
             self.omw[i, 2] = R[6] * self.omb[i, 0] + R[7] * self.omb[i, 1] + R[8] * self.omb[i, 2]
 
     # ------------------------------------------------------------------ the loop
+    cdef inline void _zero_ft(self) noexcept nogil:
+        cdef int i
+        for i in range(self.n):
+            self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
+            self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
+
     cdef void _dry_contacts(self) noexcept nogil:
         """The contacts of a dry step in one parallel region, with no barrier inside: each
         thread takes a contiguous share of the listed pairs, lists those whose wait is
@@ -1346,9 +1352,7 @@ cdef class Engine:
             tid = threadid()
             team = pancoat_team_size()      # OpenMP may grant fewer threads than asked
             if tid == 0:
-                for ip in range(n):
-                    self.ft[ip, 0] = 0.0; self.ft[ip, 1] = 0.0; self.ft[ip, 2] = 0.0
-                    self.ft[ip, 3] = 0.0; self.ft[ip, 4] = 0.0; self.ft[ip, 5] = 0.0
+                self._zero_ft()
             lo = <int>((<long long>npairs * tid) // team)
             hi = <int>((<long long>npairs * (tid + 1)) // team)
             mm = lo
@@ -1389,22 +1393,20 @@ cdef class Engine:
                 self.maxdisp_t[t, 0] = 0.0
                 self.vmax2_t[t, 0] = 0.0
                 self.wmax2_t[t, 0] = 0.0
-            if self.shape_kind != SHAPE_CLUMP and not self.liquid_on:
-                self._dry_contacts()     # zeroes ft itself, in the parallel region
-            else:
-                for i in range(n):
-                    self.ft[i, 0] = 0.0; self.ft[i, 1] = 0.0; self.ft[i, 2] = 0.0
-                    self.ft[i, 3] = 0.0; self.ft[i, 4] = 0.0; self.ft[i, 5] = 0.0
             if self.shape_kind == SHAPE_CLUMP:
+                self._zero_ft()
                 for kp in prange(self.npairs, num_threads=nth, schedule="static"):
                     self._member_pair(kp, threadid())
                 for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
                     self._member_walls(ip, threadid())
             elif self.liquid_on:
+                self._zero_ft()
                 for kp in prange(self.npairs, num_threads=nth, schedule="static"):
                     self._pair_wet(kp, threadid())
                 for ip in prange(n, num_threads=nth, schedule="static"):
                     self._walls_wet(ip, threadid())
+            else:
+                self._dry_contacts()     # zeroes ft itself, in the parallel region
             md = 0.0
             for t in range(nth):
                 if self.maxdepth_t[t, 0] > md:
