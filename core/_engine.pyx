@@ -556,12 +556,22 @@ cdef class Engine:
             self.wall_near[i] = m
 
     # ------------------------------------------------------------------ contacts
+    cdef inline void _lever(self, int i, const double* p, double* r) noexcept nogil:
+        """r = p - x_i, the lever of world point p about particle i's centre."""
+        cdef const double* x = &self.pos[i, 0]
+        r[0] = p[0] - x[0]; r[1] = p[1] - x[1]; r[2] = p[2] - x[2]
+
     cdef inline void _accumulate(self, int tid, int i, const double* f, const double* p) noexcept nogil:
         """Force f acting at world point p on particle i, into thread tid's buffer."""
+        cdef double r[3]
+        self._lever(i, p, r)
+        self._accumulate_at(tid, i, f, r)
+
+    cdef inline void _accumulate_at(self, int tid, int i, const double* f, const double* r) noexcept nogil:
+        """Force f acting at lever r (from _lever) on particle i, into thread tid's buffer."""
         # (row pointers: the compiler cannot hoist a memoryview's base and stride past the
         # stores, so each indexed access would reload them)
-        cdef const double* x = &self.pos[i, 0]
-        cdef double rx = p[0] - x[0], ry = p[1] - x[1], rz = p[2] - x[2]
+        cdef double rx = r[0], ry = r[1], rz = r[2]
         cdef double* o
         if tid == 0:
             o = &self.ft[i, 0]
@@ -573,10 +583,15 @@ cdef class Engine:
         o[5] += rx * f[1] - ry * f[0]
 
     cdef inline void _surface_velocity(self, int i, const double* p, double* v) noexcept nogil:
-        cdef const double* x = &self.pos[i, 0]
+        cdef double r[3]
+        self._lever(i, p, r)
+        self._velocity_at(i, r, v)
+
+    cdef inline void _velocity_at(self, int i, const double* r, double* v) noexcept nogil:
+        """Velocity of particle i's material point at lever r: u + omega x r."""
         cdef const double* u = &self.vel[i, 0]
         cdef const double* w = &self.omw[i, 0]
-        cdef double rx = p[0] - x[0], ry = p[1] - x[1], rz = p[2] - x[2]
+        cdef double rx = r[0], ry = r[1], rz = r[2]
         cdef double wx = w[0], wy = w[1], wz = w[2]
         v[0] = u[0] + wy * rz - wz * ry
         v[1] = u[1] + wz * rx - wx * rz
@@ -610,14 +625,19 @@ cdef class Engine:
     cdef inline void _pair_force(self, int k, int tid, int i, int j, const Contact* c,
                                  double r_star, double m_star) noexcept nogil:
         """The contact force between bodies i and j at c (normal law, Walton tangential
-        history in pair slot k), on both: -fn n + T on i, the opposite on j."""
+        history in pair slot k), on both: -fn n + T on i, the opposite on j.  The two
+        levers are taken once, for the velocities and the torques."""
+        cdef double ra[3]
+        cdef double rb[3]
         cdef double va[3]
         cdef double vb[3]
         cdef double vrel[3]
         cdef double f[3]
         cdef double fn, kn, vn
-        self._surface_velocity(i, c.point, va)
-        self._surface_velocity(j, c.point, vb)
+        self._lever(i, c.point, ra)
+        self._lever(j, c.point, rb)
+        self._velocity_at(i, ra, va)
+        self._velocity_at(j, rb, vb)
         vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
         vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
         fn = self._normal_force(c, vn, r_star, m_star, &self.h_dmax[k], &kn)
@@ -626,9 +646,9 @@ cdef class Engine:
         f[0] = -fn * c.normal[0] + self.h_T[k, 0]
         f[1] = -fn * c.normal[1] + self.h_T[k, 1]
         f[2] = -fn * c.normal[2] + self.h_T[k, 2]
-        self._accumulate(tid, i, f, c.point)
+        self._accumulate_at(tid, i, f, ra)
         f[0] = -f[0]; f[1] = -f[1]; f[2] = -f[2]
-        self._accumulate(tid, j, f, c.point)
+        self._accumulate_at(tid, j, f, rb)
 
     cdef inline void _clear_pair_history(self, int k) noexcept nogil:
         if self.h_dmax[k] != 0.0:
@@ -697,12 +717,14 @@ cdef class Engine:
                                  double r_star) noexcept nogil:
         """The force of wall w on body i at c (the wall's surface velocity included;
         history in wall slot h: the particle, or the clump member, that touches)."""
+        cdef double r[3]
         cdef double vp[3]
         cdef double vw[3]
         cdef double vrel[3]
         cdef double f[3]
         cdef double fn, kn, vn
-        self._surface_velocity(i, c.point, vp)
+        self._lever(i, c.point, r)
+        self._velocity_at(i, r, vp)
         if self.wall_moves[w]:
             # drum and end walls turn about +y: v = omega e_y x p
             vw[0] = self.omega * c.point[2]; vw[1] = 0.0; vw[2] = -self.omega * c.point[0]
@@ -716,7 +738,7 @@ cdef class Engine:
         f[0] = -fn * c.normal[0] + self.w_T[h, w, 0]
         f[1] = -fn * c.normal[1] + self.w_T[h, w, 1]
         f[2] = -fn * c.normal[2] + self.w_T[h, w, 2]
-        self._accumulate(tid, i, f, c.point)
+        self._accumulate_at(tid, i, f, r)
 
     cdef inline void _clear_wall_history(self, int h, int w) noexcept nogil:
         if self.w_dmax[h, w] != 0.0:

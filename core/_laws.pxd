@@ -139,7 +139,8 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
         base = 0.0
     elif base > 1.0:
         base = 1.0
-    kt = k0 * cube_root_unit(base)   # lambda = 1/3 (Mindlin)
+    # lambda = 1/3 (Mindlin); a sliding contact (base 0) needs no root
+    kt = k0 * cube_root_unit(base) if base > 0.0 else 0.0
     # Eq. 2.41: parallel part through K_T, perpendicular part through K0.
     s = tmag + kt * dpar
     if s < 0.0:
