@@ -173,6 +173,7 @@ cdef class Engine:
     cdef double[:, ::1] vmax2_t, wmax2_t    # per thread, this step: largest |v|^2, |omega|^2
     cdef public long long pair_evals        # listed pairs evaluated, summed over steps
     cdef long long[:, ::1] evals_t          # this step's, per thread (THREAD_PAD rows)
+    cdef int[::1] pair_split                # thread t's pairs: [pair_split[t], pair_split[t + 1])
     cdef public bint wait_apart             # 0: every listed pair every step (tests compare)
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
@@ -309,6 +310,8 @@ cdef class Engine:
         self.bad_t = np.full((self.nthreads, 2 * THREAD_PAD), -1, dtype=np.int32)
         self.vmax2_t = np.zeros((self.nthreads, THREAD_PAD))
         self.evals_t = np.zeros((self.nthreads, THREAD_PAD), dtype=np.int64)
+        self.pair_split = np.zeros(self.nthreads + 1, dtype=np.int32)
+        self.need_rebuild = 1        # (the split is per thread count: a build makes it)
         self.wmax2_t = np.zeros((self.nthreads, THREAD_PAD))
         if self.liquid_on:
             self.lq_ft = np.zeros((self.nthreads, max(self.n, 1), 6))
@@ -522,8 +525,30 @@ cdef class Engine:
                 self.bp_built[i, k] = self.bp_pos[i, k]
         free(head); free(nxt); free(cidx)
         self._near_walls()
+        self._split_pairs()
         self.rebuilds += 1
         return ST_OK
+
+    cdef void _split_pairs(self) noexcept nogil:
+        """Where each thread's contiguous share of the pair list starts (pair_split[t]),
+        so that the shares carry equal work: a touching pair (force, certificate) costs
+        about four listed pairs that are apart.  Taken at each build from the history
+        merged into the new list, so it is deterministic; halves of equal length came
+        out 5-8 % apart in time."""
+        cdef int k, t = 1, nth = self.nthreads
+        cdef double total = 0.0, acc = 0.0
+        self.pair_split[0] = 0
+        for k in range(self.npairs):
+            total += 1.0 + 3.0 * (self.h_dmax[k] != 0.0)
+        for k in range(self.npairs):
+            while t < nth and acc >= total * t / nth:
+                self.pair_split[t] = k
+                t += 1
+            acc += 1.0 + 3.0 * (self.h_dmax[k] != 0.0)
+        while t <= nth:
+            self.pair_split[t] = self.npairs
+            t += 1
+        self.pair_split[nth] = self.npairs
 
     cdef void _near_walls(self) noexcept nogil:
         """The walls' counterpart of the pair list: bit w of wall_near[i] is set when wall w
@@ -1375,8 +1400,12 @@ cdef class Engine:
             team = pancoat_team_size()      # OpenMP may grant fewer threads than asked
             if tid == 0:
                 self._zero_ft()
-            lo = <int>((<long long>npairs * tid) // team)
-            hi = <int>((<long long>npairs * (tid + 1)) // team)
+            if team == nth:
+                lo = self.pair_split[tid]
+                hi = self.pair_split[tid + 1]
+            else:
+                lo = <int>((<long long>npairs * tid) // team)
+                hi = <int>((<long long>npairs * (tid + 1)) // team)
             mm = lo
             for kp in range(lo, hi):
                 self.active[mm] = kp
