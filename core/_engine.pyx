@@ -36,7 +36,7 @@ cdef extern from *:
 import numpy as np
 
 from pancoat.core.contact._types cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_SLOTS, tablet_shape_finish
+from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
@@ -162,7 +162,7 @@ cdef class Engine:
     cdef double[::1] h_dmax, h_tstar, o_dmax, o_tstar
     cdef double[:, ::1] h_T, h_hint, o_T, o_hint
     cdef double[:, ::1] h_cert, o_cert     # tablet pairs: narrow-phase certificate (TT_CACHE)
-    cdef double[:, ::1] h_plb, o_plb       # and its kept piece bounds (TT_PIECE_SLOTS; read at renewals)
+    cdef double[:, ::1] h_plb, o_plb       # and its kept piece bounds (TT_PIECE_ROW; read at renewals)
     cdef signed char[::1] h_dir, o_dir
     # dry pairs proven apart wait out their gap: pair k is skipped while the motion budget
     # (a bound on how far any pair has closed since the run's start) is below h_skip[k]
@@ -339,7 +339,7 @@ cdef class Engine:
         # certificates depend only on the pair's pose, so they are carried like the history
         # (a rebuild or a growth then changes nothing in the trajectory)
         cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
-        plb = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_PIECE_SLOTS))
+        plb = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_PIECE_ROW))
         if m > 0 and self.shape_kind == SHAPE_TABLET:
             cert[:m] = self.h_cert[:m]
             plb[:m] = self.h_plb[:m]
@@ -374,7 +374,7 @@ cdef class Engine:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.o_cert[p, k] = self.h_cert[p, k]
-                    for k in range(TT_PIECE_SLOTS):
+                    for k in range(TT_PIECE_ROW):
                         self.o_plb[p, k] = self.h_plb[p, k]
             if self.liquid_on:
                 for p in range(count):
@@ -392,7 +392,7 @@ cdef class Engine:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.h_cert[p, k] = self.o_cert[p, k]
-                    for k in range(TT_PIECE_SLOTS):
+                    for k in range(TT_PIECE_ROW):
                         self.h_plb[p, k] = self.o_plb[p, k]
             if self.liquid_on:
                 for p in range(count):
@@ -501,7 +501,7 @@ cdef class Engine:
                     if self.shape_kind == SHAPE_TABLET:
                         for k in range(TT_CACHE):
                             self.h_cert[a, k] = self.o_cert[q, k]
-                        for k in range(TT_PIECE_SLOTS):
+                        for k in range(TT_PIECE_ROW):
                             self.h_plb[a, k] = self.o_plb[q, k]
                     if self.liquid_on:
                         self.l_on[a] = self.lo_on[q]

@@ -182,7 +182,7 @@ def tablet_tablet_sequence(shape, xa, qa, xb, qb):
     cdef double[:, ::1] RB = RB_
     cdef double hint[3]
     cdef double cert[tk.TT_CACHE]
-    cdef double plb[tk.TT_PIECE_SLOTS]
+    cdef double plb[tk.TT_PIECE_ROW]
     cdef _Sink out = _Sink(M)
     cdef Contact c
     cdef bint hit
@@ -511,3 +511,36 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
             for ib in range(5):
                 LB[i, ia, ib] = tk._tt_piece_lb(&s, ia, ib, d, a, b, rp, rq, 1e300)
     return dict(features=F, depth=D, value=V, lb=LB)
+
+
+def _tt_exact_rim_bounds(shape, xa, qa, xb, qb):
+    """Diagnostic: the certificate's exact rim bounds for each pose (_tt_rim_ball_lb for a
+    rim against a patch, _tt_rim_rim_lb for two rims, nothing stopping it early): lb
+    (M, 5, 5), nan where neither feature is a rim, and their drift constants K
+    (M, 5, 5, 2) for A's and B's axis."""
+    cdef TabletShape s = _shape(shape)
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
+    cdef double a[3]
+    cdef double b[3]
+    cdef double d[3]
+    cdef double K[2]
+    cdef int ia, ib, k
+    LB = np.full((M, 5, 5), np.nan); KK = np.full((M, 5, 5, 2), np.nan)
+    for i in range(M):
+        for k in range(3):
+            a[k] = RA[i, 3 * k + 2]; b[k] = RB[i, 3 * k + 2]; d[k] = XB[i, k] - XA[i, k]
+        for ia in range(5):
+            for ib in range(5):
+                if ia > FEAT_BOTTOM_CAP and ib > FEAT_BOTTOM_CAP:
+                    LB[i, ia, ib] = tk._tt_rim_rim_lb(&s, ia, ib, d, a, b, -1e300, 1e300, K)
+                elif ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP:
+                    LB[i, ia, ib] = tk._tt_rim_ball_lb(&s, ia, ib, d, a, b, K)
+                else:
+                    continue
+                KK[i, ia, ib, 0] = K[0]; KK[i, ia, ib, 1] = K[1]
+    return dict(lb=LB, K=KK)

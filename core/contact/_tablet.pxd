@@ -910,10 +910,16 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 #   a rim (side s):      its support there is >= that of the ball of radius r p centred at
 #                        s (h_e + r q) a (the chord bound of _tt_search, step 5), so
 #                        LB = r p + R_j - |...| (rim-patch) or 2 r p - |...| (rim-rim),
-#                        the distance between the two balls' centres.
-# Every LB is a distance between points x + u a or x + v b with |u|, |v| <= K, so it moves
-# by at most delta = |d - d0| + K (|a - a0| + |b - b0|) since the pose (d0, a0, b0) at which
-# it was taken.  The winning piece W (found by a full search, identified by the support
+#                        the distance between the two balls' centres; where that is not
+#                        enough, the same over the rim's sub-zones (tighter chords), and
+#                        the exact rim bounds: the rim's own circle against the other
+#                        feature's ball, least over the rim's region in closed form
+#                        (_tt_circle_ball_lb; for rim-rim against the other rim's
+#                        sub-zone balls), the largest of these kept.
+# Every chord-type LB is a distance between points x + u a or x + v b with |u|, |v| <= K,
+# so it moves by at most delta = |d - d0| + K (|a - a0| + |b - b0|) since the pose
+# (d0, a0, b0) at which it was taken; an exact rim bound by the same with its own, larger
+# K for the rim's body (half_edge + the ball's distance from the rim centre).  The winning piece W (found by a full search, identified by the support
 # features at the normal) gives an upper bound v_W = F_W(n_W) >= f(n_W) (patch-patch: the
 # balls contain the tablet; rim-patch: only when n_W is in the rim's region) that is also
 # the least value of F_W over the sphere (rim-patch: when the patch centre lies outside the
@@ -927,19 +933,23 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 # |b - b0|) (a body point moves by at most |a - a0| times its distance from the centre
 # when the axis turns from a0 to a), so the pair needs no look until that reaches -f(n0).
 # When the drift has used up the margin the bounds are renewed at the current pose.  Each
-# piece's own LB, kept in the pair's second array (TT_PIECE_SLOTS doubles, at 5 ia + ib;
-# read only at renewals, so the per-step check's row stays small), moves by at most |d - d0| + K_A |a - a0| +
-# K_B |b - b0| (K = 0 for the band's ball, which sits at the centre), so a renewal only
+# piece's own LB, kept in the pair's second array (at 5 ia + ib, with its K_A and K_B at
+# TT_PIECE_SLOTS and 2 TT_PIECE_SLOTS further on; read only at renewals, so the per-step
+# check's row stays small), moves by at most |d - d0| + K_A |a - a0| + K_B |b - b0| (K = 0
+# for the band's ball, which sits at the centre), so a renewal only
 # recomputes the pieces whose kept bound, so lowered, has come within _tt_headroom() of v;
 # the others keep the lowered value (valid at the new pose by the triangle inequality).
 # Cache layout (TT_CACHE doubles per pair): [0] winner code (0 = none, < 0: steps to wait
 # before trying to certify again, TT_APART: separated by a gap of at least [1]), [1] margin
 # min_{P != W} LB_P, [2:5] d0, [5:8] a0, [8:11] b0, [11] how the last call went
-# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling).
+# (TT_BY_BOUND, TT_BY_RENEWED_BOUND, TT_BY_SEARCH; for tests and profiling), [12:14] the
+# margin's drift constants Ka, Kb of A's and B's axis (drift_K, or larger when an exact
+# rim bound is among the pieces).
 
 cdef enum:
-    TT_CACHE = 12
-    TT_PIECE_SLOTS = 25    # the kept piece bounds (a second per-pair array)
+    TT_CACHE = 14
+    TT_PIECE_SLOTS = 25    # the kept piece bounds (a second per-pair array), then their
+    TT_PIECE_ROW = 75      # drift constants Ka (at 25 + piece) and Kb (at 50 + piece)
     TT_BY_SEARCH = 0
     TT_BY_BOUND = 1
     TT_BY_RENEWED_BOUND = 2
@@ -1056,6 +1066,8 @@ cdef inline void tablet_shape_finish(TabletShape* s) noexcept nogil:
         s.rim_sub_u[k] = (h1 - h0) / (c1 - c0) if c1 - c0 > 1e-12 else 0.0
         s.rim_sub_rho[k] = h0 - s.rim_sub_u[k] * c0
     s.chord_rp = _tt_chord(s, &s.chord_rq)
+    s.cos_alpha = r / s.R1
+    s.sin_beta = 0.0 if s.flat else r / s.R2
     for k in range(5):
         s.feat_radius[k] = 0.0; s.ball_u[k] = 0.0; s.ball_R[k] = 0.0
     s.feat_radius[FEAT_BAND] = s.R1
@@ -1118,9 +1130,116 @@ cdef inline double _tt_refined_lb(const TabletShape* s, int fa, int fb, const do
     return m
 
 
+cdef inline double _tt_circle_ball_lb(const TabletShape* s, const double* ax, double sg,
+                                     const double* E, double R, double* K) noexcept nogil:
+    """The least value, over the directions n in a rim's region, of R + r s - n.E: f with
+    the rim's own support (its circle, centre C, axis ax, side sg) and a ball of radius R
+    centred at C + E for the other body's feature, that ball's region ignored (which only
+    lowers it).  Exact for the rim: no chord sag.  At latitude c = sg n.ax (s = sqrt(1 -
+    c^2)) in the region [sin_alpha, cos_beta], with rho = |E_perp| and e = sg E.ax,
+    n.E <= c e + s rho, with equality at n's best azimuth; so over c it is the sinusoid
+    R + s (r - rho) - c e, least at an end of the region or at its one interior minimum
+    R - sqrt(e^2 + (rho - r)^2) (R minus the nearest rim point's distance).  It is
+    1-Lipschitz in (rho, e), hence in E, and unchanged by turning E and ax together, so
+    from the pose where E0 was taken it moves by at most |E - E0| + |E0| |ax - ax0|:
+    *K = half_edge + |E0| is the drift constant of the rim's body."""
+    cdef double e, rho2, k, g, gh, q
+    cdef double r = s.rim_radius
+    e = _tb_dot(E, ax)
+    rho2 = _tb_dot(E, E)
+    K[0] = s.half_edge + sqrt(rho2)
+    # |E_perp| from its components (the expanded |E|^2 - e^2 loses digits near the axis)
+    g = E[0] - e * ax[0]; gh = E[1] - e * ax[1]; q = E[2] - e * ax[2]
+    rho2 = g * g + gh * gh + q * q
+    e = sg * e
+    k = r - sqrt(rho2)
+    g = s.cos_alpha * k - s.sin_alpha * e          # band end: c = sin_alpha
+    gh = s.sin_beta * k - s.cos_beta * e           # cap end: c = cos_beta
+    g = gh if gh < g else g
+    if k < 0.0:
+        q = sqrt(e * e + k * k)
+        if e >= s.sin_alpha * q and e <= s.cos_beta * q:
+            g = -q
+    return R + g
+
+
+cdef inline double _tt_rim_ball_lb(const TabletShape* s, int fa, int fb, const double* d,
+                                  const double* a, const double* b, double* K) noexcept nogil:
+    """_tt_circle_ball_lb for a rim-patch region pair (one of fa, fb a rim, the other a
+    patch, whose ball is exact in its region): the LB of f there, and its drift constants
+    K[0] (A's axis) and K[1] (B's): the rim body's, and the ball centre's offset |u|."""
+    cdef double E[3]
+    cdef double sg, u
+    if fa > FEAT_BOTTOM_CAP:
+        sg = 1.0 if fa == FEAT_TOP_RIM else -1.0
+        u = s.ball_u[fb]
+        E[0] = d[0] + u * b[0] - sg * s.half_edge * a[0]
+        E[1] = d[1] + u * b[1] - sg * s.half_edge * a[1]
+        E[2] = d[2] + u * b[2] - sg * s.half_edge * a[2]
+        K[1] = fabs(u)
+        return _tt_circle_ball_lb(s, a, sg, E, s.ball_R[fb], K)
+    # A's patch against B's rim: the same seen from B (n -> -n)
+    sg = 1.0 if fb == FEAT_TOP_RIM else -1.0
+    u = s.ball_u[fa]
+    E[0] = u * a[0] - d[0] - sg * s.half_edge * b[0]
+    E[1] = u * a[1] - d[1] - sg * s.half_edge * b[1]
+    E[2] = u * a[2] - d[2] - sg * s.half_edge * b[2]
+    K[0] = fabs(u)
+    return _tt_circle_ball_lb(s, b, sg, E, s.ball_R[fa], &K[1])
+
+
+cdef inline double _tt_rim_rim_lb(const TabletShape* s, int fa, int fb, const double* d,
+                                 const double* a, const double* b, double v, double enough,
+                                 double* K) noexcept nogil:
+    """An LB of f over a rim-rim region pair: one rim exact (its circle), the other's
+    region cut into its sub-zones, each with its chord ball (centre offset u_k, radius
+    rho_k, a lower bound of its support there; the sub-zone restriction is dropped, which
+    only lowers it): the least of the _tt_circle_ball_lb values over the sub-zones, with A's
+    rim exact and, if that is not enough, with B's; the larger.  Stops below v (failed).
+    8 circle-ball bounds per side, against the 64 sub-piece pairs of _tt_refined_lb, and
+    the sag of one side only.  K[0], K[1]: drift constants of the one returned (the exact
+    rim's, and Z >= |u_k| for the sub-zone balls)."""
+    cdef double E[3]
+    cdef double sa, sb, u, rho, lo, hi, lb, best = -1e300, m, km, kk
+    cdef int k, side
+    sa = 1.0 if fa == FEAT_TOP_RIM else -1.0
+    sb = 1.0 if fb == FEAT_TOP_RIM else -1.0
+    for side in range(2):
+        m = 1e300
+        km = 0.0
+        for k in range(RIM_SUBZONES):
+            if side == 0:
+                _tt_sub_piece(s, fb, k, &u, &rho, &lo, &hi)
+                E[0] = d[0] + u * b[0] - sa * s.half_edge * a[0]
+                E[1] = d[1] + u * b[1] - sa * s.half_edge * a[1]
+                E[2] = d[2] + u * b[2] - sa * s.half_edge * a[2]
+                lb = _tt_circle_ball_lb(s, a, sa, E, rho, &kk)
+            else:
+                _tt_sub_piece(s, fa, k, &u, &rho, &lo, &hi)
+                E[0] = u * a[0] - d[0] - sb * s.half_edge * b[0]
+                E[1] = u * a[1] - d[1] - sb * s.half_edge * b[1]
+                E[2] = u * a[2] - d[2] - sb * s.half_edge * b[2]
+                lb = _tt_circle_ball_lb(s, b, sb, E, rho, &kk)
+            if kk > km:
+                km = kk
+            if lb < m:
+                m = lb
+                if m < v and side == 1 and best < v:
+                    return m
+                if m <= best:
+                    break
+        if m > best:
+            best = m
+            K[side] = km
+            K[1 - side] = s.Z
+        if best >= enough:
+            break
+    return best
+
+
 cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double v, const double* cache,
-                                 double* plb, bint renew) noexcept nogil:
+                                 double* plb, bint renew, double* kmax) noexcept nogil:
     """min over the region pairs other than (fa, fb) of their LB, each kept in
     plb[5 ia + ib].  Stops early (returning that LB) as soon as one is below
     v: the certificate has then failed, the kept values are incomplete, and the caller
@@ -1132,32 +1251,63 @@ cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const dou
     certified.  renew: the kept values refer to the cache's pose (d0, a0, b0); each is
     lowered by its piece's drift bound and recomputed only when that falls within
     _tt_headroom() R1 of v (the larger of the two is kept)."""
-    cdef double m = 1e300, lb, lr, keep = -1e300, enough = v + _tt_headroom() * s.R1
-    cdef double dd = 0.0, da = 0.0, db = 0.0, ka, kb
-    cdef int ia, ib
+    cdef double m = 1e300, lb, lr, lx, keep = -1e300
+    cdef double kx[2]
+    cdef double kk[2]
+    cdef double enough = v + _tt_headroom() * s.R1
+    cdef double dd = 0.0, da = 0.0, db = 0.0
+    cdef int ia, ib, k
     if renew:
         dd = _tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
         da = _tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
         db = _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])
     for ia in range(5):
-        ka = 0.0 if ia == FEAT_BAND else s.drift_K
         for ib in range(5):
             if ia == fa and ib == fb:
                 continue
+            k = 5 * ia + ib
             if renew:
-                kb = 0.0 if ib == FEAT_BAND else s.drift_K
-                keep = plb[5 * ia + ib] - (dd + ka * da + kb * db)
+                # each kept bound moves by at most its own drift (|d - d0| + Ka |a - a0| +
+                # Kb |b - b0|, with its Ka, Kb kept beside it)
+                kx[0] = plb[TT_PIECE_SLOTS + k]
+                kx[1] = plb[2 * TT_PIECE_SLOTS + k]
+                keep = plb[k] - (dd + kx[0] * da + kx[1] * db)
             if keep >= enough:
                 lb = keep
+                plb[k] = lb                    # now at the new pose (its Ka, Kb kept)
             else:
+                # recompute: the chord-type bound first (a ball's centre is offset 0 for
+                # the band, Z for a cap, at most drift_K for a rim's chord ball), then the
+                # exact rim ones; the largest is kept with its drift constants
+                kk[0] = kx[0]; kk[1] = kx[1]           # the kept bound's (renew)
+                lr = keep
+                kx[0] = 0.0 if ia == FEAT_BAND else s.drift_K
+                kx[1] = 0.0 if ib == FEAT_BAND else s.drift_K
                 lb = _tt_piece_lb(s, ia, ib, d, a, b, s.chord_rp, s.chord_rq, enough)
+                if lr > lb:
+                    lb = lr
+                    kx[0] = kk[0]; kx[1] = kk[1]
                 if lb < enough and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
-                    lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
-                    if lr > lb:
-                        lb = lr
-                if keep > lb:
-                    lb = keep
-            plb[5 * ia + ib] = lb
+                    if ia > FEAT_BOTTOM_CAP and ib > FEAT_BOTTOM_CAP:
+                        lx = _tt_rim_rim_lb(s, ia, ib, d, a, b, v, enough, kk)
+                    else:
+                        lx = _tt_rim_ball_lb(s, ia, ib, d, a, b, kk)
+                        if lx < enough:
+                            lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
+                            if lr > lb:
+                                lb = lr
+                                kx[0] = 0.0 if ia == FEAT_BAND else s.drift_K
+                                kx[1] = 0.0 if ib == FEAT_BAND else s.drift_K
+                    if lx > lb:
+                        lb = lx
+                        kx[0] = kk[0]; kx[1] = kk[1]
+                plb[k] = lb
+                plb[TT_PIECE_SLOTS + k] = kx[0]
+                plb[2 * TT_PIECE_SLOTS + k] = kx[1]
+            if kx[0] > kmax[0]:
+                kmax[0] = kx[0]
+            if kx[1] > kmax[1]:
+                kmax[1] = kx[1]
             if lb < m:
                 m = lb
                 if m < v:
@@ -1253,6 +1403,7 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
     """After a full search that found a contact with features (fa, fb): store the
     certificate, or mark the cache empty when none holds."""
     cdef double m, v
+    cdef double K[2]
     cdef double n[3]
     cdef double pa[3]
     cdef double pb[3]
@@ -1260,7 +1411,8 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
     cache[0] = 0.0
     if s.chord_rp < -1e299 or not _tt_piece_value(s, fa, fb, d, a, b, &v, n, pa, pb):
         return
-    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 0)
+    K[0] = s.drift_K; K[1] = s.drift_K
+    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 0, K)
     if not (v <= m):
         # near a region boundary the neighbouring piece's bound is below v; such contacts
         # usually stay there, so do not try again for a while (searching is cheaper than
@@ -1269,28 +1421,29 @@ cdef inline void _tt_certify(const TabletShape* s, const double* d, const double
         return
     cache[0] = <double>(1 + 5 * fa + fb)
     cache[1] = m
+    cache[12] = K[0]; cache[13] = K[1]
     for k in range(3):
         cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
 
 
 cdef inline double _tt_drift2(const double* d, const double* a, const double* b,
-                             const double* cache, double K) noexcept nogil:
-    """3 (|d - d0|^2 + K^2 |a - a0|^2 + K^2 |b - b0|^2): by Cauchy-Schwarz its square root
-    bounds the drift delta = |d - d0| + K (|a - a0| + |b - b0|) without three square
-    roots, so most steps of a certificate are checked from squares alone."""
+                             const double* cache, double Ka, double Kb) noexcept nogil:
+    """3 (|d - d0|^2 + Ka^2 |a - a0|^2 + Kb^2 |b - b0|^2): by Cauchy-Schwarz its square
+    root bounds the drift delta = |d - d0| + Ka |a - a0| + Kb |b - b0| without three
+    square roots, so most steps of a certificate are checked from squares alone."""
     cdef double x0 = d[0] - cache[2], x1 = d[1] - cache[3], x2 = d[2] - cache[4]
     cdef double y0 = a[0] - cache[5], y1 = a[1] - cache[6], y2 = a[2] - cache[7]
     cdef double z0 = b[0] - cache[8], z1 = b[1] - cache[9], z2 = b[2] - cache[10]
-    return 3.0 * ((x0 * x0 + x1 * x1 + x2 * x2)
-                  + K * K * ((y0 * y0 + y1 * y1 + y2 * y2) + (z0 * z0 + z1 * z1 + z2 * z2)))
+    return 3.0 * ((x0 * x0 + x1 * x1 + x2 * x2) + Ka * Ka * (y0 * y0 + y1 * y1 + y2 * y2)
+                  + Kb * Kb * (z0 * z0 + z1 * z1 + z2 * z2))
 
 
 cdef inline double _tt_drift(const double* d, const double* a, const double* b,
-                             const double* cache, double K) noexcept nogil:
-    """The drift delta = |d - d0| + K (|a - a0| + |b - b0|) since the certificate's pose."""
+                             const double* cache, double Ka, double Kb) noexcept nogil:
+    """The drift delta = |d - d0| + Ka |a - a0| + Kb |b - b0| since the certificate's pose."""
     return (_tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
-            + K * (_tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
-                   + _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])))
+            + Ka * _tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
+            + Kb * _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10]))
 
 
 cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, const double* Ra,
@@ -1307,6 +1460,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     cdef double PA[3]
     cdef double PB[3]
     cdef double v, delta, m, x, slack
+    cdef double K[2]
     cdef int code, fa, fb, k
     cdef bint touching, certified
     a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
@@ -1315,13 +1469,13 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     code = <int>cache[0]
     if code == TT_APART:
         m = cache[1]
-        x = _tt_drift2(d, a, b, cache, s.bounding_radius)
+        x = _tt_drift2(d, a, b, cache, s.bounding_radius, s.bounding_radius)
         # the squares first (the 1e-12 covers rounding): delta <= sqrt(x) < m, and
         # sqrt(x) <= (x + m^2) / 2m gives the reported bound without a root
         if x < m * m * (1.0 - 1e-12):
             delta = (x + m * m) / (2.0 * m)
         else:
-            delta = _tt_drift(d, a, b, cache, s.bounding_radius)
+            delta = _tt_drift(d, a, b, cache, s.bounding_radius, s.bounding_radius)
         if delta < m:
             cache[11] = TT_BY_BOUND
             c.depth = delta - m             # an upper bound of -gap
@@ -1334,17 +1488,19 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
         certified = 0
         if _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB):
             slack = cache[1] - 1e-15 * s.R1 - v
-            certified = slack > 0.0 and _tt_drift2(d, a, b, cache, s.drift_K) < slack * slack * (1.0 - 1e-12)
+            certified = slack > 0.0 and _tt_drift2(d, a, b, cache, cache[12], cache[13]) < slack * slack * (1.0 - 1e-12)
             if not certified:
-                certified = v <= cache[1] - _tt_drift(d, a, b, cache, s.drift_K) - 1e-15 * s.R1
+                certified = v <= cache[1] - _tt_drift(d, a, b, cache, cache[12], cache[13]) - 1e-15 * s.R1
             cache[11] = TT_BY_BOUND
             if not certified:
                 cache[11] = TT_BY_RENEWED_BOUND
                 # the pose has drifted: renew the bounds here before searching
-                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1)
+                K[0] = s.drift_K; K[1] = s.drift_K
+                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1, K)
                 certified = v <= m
                 if certified:
                     cache[1] = m
+                    cache[12] = K[0]; cache[13] = K[1]
                     for k in range(3):
                         cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
         if certified:

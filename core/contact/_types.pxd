@@ -37,6 +37,8 @@ cdef struct TabletShape:
     double half_center   # L2/2
     double cos_beta      # cap region of directions: +-n_z >= cos_beta   (sin beta = L3/(2 R2))
     double sin_alpha     # band region of directions: |n_z| <= sin_alpha (tan alpha = L1/L3)
+    double cos_alpha     # r / R1 and r / R2 (0 when flat): sqrt(1 - c^2) at the rim region's
+    double sin_beta      #   ends (filled by tablet_shape_finish)
     double bounding_radius
     int flat             # 1 for flat faces (L2 == L1): caps are the planes z = +-half_edge
     # top rim's region sin_alpha <= c <= cos_beta cut into RIM_SUBZONES bands [lo, hi] of

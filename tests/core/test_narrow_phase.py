@@ -657,3 +657,143 @@ def test_band_contacts_near_a_rim_region_are_certified(latitude):
     np.testing.assert_allclose(seq["depth"], ref["depth"], rtol=0, atol=1e-15)
     assert np.all(np.sum(seq["normal"] * ref["normal"], axis=1) > 1 - 1e-12)
     assert np.mean(seq["how"] > 0) > 0.9, np.mean(seq["how"] > 0)
+
+
+# ------------------------------------------------------------------ exact rim bounds
+def _region_of(sh, c):
+    """FEATURES index of the region of directions holding latitude c = n.axis (from the
+    shape's angles alone, not the kernel's code)."""
+    out = np.where(c > 0, F["top_rim"], F["bottom_rim"])
+    out = np.where(np.abs(c) <= sh["sin_alpha"], F["band"], out)
+    out = np.where(c >= sh["cos_beta"], F["top_cap"], out)
+    return np.where(c <= -sh["cos_beta"], F["bottom_cap"], out)
+
+
+def _near_poses(rng, sh, M):
+    qa, qb, d = special_poses(rng, sh, M // 2)
+    m = M - len(d)
+    u = rng.normal(size=(m, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    d2 = u * (2 * sh["bounding_radius"] * rng.uniform(0.45, 1.05, (m, 1)))
+    return (np.concatenate([qa, rand_quats(rng, m)]), np.concatenate([qb, rand_quats(rng, m)]),
+            np.concatenate([d, d2]))
+
+
+@pytest.mark.parametrize("name", ["drum", "420mg", "lens", "near_spherical"])
+def test_exact_rim_bounds_are_lower_bounds(name):
+    """The certificate's exact rim bounds (a rim's circle against the other tablet's
+    ball, or against the other rim's sub-zone balls) never exceed the oracle's f in
+    their region pair: on 30,000 directions per pose, each assigned to its region pair
+    by latitude, the least f of every rim pair is >= its bound."""
+    sh = shape_of(name)
+    rng = np.random.default_rng(zlib.crc32(b"rimlb" + name.encode()))
+    qa, qb, d = _near_poses(rng, sh, 60)
+    got = P._tt_exact_rim_bounds(sh, np.zeros_like(d), qa, d, qb)
+    dirs = fib_sphere(30000)
+    sho = with_L(sh, name)
+    checked = 0
+    for i in range(len(d)):
+        a = quat_axes(qa[i])[2]; b = quat_axes(qb[i])[2]
+        f = oracle_f(sho, dirs, a[None], b[None], d[i][None])
+        ra = _region_of(sh, dirs @ a); rb = _region_of(sh, -(dirs @ b))
+        for fa in range(5):
+            for fb in range(5):
+                if fa not in RIMS and fb not in RIMS:
+                    continue
+                sel = (ra == fa) & (rb == fb)
+                if not sel.any():
+                    continue
+                assert got["lb"][i, fa, fb] <= f[sel].min() + 1e-12 * sh["R1"], (i, fa, fb)
+                checked += 1
+    assert checked > 300
+
+
+@pytest.mark.parametrize("name", ["drum", "lens", "near_spherical"])
+def test_exact_rim_patch_bound_is_attained(name):
+    """The rim-patch bound is the least value over the rim's region of its own function
+    R + r sqrt(1 - c^2) - n.E (ball of radius R at rim centre + E): checked on a
+    latitude x azimuth grid that includes the region's ends, it is within the grid's
+    resolution of the grid's least value and never above it."""
+    sh = shape_of(name)
+    rng = np.random.default_rng(zlib.crc32(b"rimatt" + name.encode()))
+    qa, qb, d = _near_poses(rng, sh, 24)
+    got = P._tt_exact_rim_bounds(sh, np.zeros_like(d), qa, d, qb)
+    r, he, Z = sh["rim_radius"], sh["half_edge"], sh["Z"]
+    lo, hi = sh["sin_alpha"], sh["cos_beta"]
+    c = np.concatenate([[lo], np.linspace(lo, hi, 801)[1:-1], [hi]])
+    phi = np.linspace(0, 2 * math.pi, 1441)[:-1]
+    balls = {F["top_cap"]: (-Z, sh["R2"]), F["band"]: (0.0, sh["R1"]), F["bottom_cap"]: (Z, sh["R2"])}
+    for i in range(len(d)):
+        a = quat_axes(qa[i])[2]; b = quat_axes(qb[i])[2]
+        for rim, side in ((F["top_rim"], 1.0), (F["bottom_rim"], -1.0)):
+            for patch, (u, R) in balls.items():
+                for rim_on_a in (True, False):
+                    ax = a if rim_on_a else b
+                    # ball centre minus rim centre, seen from the rim's body
+                    E = (d[i] + u * b - side * he * a) if rim_on_a else (u * a - d[i] - side * he * b)
+                    e1 = np.cross(ax, [1.0, 0, 0] if abs(ax[0]) < 0.9 else [0, 1.0, 0])
+                    e1 /= np.linalg.norm(e1); e2 = np.cross(ax, e1)
+                    s = np.sqrt(1 - c * c)[:, None]
+                    n = (side * c[:, None, None] * ax + s[..., None] * (np.cos(phi)[None, :, None] * e1
+                                                                        + np.sin(phi)[None, :, None] * e2))
+                    grid = (R + r * s - n @ E).min()
+                    lb = got["lb"][i, rim, patch] if rim_on_a else got["lb"][i, patch, rim]
+                    assert lb <= grid + 1e-12 * sh["R1"]
+                    assert lb >= grid - 2e-5 * sh["R1"], (i, rim, patch, rim_on_a, lb, grid)
+
+
+@pytest.mark.parametrize("name", ["drum", "lens"])
+def test_exact_rim_bounds_move_within_their_drift(name):
+    """A kept exact rim bound is lowered at a renewal by |d - d0| + Ka |a - a0| +
+    Kb |b - b0| with the constants taken at the first pose; moving both tablets (turns up
+    to 0.2 rad, shifts up to 0.3 mm) never lowers the bound by more than that."""
+    sh = shape_of(name)
+    rng = np.random.default_rng(zlib.crc32(b"rimdrift" + name.encode()))
+    qa, qb, d = _near_poses(rng, sh, 300)
+    ang = 10 ** rng.uniform(-6, np.log10(0.2), (len(d), 2))
+    qa1 = np.array([_qmul(axis_quat(rng.normal(size=3), t), q) for q, t in zip(qa, ang[:, 0])])
+    qb1 = np.array([_qmul(axis_quat(rng.normal(size=3), t), q) for q, t in zip(qb, ang[:, 1])])
+    d1 = d + rng.normal(size=d.shape) * 10 ** rng.uniform(-9, np.log10(3e-4), (len(d), 1))
+    z = np.zeros_like(d)
+    g0 = P._tt_exact_rim_bounds(sh, z, qa, d, qb)
+    g1 = P._tt_exact_rim_bounds(sh, z, qa1, d1, qb1)
+    da = np.linalg.norm(quat_axes(qa1)[2] - quat_axes(qa)[2], axis=1)
+    db = np.linalg.norm(quat_axes(qb1)[2] - quat_axes(qb)[2], axis=1)
+    dd = np.linalg.norm(d1 - d, axis=1)
+    drift = dd[:, None, None] + g0["K"][..., 0] * da[:, None, None] + g0["K"][..., 1] * db[:, None, None]
+    m = ~np.isnan(g0["lb"])
+    low = (g0["lb"] - drift)[m]
+    assert np.all(g1["lb"][m] >= low - 1e-15), np.min(g1["lb"][m] - low)
+    # and the bound is not so loose that this holds trivially: some pieces use most of it
+    assert np.max(((g0["lb"] - g1["lb"]) / np.maximum(drift, 1e-300))[m]) > 0.5
+
+
+@pytest.mark.parametrize("offset", [0.001, 0.002, 0.004])
+def test_cap_contacts_near_a_rim_region_are_certified(offset):
+    """A upright, B tilted with its axis along the normal, touching cap to cap 2 um deep,
+    the normal `offset` in n.axis inside A's cap region (cos beta = 0.894 for this
+    shape), sliding slowly.  A's neighbouring rim-cap piece's least value is then barely
+    above the contact's (the two meet at the region's edge), by less than the sag of the
+    rim sub-zones' chords, so only its exact bound proves the contact (the sub-zone
+    bounds alone searched at every step here): most steps must take the certified path,
+    and every answer must be the full search's."""
+    sh = shape_of("drum")
+    steps = 400
+    c = sh["cos_beta"] + offset
+    th = math.acos(c)
+    n0 = np.array([math.sin(th), 0.0, c])
+    Z = sh["Z"]
+    # A's top cap ball at -Z z, B's bottom cap ball at x_B + Z n0, 2 um closer than touching
+    xb0 = (2 * sh["R2"] - 2e-6 - Z) * n0 - np.array([0.0, 0.0, Z])
+    t = np.arange(steps)[:, None]
+    xb = xb0 + t * np.array([0.0, 2e-8, 0.0])
+    qa = np.tile([1.0, 0.0, 0.0, 0.0], (steps, 1))
+    qb = np.tile(axis_quat([0, 1, 0], th), (steps, 1))
+    xa = np.zeros((steps, 3))
+    seq = P.tablet_tablet_sequence(sh, xa, qa, xb, qb)
+    ref = P.tablet_tablet(sh, xa, qa, xb, qb)
+    assert ref["hit"].all()
+    assert np.all(ref["feature_a"] == F["top_cap"]) and np.all(ref["feature_b"] == F["bottom_cap"])
+    np.testing.assert_allclose(seq["depth"], ref["depth"], rtol=0, atol=1e-15)
+    assert np.all(np.sum(seq["normal"] * ref["normal"], axis=1) > 1 - 1e-12)
+    assert np.mean(seq["how"] > 0) > 0.9, np.mean(seq["how"] > 0)
