@@ -939,6 +939,11 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 # for the band's ball, which sits at the centre), so a renewal only
 # recomputes the pieces whose kept bound, so lowered, has come within _tt_headroom() of v;
 # the others keep the lowered value (valid at the new pose by the triangle inequality).
+# Most renewals are of a certificate held by one or two "near" pieces (a contact close to
+# a region's edge): those pieces are kept by index, and the least of the others ("far")
+# with its drift constants, all at the pose of the last full pass; while the far bound,
+# lowered by its drift, stays above v + headroom, a renewal recomputes only the near
+# pieces (_tt_renew_near) instead of going through all 24.
 # Cache layout (TT_CACHE doubles per pair): [0] winner code (0 = none, < 0: steps to wait
 # before trying to certify again, TT_APART: separated by a gap of at least [1]), [1] margin
 # min_{P != W} LB_P, [2:5] d0, [5:8] a0, [8:11] b0, [11] how the last call went
@@ -949,7 +954,8 @@ cdef inline bint tablet_tablet(const TabletShape* s, const double* xa, const dou
 cdef enum:
     TT_CACHE = 14
     TT_PIECE_SLOTS = 25    # the kept piece bounds (a second per-pair array), then their
-    TT_PIECE_ROW = 75      # drift constants Ka (at 25 + piece) and Kb (at 50 + piece)
+    TT_PIECE_ROW = 90      # drift constants Ka (at 25 + piece) and Kb (at 50 + piece), then
+                           # the last full pass's pose, far bound and near pieces (TT_PR_*)
     TT_BY_SEARCH = 0
     TT_BY_BOUND = 1
     TT_BY_RENEWED_BOUND = 2
@@ -1237,6 +1243,44 @@ cdef inline double _tt_rim_rim_lb(const TabletShape* s, int fa, int fb, const do
     return best
 
 
+cdef inline double _tt_piece_fresh(const TabletShape* s, int ia, int ib, const double* d,
+                                  const double* a, const double* b, double v, double enough,
+                                  double* kx) noexcept nogil:
+    """One region pair's LB at this pose, and its drift constants kx[0], kx[1]: the
+    whole-region chord bound, and where that is not enough the exact rim bound and (a rim
+    against a patch) the sub-zone one; the largest."""
+    cdef double lb, lx, lr
+    cdef double kk[2]
+    # a ball's centre is offset 0 for the band, Z for a cap, <= drift_K for a rim's chord
+    kx[0] = 0.0 if ia == FEAT_BAND else s.drift_K
+    kx[1] = 0.0 if ib == FEAT_BAND else s.drift_K
+    lb = _tt_piece_lb(s, ia, ib, d, a, b, s.chord_rp, s.chord_rq, enough)
+    if lb < enough and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
+        if ia > FEAT_BOTTOM_CAP and ib > FEAT_BOTTOM_CAP:
+            lx = _tt_rim_rim_lb(s, ia, ib, d, a, b, v, enough, kk)
+        else:
+            lx = _tt_rim_ball_lb(s, ia, ib, d, a, b, kk)
+            if lx < enough:
+                lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
+                if lr > lb:
+                    lb = lr
+        if lx > lb:
+            lb = lx
+            kx[0] = kk[0]; kx[1] = kk[1]
+    return lb
+
+
+cdef enum:
+    # the kept bounds' row (TT_PIECE_ROW doubles per pair, read only at renewals): per
+    # region pair 5 ia + ib its LB, Ka at +TT_PIECE_SLOTS and Kb at +2 TT_PIECE_SLOTS, all
+    # at the pose of the last full pass (TT_PR_POSE: d, a, b); TT_PR_FAR: the least of the
+    # bounds that were above v + headroom then ("far"), and its Ka, Kb; TT_PR_NEAR: how
+    # many were not (0-2, 3 = more), then their pair indices
+    TT_PR_POSE = 75
+    TT_PR_FAR = 84
+    TT_PR_NEAR = 87
+
+
 cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double v, const double* cache,
                                  double* plb, bint renew, double* kmax) noexcept nogil:
@@ -1244,23 +1288,28 @@ cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const dou
     plb[5 ia + ib].  Stops early (returning that LB) as soon as one is below
     v: the certificate has then failed, the kept values are incomplete, and the caller
     drops them.  A rim's piece whose whole-region bound is not clearly above v is tried
-    again with its sub-zones (_tt_refined_lb): the whole-region chord sags up to
-    ~r (1 - cos(w/2)) below the rim's support (w the region's width in latitude, 41 deg
-    for the 3.2/5.1/8 mm tablet: 0.26 mm), far more than a contact's depth, so without
-    it a contact whose normal is within ~20 deg of a rim's region would never be
-    certified.  renew: the kept values refer to the cache's pose (d0, a0, b0); each is
-    lowered by its piece's drift bound and recomputed only when that falls within
-    _tt_headroom() R1 of v (the larger of the two is kept)."""
-    cdef double m = 1e300, lb, lr, lx, keep = -1e300
+    again with its exact rim bound (_tt_rim_ball_lb, _tt_rim_rim_lb) and, for a rim
+    against a patch whose exact bound is not enough either, with its sub-zones
+    (_tt_refined_lb, which also uses the patch's region): the whole-region chord sags up
+    to ~r (1 - cos(w/2)) below the rim's support (w the region's width in latitude, 41
+    deg for the 3.2/5.1/8 mm tablet: 0.26 mm), far more than a contact's depth, so
+    without these a contact whose normal is within ~20 deg of a rim's region would never
+    be certified; the sub-zones' chords still sag ~1e-3 R1, so a patch contact within a
+    degree of a rim's region needs the exact bound.  renew: the kept values refer to the
+    pose of the last full pass (TT_PR_POSE); each is lowered by its piece's drift bound
+    and recomputed only when that falls within _tt_headroom() R1 of v (the larger of the
+    two is kept).  kmax[0], kmax[1]: raised to the drift constants of every piece (the
+    margin's).  A pass that completes records the far bounds and the near pieces for
+    _tt_renew_near."""
+    cdef double m = 1e300, lb, keep = -1e300, mfar = 1e300, kfa = 0.0, kfb = 0.0
     cdef double kx[2]
-    cdef double kk[2]
     cdef double enough = v + _tt_headroom() * s.R1
     cdef double dd = 0.0, da = 0.0, db = 0.0
-    cdef int ia, ib, k
+    cdef int ia, ib, k, nnear = 0
     if renew:
-        dd = _tt_dist3(d[0] - cache[2], d[1] - cache[3], d[2] - cache[4])
-        da = _tt_dist3(a[0] - cache[5], a[1] - cache[6], a[2] - cache[7])
-        db = _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10])
+        dd = _tt_dist3(d[0] - plb[TT_PR_POSE], d[1] - plb[TT_PR_POSE + 1], d[2] - plb[TT_PR_POSE + 2])
+        da = _tt_dist3(a[0] - plb[TT_PR_POSE + 3], a[1] - plb[TT_PR_POSE + 4], a[2] - plb[TT_PR_POSE + 5])
+        db = _tt_dist3(b[0] - plb[TT_PR_POSE + 6], b[1] - plb[TT_PR_POSE + 7], b[2] - plb[TT_PR_POSE + 8])
     for ia in range(5):
         for ib in range(5):
             if ia == fa and ib == fb:
@@ -1273,46 +1322,73 @@ cdef inline double _tt_piece_lbs(const TabletShape* s, int fa, int fb, const dou
                 kx[1] = plb[2 * TT_PIECE_SLOTS + k]
                 keep = plb[k] - (dd + kx[0] * da + kx[1] * db)
             if keep >= enough:
-                lb = keep
-                plb[k] = lb                    # now at the new pose (its Ka, Kb kept)
+                lb = keep                      # its Ka, Kb kept
             else:
-                # recompute: the chord-type bound first (a ball's centre is offset 0 for
-                # the band, Z for a cap, at most drift_K for a rim's chord ball), then the
-                # exact rim ones; the largest is kept with its drift constants
-                kk[0] = kx[0]; kk[1] = kx[1]           # the kept bound's (renew)
-                lr = keep
-                kx[0] = 0.0 if ia == FEAT_BAND else s.drift_K
-                kx[1] = 0.0 if ib == FEAT_BAND else s.drift_K
-                lb = _tt_piece_lb(s, ia, ib, d, a, b, s.chord_rp, s.chord_rq, enough)
-                if lr > lb:
-                    lb = lr
-                    kx[0] = kk[0]; kx[1] = kk[1]
-                if lb < enough and (ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP):
-                    if ia > FEAT_BOTTOM_CAP and ib > FEAT_BOTTOM_CAP:
-                        lx = _tt_rim_rim_lb(s, ia, ib, d, a, b, v, enough, kk)
-                    else:
-                        lx = _tt_rim_ball_lb(s, ia, ib, d, a, b, kk)
-                        if lx < enough:
-                            lr = _tt_refined_lb(s, ia, ib, d, a, b, v)
-                            if lr > lb:
-                                lb = lr
-                                kx[0] = 0.0 if ia == FEAT_BAND else s.drift_K
-                                kx[1] = 0.0 if ib == FEAT_BAND else s.drift_K
-                    if lx > lb:
-                        lb = lx
-                        kx[0] = kk[0]; kx[1] = kk[1]
-                plb[k] = lb
+                lb = _tt_piece_fresh(s, ia, ib, d, a, b, v, enough, kx)
+                if keep > lb:
+                    lb = keep
+                    kx[0] = plb[TT_PIECE_SLOTS + k]; kx[1] = plb[2 * TT_PIECE_SLOTS + k]
                 plb[TT_PIECE_SLOTS + k] = kx[0]
                 plb[2 * TT_PIECE_SLOTS + k] = kx[1]
+            plb[k] = lb                        # now at this pose
             if kx[0] > kmax[0]:
                 kmax[0] = kx[0]
             if kx[1] > kmax[1]:
                 kmax[1] = kx[1]
+            if lb < enough:
+                if nnear < 2:
+                    plb[TT_PR_NEAR + 1 + nnear] = k
+                nnear += 1
+            else:
+                if lb < mfar:
+                    mfar = lb
+                if kx[0] > kfa:
+                    kfa = kx[0]
+                if kx[1] > kfb:
+                    kfb = kx[1]
             if lb < m:
                 m = lb
                 if m < v:
                     return m
+    for k in range(3):
+        plb[TT_PR_POSE + k] = d[k]; plb[TT_PR_POSE + 3 + k] = a[k]; plb[TT_PR_POSE + 6 + k] = b[k]
+    plb[TT_PR_FAR] = mfar; plb[TT_PR_FAR + 1] = kfa; plb[TT_PR_FAR + 2] = kfb
+    plb[TT_PR_NEAR] = nnear if nnear < 3 else 3
     return m
+
+
+cdef inline bint _tt_renew_near(const TabletShape* s, const double* d, const double* a,
+                                const double* b, double v, const double* plb, double* m,
+                                double* kmax) noexcept nogil:
+    """A cheap renewal: when the far bounds of the last full pass, lowered together by
+    their largest drift constants, are still above v + headroom, only the near pieces
+    (at most two) are recomputed.  Returns 0 when the far bounds do not allow it (the
+    caller then makes a full pass); else 1 with *m the new margin (< v: failed) and
+    kmax[0], kmax[1] its drift constants."""
+    cdef double kx[2]
+    cdef double lb, mf, enough = v + _tt_headroom() * s.R1
+    cdef int j, k, nnear = <int>plb[TT_PR_NEAR]
+    if nnear > 2:
+        return 0
+    mf = plb[TT_PR_FAR] - (_tt_dist3(d[0] - plb[TT_PR_POSE], d[1] - plb[TT_PR_POSE + 1], d[2] - plb[TT_PR_POSE + 2])
+                           + plb[TT_PR_FAR + 1] * _tt_dist3(a[0] - plb[TT_PR_POSE + 3], a[1] - plb[TT_PR_POSE + 4], a[2] - plb[TT_PR_POSE + 5])
+                           + plb[TT_PR_FAR + 2] * _tt_dist3(b[0] - plb[TT_PR_POSE + 6], b[1] - plb[TT_PR_POSE + 7], b[2] - plb[TT_PR_POSE + 8]))
+    if not (mf >= enough):
+        return 0
+    m[0] = mf
+    kmax[0] = plb[TT_PR_FAR + 1]; kmax[1] = plb[TT_PR_FAR + 2]
+    for j in range(nnear):
+        k = <int>plb[TT_PR_NEAR + 1 + j]
+        lb = _tt_piece_fresh(s, k // 5, k % 5, d, a, b, v, enough, kx)
+        if kx[0] > kmax[0]:
+            kmax[0] = kx[0]
+        if kx[1] > kmax[1]:
+            kmax[1] = kx[1]
+        if lb < m[0]:
+            m[0] = lb
+            if lb < v:
+                return 1
+    return 1
 
 
 cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const double* d,
@@ -1495,8 +1571,9 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             if not certified:
                 cache[11] = TT_BY_RENEWED_BOUND
                 # the pose has drifted: renew the bounds here before searching
-                K[0] = s.drift_K; K[1] = s.drift_K
-                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1, K)
+                if not _tt_renew_near(s, d, a, b, v, plb, &m, K):
+                    K[0] = s.drift_K; K[1] = s.drift_K
+                    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1, K)
                 certified = v <= m
                 if certified:
                     cache[1] = m
