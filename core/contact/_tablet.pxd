@@ -1418,7 +1418,8 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
         Ra = s.ball_R[fa]
         Rb = s.ball_R[fb]
         v[0] = Ra + Rb - L
-        n[0] = w[0] / L; n[1] = w[1] / L; n[2] = w[2] / L
+        k = 1.0 / L                  # one division, not three
+        n[0] = w[0] * k; n[1] = w[1] * k; n[2] = w[2] * k
         # each ball's point along the line of centres
         pa[0] = cp[0] + Ra * n[0]; pa[1] = cp[1] + Ra * n[1]; pa[2] = cp[2] + Ra * n[2]
         pb[0] = cr[0] - Rb * n[0]; pb[1] = cr[1] - Rb * n[1]; pb[2] = cr[2] - Rb * n[2]
@@ -1457,13 +1458,15 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
     if not (sg * wa >= s.sin_alpha * L and sg * wa <= chi * L and L > 0.0):
         return 0
     v[0] = Rp - L
-    k = k / rho
-    n[0] = sn * (wa * ax[0] + k * w[0]) / L
-    n[1] = sn * (wa * ax[1] + k * w[1]) / L
-    n[2] = sn * (wa * ax[2] + k * w[2]) / L
+    rho = 1.0 / rho
+    k = k * rho
+    sg = sn / L
+    n[0] = sg * (wa * ax[0] + k * w[0])
+    n[1] = sg * (wa * ax[1] + k * w[1])
+    n[2] = sg * (wa * ax[2] + k * w[2])
     # the rim's point nearest the patch centre (towards it in the rim plane), and the
     # patch's point along n from its centre
-    k = r / rho
+    k = r * rho
     if sn > 0.0:
         pa[0] = cr[0] + k * w[0]; pa[1] = cr[1] + k * w[1]; pa[2] = cr[2] + k * w[2]
         pb[0] = cp[0] - Rp * n[0]; pb[1] = cp[1] - Rp * n[1]; pb[2] = cp[2] - Rp * n[2]
