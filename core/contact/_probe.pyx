@@ -477,7 +477,11 @@ def cube_root_unit(x):
 
 def _tt_piece_bounds(shape, xa, qa, xb, qb):
     """Diagnostic: for each pose, the touching search's features, its piece value v_W
-    (nan if none) and the 25 piece lower bounds LB[fa, fb] (M, 5, 5)."""
+    (nan if none), the 25 piece lower bounds LB[fa, fb] (M, 5, 5) of the whole-region
+    chords, and the certificate's exact rim bounds rim_lb (M, 5, 5; _tt_rim_ball_lb for
+    a rim against a patch, _tt_rim_rim_lb for two rims, nothing stopping it early; nan
+    where neither feature is a rim) with their drift constants rim_K (M, 5, 5, 2) for
+    A's and B's axis."""
     cdef TabletShape s = _shape(shape)
     XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
     cdef Py_ssize_t M = RA_.shape[0], i
@@ -492,10 +496,12 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
     cdef double n[3]
     cdef double pa[3]
     cdef double pb[3]
+    cdef double K[2]
     cdef double v, rq, rp
     cdef int ia, ib, k
     cdef Contact c
     LB = np.full((M, 5, 5), np.nan); V = np.full(M, np.nan); F = np.zeros((M, 2), int); D = np.zeros(M)
+    RLB = np.full((M, 5, 5), np.nan); RK = np.full((M, 5, 5, 2), np.nan)
     rp = tk._tt_chord(&s, &rq)
     for i in range(M):
         _clear(&c)
@@ -510,37 +516,12 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
         for ia in range(5):
             for ib in range(5):
                 LB[i, ia, ib] = tk._tt_piece_lb(&s, ia, ib, d, a, b, rp, rq, 1e300)
-    return dict(features=F, depth=D, value=V, lb=LB)
-
-
-def _tt_exact_rim_bounds(shape, xa, qa, xb, qb):
-    """Diagnostic: the certificate's exact rim bounds for each pose (_tt_rim_ball_lb for a
-    rim against a patch, _tt_rim_rim_lb for two rims, nothing stopping it early): lb
-    (M, 5, 5), nan where neither feature is a rim, and their drift constants K
-    (M, 5, 5, 2) for A's and B's axis."""
-    cdef TabletShape s = _shape(shape)
-    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
-    cdef Py_ssize_t M = RA_.shape[0], i
-    cdef double[:, ::1] XA = XA_
-    cdef double[:, ::1] XB = XB_
-    cdef double[:, ::1] RA = RA_
-    cdef double[:, ::1] RB = RB_
-    cdef double a[3]
-    cdef double b[3]
-    cdef double d[3]
-    cdef double K[2]
-    cdef int ia, ib, k
-    LB = np.full((M, 5, 5), np.nan); KK = np.full((M, 5, 5, 2), np.nan)
-    for i in range(M):
-        for k in range(3):
-            a[k] = RA[i, 3 * k + 2]; b[k] = RB[i, 3 * k + 2]; d[k] = XB[i, k] - XA[i, k]
-        for ia in range(5):
-            for ib in range(5):
                 if ia > FEAT_BOTTOM_CAP and ib > FEAT_BOTTOM_CAP:
-                    LB[i, ia, ib] = tk._tt_rim_rim_lb(&s, ia, ib, d, a, b, -1e300, 1e300, K)
+                    RLB[i, ia, ib] = tk._tt_rim_rim_lb(&s, ia, ib, d, a, b, -1e300, 1e300, K)
                 elif ia > FEAT_BOTTOM_CAP or ib > FEAT_BOTTOM_CAP:
-                    LB[i, ia, ib] = tk._tt_rim_ball_lb(&s, ia, ib, d, a, b, K)
+                    RLB[i, ia, ib] = tk._tt_rim_ball_lb(&s, ia, ib, d, a, b, K)
                 else:
                     continue
-                KK[i, ia, ib, 0] = K[0]; KK[i, ia, ib, 1] = K[1]
-    return dict(lb=LB, K=KK)
+                RK[i, ia, ib, 0] = K[0]; RK[i, ia, ib, 1] = K[1]
+    return dict(features=F, depth=D, value=V, lb=LB, rim_lb=RLB, rim_K=RK)
+

@@ -650,10 +650,17 @@ def test_band_contacts_near_a_rim_region_are_certified(latitude):
     xb = gap * n0 + t * np.array([0.0, 2e-8, 0.0])  # tangential slide, 20 nm per step
     q = np.tile([1.0, 0.0, 0.0, 0.0], (steps, 1))
     xa = np.zeros((steps, 3))
-    seq = P.tablet_tablet_sequence(sh, xa, q, xb, q)
-    ref = P.tablet_tablet(sh, xa, q, xb, q)
+    _assert_certified_as_searched(sh, xa, q, xb, q, F["band"], F["band"])
+
+
+def _assert_certified_as_searched(sh, xa, qa, xb, qb, fa, fb):
+    """Along the poses, every answer of the certified kernel is the full search's (which
+    touches with features fa, fb throughout), and over 90 % of them take the certified
+    path."""
+    seq = P.tablet_tablet_sequence(sh, xa, qa, xb, qb)
+    ref = P.tablet_tablet(sh, xa, qa, xb, qb)
     assert ref["hit"].all()
-    assert np.all(ref["feature_a"] == F["band"]) and np.all(ref["feature_b"] == F["band"])
+    assert np.all(ref["feature_a"] == fa) and np.all(ref["feature_b"] == fb)
     np.testing.assert_allclose(seq["depth"], ref["depth"], rtol=0, atol=1e-15)
     assert np.all(np.sum(seq["normal"] * ref["normal"], axis=1) > 1 - 1e-12)
     assert np.mean(seq["how"] > 0) > 0.9, np.mean(seq["how"] > 0)
@@ -688,7 +695,7 @@ def test_exact_rim_bounds_are_lower_bounds(name):
     sh = shape_of(name)
     rng = np.random.default_rng(zlib.crc32(b"rimlb" + name.encode()))
     qa, qb, d = _near_poses(rng, sh, 60)
-    got = P._tt_exact_rim_bounds(sh, np.zeros_like(d), qa, d, qb)
+    got = P._tt_piece_bounds(sh, np.zeros_like(d), qa, d, qb)
     dirs = fib_sphere(30000)
     sho = with_L(sh, name)
     checked = 0
@@ -703,7 +710,7 @@ def test_exact_rim_bounds_are_lower_bounds(name):
                 sel = (ra == fa) & (rb == fb)
                 if not sel.any():
                     continue
-                assert got["lb"][i, fa, fb] <= f[sel].min() + 1e-12 * sh["R1"], (i, fa, fb)
+                assert got["rim_lb"][i, fa, fb] <= f[sel].min() + 1e-12 * sh["R1"], (i, fa, fb)
                 checked += 1
     assert checked > 300
 
@@ -717,7 +724,7 @@ def test_exact_rim_patch_bound_is_attained(name):
     sh = shape_of(name)
     rng = np.random.default_rng(zlib.crc32(b"rimatt" + name.encode()))
     qa, qb, d = _near_poses(rng, sh, 24)
-    got = P._tt_exact_rim_bounds(sh, np.zeros_like(d), qa, d, qb)
+    got = P._tt_piece_bounds(sh, np.zeros_like(d), qa, d, qb)
     r, he, Z = sh["rim_radius"], sh["half_edge"], sh["Z"]
     lo, hi = sh["sin_alpha"], sh["cos_beta"]
     c = np.concatenate([[lo], np.linspace(lo, hi, 801)[1:-1], [hi]])
@@ -737,7 +744,7 @@ def test_exact_rim_patch_bound_is_attained(name):
                     n = (side * c[:, None, None] * ax + s[..., None] * (np.cos(phi)[None, :, None] * e1
                                                                         + np.sin(phi)[None, :, None] * e2))
                     grid = (R + r * s - n @ E).min()
-                    lb = got["lb"][i, rim, patch] if rim_on_a else got["lb"][i, patch, rim]
+                    lb = got["rim_lb"][i, rim, patch] if rim_on_a else got["rim_lb"][i, patch, rim]
                     assert lb <= grid + 1e-12 * sh["R1"]
                     assert lb >= grid - 2e-5 * sh["R1"], (i, rim, patch, rim_on_a, lb, grid)
 
@@ -755,17 +762,17 @@ def test_exact_rim_bounds_move_within_their_drift(name):
     qb1 = np.array([_qmul(axis_quat(rng.normal(size=3), t), q) for q, t in zip(qb, ang[:, 1])])
     d1 = d + rng.normal(size=d.shape) * 10 ** rng.uniform(-9, np.log10(3e-4), (len(d), 1))
     z = np.zeros_like(d)
-    g0 = P._tt_exact_rim_bounds(sh, z, qa, d, qb)
-    g1 = P._tt_exact_rim_bounds(sh, z, qa1, d1, qb1)
+    g0 = P._tt_piece_bounds(sh, z, qa, d, qb)
+    g1 = P._tt_piece_bounds(sh, z, qa1, d1, qb1)
     da = np.linalg.norm(quat_axes(qa1)[2] - quat_axes(qa)[2], axis=1)
     db = np.linalg.norm(quat_axes(qb1)[2] - quat_axes(qb)[2], axis=1)
     dd = np.linalg.norm(d1 - d, axis=1)
-    drift = dd[:, None, None] + g0["K"][..., 0] * da[:, None, None] + g0["K"][..., 1] * db[:, None, None]
-    m = ~np.isnan(g0["lb"])
-    low = (g0["lb"] - drift)[m]
-    assert np.all(g1["lb"][m] >= low - 1e-15), np.min(g1["lb"][m] - low)
+    drift = dd[:, None, None] + g0["rim_K"][..., 0] * da[:, None, None] + g0["rim_K"][..., 1] * db[:, None, None]
+    m = ~np.isnan(g0["rim_lb"])
+    low = (g0["rim_lb"] - drift)[m]
+    assert np.all(g1["rim_lb"][m] >= low - 1e-15), np.min(g1["rim_lb"][m] - low)
     # and the bound is not so loose that this holds trivially: some pieces use most of it
-    assert np.max(((g0["lb"] - g1["lb"]) / np.maximum(drift, 1e-300))[m]) > 0.5
+    assert np.max(((g0["rim_lb"] - g1["rim_lb"]) / np.maximum(drift, 1e-300))[m]) > 0.5
 
 
 @pytest.mark.parametrize("offset", [0.001, 0.002, 0.004])
@@ -790,10 +797,4 @@ def test_cap_contacts_near_a_rim_region_are_certified(offset):
     qa = np.tile([1.0, 0.0, 0.0, 0.0], (steps, 1))
     qb = np.tile(axis_quat([0, 1, 0], th), (steps, 1))
     xa = np.zeros((steps, 3))
-    seq = P.tablet_tablet_sequence(sh, xa, qa, xb, qb)
-    ref = P.tablet_tablet(sh, xa, qa, xb, qb)
-    assert ref["hit"].all()
-    assert np.all(ref["feature_a"] == F["top_cap"]) and np.all(ref["feature_b"] == F["bottom_cap"])
-    np.testing.assert_allclose(seq["depth"], ref["depth"], rtol=0, atol=1e-15)
-    assert np.all(np.sum(seq["normal"] * ref["normal"], axis=1) > 1 - 1e-12)
-    assert np.mean(seq["how"] > 0) > 0.9, np.mean(seq["how"] > 0)
+    _assert_certified_as_searched(sh, xa, qa, xb, qb, F["top_cap"], F["bottom_cap"])
