@@ -1391,6 +1391,35 @@ cdef inline bint _tt_renew_near(const TabletShape* s, const double* d, const dou
     return 1
 
 
+cdef inline bint _tt_ball_pair(const TabletShape* s, int fa, int fb, const double* d,
+                               const double* a, const double* b, double* v,
+                               double* n, double* pa, double* pb) noexcept nogil:
+    """_tt_piece_value of a patch-patch piece: both features are spheres (the caps' and the
+    band's, ball_u / ball_R), so v, n and the points lie on the line of centres."""
+    cdef double w[3]
+    cdef double cr[3]
+    cdef double cp[3]
+    cdef double L, k, Ra, Rb, ua, ub
+    # the two balls' centres, A's relative to its centre (offsets from the tables: a
+    # branch on the feature would mispredict from one pair to the next)
+    ua = s.ball_u[fa]; ub = s.ball_u[fb]
+    cp[0] = ua * a[0]; cp[1] = ua * a[1]; cp[2] = ua * a[2]
+    cr[0] = d[0] + ub * b[0]; cr[1] = d[1] + ub * b[1]; cr[2] = d[2] + ub * b[2]
+    w[0] = cr[0] - cp[0]; w[1] = cr[1] - cp[1]; w[2] = cr[2] - cp[2]
+    L = sqrt(_tb_dot(w, w))
+    if not (L > 0.0):
+        return 0
+    Ra = s.ball_R[fa]
+    Rb = s.ball_R[fb]
+    v[0] = Ra + Rb - L
+    k = 1.0 / L                  # one division, not three
+    n[0] = w[0] * k; n[1] = w[1] * k; n[2] = w[2] * k
+    # each ball's point along the line of centres
+    pa[0] = cp[0] + Ra * n[0]; pa[1] = cp[1] + Ra * n[1]; pa[2] = cp[2] + Ra * n[2]
+    pb[0] = cr[0] - Rb * n[0]; pb[1] = cr[1] - Rb * n[1]; pb[2] = cr[2] - Rb * n[2]
+    return 1
+
+
 cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const double* d,
                                  const double* a, const double* b, double* v,
                                  double* n, double* pa, double* pb) noexcept nogil:
@@ -1406,24 +1435,7 @@ cdef inline bint _tt_piece_value(const TabletShape* s, int fa, int fb, const dou
     cdef double r = s.rim_radius
     cdef int fp
     if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
-        # the two balls' centres, A's relative to its centre (offsets from the tables: a
-        # branch on the feature would mispredict from one pair to the next)
-        ua = s.ball_u[fa]; ub = s.ball_u[fb]
-        cp[0] = ua * a[0]; cp[1] = ua * a[1]; cp[2] = ua * a[2]
-        cr[0] = d[0] + ub * b[0]; cr[1] = d[1] + ub * b[1]; cr[2] = d[2] + ub * b[2]
-        w[0] = cr[0] - cp[0]; w[1] = cr[1] - cp[1]; w[2] = cr[2] - cp[2]
-        L = sqrt(_tb_dot(w, w))
-        if not (L > 0.0):
-            return 0
-        Ra = s.ball_R[fa]
-        Rb = s.ball_R[fb]
-        v[0] = Ra + Rb - L
-        k = 1.0 / L                  # one division, not three
-        n[0] = w[0] * k; n[1] = w[1] * k; n[2] = w[2] * k
-        # each ball's point along the line of centres
-        pa[0] = cp[0] + Ra * n[0]; pa[1] = cp[1] + Ra * n[1]; pa[2] = cp[2] + Ra * n[2]
-        pb[0] = cr[0] - Rb * n[0]; pb[1] = cr[1] - Rb * n[1]; pb[2] = cr[2] - Rb * n[2]
-        return 1
+        return _tt_ball_pair(s, fa, fb, d, a, b, v, n, pa, pb)
     if fa > FEAT_BOTTOM_CAP and fb > FEAT_BOTTOM_CAP:
         return 0
     # rim of one body (centre cr, axis ax, side sg) against patch fp of the other (cp)
@@ -1531,17 +1543,21 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     """tablet_tablet with the per-pair certificate `cache` (TT_CACHE doubles, zeroed =
     empty) and its kept piece bounds `plb` (TT_PIECE_SLOTS; see above): same result (to rounding), most steps of a lasting contact at the
     cost of one closed form.  A pair kept apart by its certificate reports depth < 0, an
-    upper bound of -gap (not the gap itself)."""
+    upper bound of -gap (not the gap itself).
+
+    This is the hot path: a certificate that holds from the squares alone.  Everything
+    else (the root check, renewals, searches) is in _tt_cached_rest, so that only a few
+    values are live across the piece's closed form and the common case keeps them in
+    registers (spilling them cost about a fifth of the pair's instructions)."""
     cdef double a[3]
     cdef double b[3]
     cdef double d[3]
     cdef double n[3]
     cdef double PA[3]
     cdef double PB[3]
-    cdef double v, delta, m, x, slack
-    cdef double K[2]
-    cdef int code, fa, fb, k
-    cdef bint touching, certified
+    cdef double v = 0.0, delta, m, x, slack
+    cdef int code, fa = 0, fb = 0, k
+    cdef bint valued = 0
     a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
     b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
     d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
@@ -1560,33 +1576,62 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             c.depth = delta - m             # an upper bound of -gap
             c.normal[0] = n_hint[0]; c.normal[1] = n_hint[1]; c.normal[2] = n_hint[2]
             return 0
-        code = 0
-    if code > 0:
+        # (a second call site, so the compiler keeps the rest out of line)
+        return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, d, a, b,
+                               0, fa, fb, 0, v, n, PA, PB)
+    elif code > 0:
         fa = (code - 1) // 5
         fb = (code - 1) % 5
-        certified = 0
-        if _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB):
-            slack = cache[1] - 1e-15 * s.R1 - v
-            certified = slack > 0.0 and _tt_drift2(d, a, b, cache, cache[12], cache[13]) < slack * slack * (1.0 - 1e-12)
-            if not certified:
-                certified = v <= cache[1] - _tt_drift(d, a, b, cache, cache[12], cache[13]) - 1e-15 * s.R1
+        # the drift from the squares before the closed form, which then needs only x
+        x = _tt_drift2(d, a, b, cache, cache[12], cache[13])
+        if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
+            valued = _tt_ball_pair(s, fa, fb, d, a, b, &v, n, PA, PB)
+        else:
+            valued = _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB)
+        if valued:
             cache[11] = TT_BY_BOUND
-            if not certified:
-                cache[11] = TT_BY_RENEWED_BOUND
-                # the pose has drifted: renew the bounds here before searching
-                if not _tt_renew_near(s, d, a, b, v, plb, &m, K):
-                    K[0] = s.drift_K; K[1] = s.drift_K
-                    m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1, K)
-                certified = v <= m
-                if certified:
-                    cache[1] = m
-                    cache[12] = K[0]; cache[13] = K[1]
-                    for k in range(3):
-                        cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
+            slack = cache[1] - 1e-15 * s.R1 - v
+            if slack > 0.0 and x < slack * slack * (1.0 - 1e-12):
+                # the certified piece's own points are the support points (its features
+                # carry them; only on a region's boundary could _tt_points name the
+                # neighbouring feature, for the same point)
+                for k in range(3):
+                    PA[k] += xa[k]; PB[k] += xa[k]
+                _tt_fill(s, v, n, PA, PB, fa, fb, n_hint, c)
+                return v > 0.0
+    return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, d, a, b,
+                           code, fa, fb, valued, v, n, PA, PB)
+
+
+cdef inline bint _tt_cached_rest(const TabletShape* s, const double* xa, const double* Ra,
+                          const double* xb, const double* Rb, double* n_hint,
+                          double* cache, double* plb, Contact* c,
+                          const double* d, const double* a, const double* b,
+                          int code, int fa, int fb, bint valued, double v,
+                          const double* n, double* PA, double* PB) noexcept nogil:
+    """tablet_tablet_cached past its hot path: a certificate whose squares did not settle
+    it (the drift with roots, then a renewal), or no certificate (a search, and a new
+    certificate or apart mark after it).  valued: piece (fa, fb)'s closed form holds
+    here, with value v, normal n and points PA, PB (relative to A's centre)."""
+    cdef double m
+    cdef double K[2]
+    cdef int k
+    cdef bint touching, certified = 0
+    if code > 0 and valued:
+        certified = v <= cache[1] - _tt_drift(d, a, b, cache, cache[12], cache[13]) - 1e-15 * s.R1
+        if not certified:
+            cache[11] = TT_BY_RENEWED_BOUND
+            # the pose has drifted: renew the bounds here before searching
+            if not _tt_renew_near(s, d, a, b, v, plb, &m, K):
+                K[0] = s.drift_K; K[1] = s.drift_K
+                m = _tt_piece_lbs(s, fa, fb, d, a, b, v, cache, plb, 1, K)
+            certified = v <= m
+            if certified:
+                cache[1] = m
+                cache[12] = K[0]; cache[13] = K[1]
+                for k in range(3):
+                    cache[2 + k] = d[k]; cache[5 + k] = a[k]; cache[8 + k] = b[k]
         if certified:
-            # the certified piece's own points are the support points (its features
-            # carry them; only on a region's boundary could _tt_points name the
-            # neighbouring feature, for the same point)
             for k in range(3):
                 PA[k] += xa[k]; PB[k] += xa[k]
             _tt_fill(s, v, n, PA, PB, fa, fb, n_hint, c)
