@@ -88,19 +88,22 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
     current force direction t = T/|T|; when T changes sign through zero they flip with
     it, which keeps Eq. 2.34 continuous.
     """
-    cdef double t0x, t0y, t0z, tn, tmag, t0mag, s, tx, ty, tz
-    cdef double dsx, dsy, dsz, vn, dpar, dperpx, dperpy, dperpz, kt, base, k0, limit
+    cdef double t0x, t0y, t0z, tn, tmag, t0mag, s, tx, ty, tz, Tx, Ty, Tz
+    cdef double dsx, dsy, dsz, vn, dpar, kt, base, k0, limit
     cdef double mu_fn = law.mu * f_n
     if f_n <= 0.0 or law.model == TANGENT_NONE:
         T[0] = 0.0; T[1] = 0.0; T[2] = 0.0
         T_star[0] = 0.0; slip_dir[0] = 0
         return
     k0 = law.K0 if law.k0_factor == 0.0 else law.k0_factor * k_normal
-    # Eq. 2.37-2.38: turn the old force into the new tangent plane, keep its magnitude.
-    tmag = sqrt(T[0] * T[0] + T[1] * T[1] + T[2] * T[2])
-    tn = T[0] * n[0] + T[1] * n[1] + T[2] * n[2]
-    t0x = T[0] - n[0] * tn; t0y = T[1] - n[1] * tn; t0z = T[2] - n[2] * tn
-    t0mag = sqrt(t0x * t0x + t0y * t0y + t0z * t0z)
+    # Eq. 2.37-2.38: turn the old force into the new tangent plane, keep its magnitude
+    # (|T|^2 = |t0|^2 + tn^2: T's normal part tn is what the turn removes)
+    Tx = T[0]; Ty = T[1]; Tz = T[2]
+    tn = Tx * n[0] + Ty * n[1] + Tz * n[2]
+    t0x = Tx - n[0] * tn; t0y = Ty - n[1] * tn; t0z = Tz - n[2] * tn
+    t0mag = t0x * t0x + t0y * t0y + t0z * t0z
+    tmag = sqrt(t0mag + tn * tn)
+    t0mag = sqrt(t0mag)
     # Eq. 2.39: slip increment, tangential part of the relative surface velocity.
     vn = v_rel[0] * n[0] + v_rel[1] * n[1] + v_rel[2] * n[2]
     dsx = (v_rel[0] - n[0] * vn) * dt
@@ -117,9 +120,8 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
             return
         tx = dsx / s; ty = dsy / s; tz = dsz / s
         T_star[0] = 0.0; slip_dir[0] = 0
-    # Eq. 2.40: split the slip along and across the force.
+    # Eq. 2.40: the slip along the force (the rest of ds is across it)
     dpar = dsx * tx + dsy * ty + dsz * tz
-    dperpx = dsx - dpar * tx; dperpy = dsy - dpar * ty; dperpz = dsz - dpar * tz
     if tmag > mu_fn:
         tmag = mu_fn     # the normal force dropped under the sliding limit
     # T* is the force at the last reversal of the slip (Eq. 2.34 text).
@@ -141,20 +143,23 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
         base = 1.0
     # lambda = 1/3 (Mindlin); a sliding contact (base 0) needs no root
     kt = k0 * cube_root_unit(base) if base > 0.0 else 0.0
-    # Eq. 2.41: parallel part through K_T, perpendicular part through K0.
+    # Eq. 2.41: parallel part through K_T, perpendicular part through K0:
+    # (tmag + kt dpar) t + k0 (ds - dpar t) = (tmag + (kt - k0) dpar) t + k0 ds
     s = tmag + kt * dpar
     if s < 0.0:
         # the force passed through zero: the frame of T flips, T* and the slip sense with it
         T_star[0] = -T_star[0]
         slip_dir[0] = -slip_dir[0]
-    T[0] = s * tx + k0 * dperpx
-    T[1] = s * ty + k0 * dperpy
-    T[2] = s * tz + k0 * dperpz
+    s = s - k0 * dpar
+    Tx = s * tx + k0 * dsx
+    Ty = s * ty + k0 * dsy
+    Tz = s * tz + k0 * dsz
     # Eq. 2.36: Amontons' cap (the root only near or over it: a sticking contact, the
     # common case, is told from the squares; the 1e-12 covers their rounding)
-    tmag = T[0] * T[0] + T[1] * T[1] + T[2] * T[2]
+    tmag = Tx * Tx + Ty * Ty + Tz * Tz
     if tmag > mu_fn * mu_fn * (1.0 - 1e-12):
         tmag = sqrt(tmag)
         if tmag > mu_fn:
             limit = mu_fn / tmag
-            T[0] *= limit; T[1] *= limit; T[2] *= limit
+            Tx *= limit; Ty *= limit; Tz *= limit
+    T[0] = Tx; T[1] = Ty; T[2] = Tz

@@ -52,7 +52,9 @@ count = 80
 diameter = 0.1
 width = 0.03
 speed_rpm = 30
-settle_time = 0.1
+# (0.1 s left the 80 spheres moving at 22 mm/s when the drum started, which the analysis
+# flags; in one realisation no frame then had enough surface points for a line fit)
+settle_time = 0.2
 """
 
 

@@ -251,7 +251,11 @@ def test_two_threads_agree_with_one(shape):
     forces in their own buffers: the same step as one thread up to the order of the
     sums.  From one landed bed (many contacts), 300 steps on one and on two threads
     agree to round-off, and a thread's share of pairs or walls that went missing would
-    show at once (a granular bed is chaotic, so the comparison is kept short)."""
+    show at once (a granular bed is chaotic, so the comparison is kept short).  The bound
+    is round-off grown by that chaos: one rounding can flip a discrete choice (a
+    renewal, a feature on a region's boundary), and one build reached 2e-12 m after
+    300 steps.  A missing share moves bodies by 1e-5 m or more in 300 steps (gravity
+    alone, without the walls' share)."""
     from pancoat.bench import drum_scene
     text = drum_scene(shape, 300)
     base = Simulation(load_scene(text))
@@ -267,4 +271,4 @@ def test_two_threads_agree_with_one(shape):
         out.append((np.array(sim.state["position"]), sim.engine.counts()))
     assert out[0][1][:3].sum() > 150
     assert np.array_equal(out[0][1], out[1][1])
-    assert np.max(np.abs(out[0][0] - out[1][0])) < 1e-12
+    assert np.max(np.abs(out[0][0] - out[1][0])) < 1e-9
