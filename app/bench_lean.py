@@ -73,7 +73,9 @@ LIQUID_PATCHES = (
 #: the functions a dry step runs (per step, per pair, per particle, per rebuild)
 HOT_FUNCTIONS = ("_keep_pairs", "_rebuild", "_accumulate", "_accumulate_at", "_lever", "_velocity_at",
                  "_surface_velocity", "_normal_force",
-                 "_pair_contact", "_pair_force", "_pair_response", "_pair", "_wall_contact",
+                 "_apart_by_bounds", "_tablet_pair_contact", "_sphere_pair_contact",
+                 "_pair_contact", "_pair_force", "_pair_response", "_pair_sphere", "_pair_tablet",
+                 "_pair_settle", "_wall_contact",
                  "_wall_force", "_wall_response",
                  "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",
                  "_dry_contacts", "_zero_ft", "_advance")

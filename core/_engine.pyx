@@ -629,23 +629,41 @@ cdef class Engine:
             return walton_braun_force(c.depth, dmax, &self.normal_law)
         return hertz_force(c.depth, v_approach, r_star, m_star, &self.normal_law, k_normal)
 
-    cdef inline bint _pair_contact(self, int k, Contact* c) noexcept nogil:
-        """Narrow phase of listed pair k (kernel by shape), after a bounding-sphere test."""
-        cdef int i = self.pair_i[k], j = self.pair_j[k]
-        cdef double dx, dy, dz, rr
+    cdef inline bint _apart_by_bounds(self, int i, int j, Contact* c) noexcept nogil:
+        """The bounding-sphere test of pair (i, j): 1 with c.depth = minus the bounding
+        spheres' gap when they do not overlap."""
+        cdef double dx, dy, dz, dd, rr
         dx = self.pos[j, 0] - self.pos[i, 0]
         dy = self.pos[j, 1] - self.pos[i, 1]
         dz = self.pos[j, 2] - self.pos[i, 2]
         rr = 2.0 * self.bound_radius
-        if dx * dx + dy * dy + dz * dz < rr * rr:
-            if self.shape_kind == SHAPE_TABLET:
-                return tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                            &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
-                                            &self.h_cert[k, 0], &self.h_plb[k, 0], c)
-            return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
-                                 self.sphere_radius, &self.pos[j, 0], c)
-        c.depth = rr - sqrt(dx * dx + dy * dy + dz * dz)    # minus the bounding spheres' gap
-        return 0
+        dd = dx * dx + dy * dy + dz * dz
+        if dd < rr * rr:
+            return 0
+        c.depth = rr - sqrt(dd)
+        return 1
+
+    cdef inline bint _tablet_pair_contact(self, int k, Contact* c) noexcept nogil:
+        """Narrow phase of listed tablet pair k, with its certificate."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        if self._apart_by_bounds(i, j, c):
+            return 0
+        return tablet_tablet_cached(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                                    &self.pos[j, 0], &self.rot[j, 0], &self.h_hint[k, 0],
+                                    &self.h_cert[k, 0], &self.h_plb[k, 0], c)
+
+    cdef inline bint _sphere_pair_contact(self, int k, Contact* c) noexcept nogil:
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        if self._apart_by_bounds(i, j, c):
+            return 0
+        return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
+                             self.sphere_radius, &self.pos[j, 0], c)
+
+    cdef inline bint _pair_contact(self, int k, Contact* c) noexcept nogil:
+        """Narrow phase of listed pair k (kernel by shape), after a bounding-sphere test."""
+        if self.shape_kind == SHAPE_TABLET:
+            return self._tablet_pair_contact(k, c)
+        return self._sphere_pair_contact(k, c)
 
     cdef inline void _pair_force(self, int k, int tid, int i, int j, const Contact* c,
                                  double r_star, double m_star) noexcept nogil:
@@ -683,27 +701,40 @@ cdef class Engine:
     cdef inline void _pair_response(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
         """Pair k's contact force on both bodies, or its history cleared when apart."""
         cdef int i = self.pair_i[k], j = self.pair_j[k]
+        cdef double r_star, m_star
         if not touching:
             self._clear_pair_history(k)
             return
         if c.depth > self.maxdepth_t[tid, 0]:
             self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, c.pair_class] += 1
+        # (one call site, so the compiler can take the force law in line)
+        r_star = 0.0; m_star = 0.0
         if self.normal_law.model == NORMAL_HERTZ:
-            self._pair_force(k, tid, i, j, c, 0.5 * self.sphere_radius,
-                             1.0 / (self.inv_mass[i] + self.inv_mass[j]))
-        else:
-            self._pair_force(k, tid, i, j, c, 0.0, 0.0)
+            r_star = 0.5 * self.sphere_radius
+            m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
+        self._pair_force(k, tid, i, j, c, r_star, m_star)
 
-    # The step runs _pair/_walls (dry) or _pair_wet/_walls_wet (the scene has [liquid]),
-    # chosen once per step: a call into the liquid code, even one never taken, keeps each
-    # Contact in memory and cost a dry sphere step 2.5 % (pancoat bench --lean).
-    cdef void _pair(self, int k, int tid) noexcept nogil:
-        """Dry pair k.  Apart, the kernels' depth is <= -gap (exact, or a bound), and
-        the pair cannot close before the budget has grown by that gap: it waits."""
+    # The step runs _pair_sphere or _pair_tablet and _walls (dry) or _pair_wet/_walls_wet
+    # (the scene has [liquid]), chosen once per step: a call into the liquid code, even one
+    # never taken, keeps each Contact in memory and cost a dry sphere step 2.5 % (pancoat
+    # bench --lean).
+    # The dry pairs of each shape have a function of their own: sharing one, the spheres
+    # paid for the tablet kernel's registers and stack (3 % of a sphere step).
+    cdef void _pair_sphere(self, int k, int tid) noexcept nogil:
+        """Dry sphere pair k (see _pair_settle)."""
         cdef Contact c
-        cdef bint touching = self._pair_contact(k, &c)
-        self._pair_response(k, tid, touching, &c)
+        self._pair_settle(k, tid, self._sphere_pair_contact(k, &c), &c)
+
+    cdef void _pair_tablet(self, int k, int tid) noexcept nogil:
+        """Dry tablet pair k (see _pair_settle)."""
+        cdef Contact c
+        self._pair_settle(k, tid, self._tablet_pair_contact(k, &c), &c)
+
+    cdef inline void _pair_settle(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
+        """A dry pair's force, or its wait.  Apart, the kernels' depth is <= -gap (exact,
+        or a bound), and the pair cannot close before the budget has grown by that gap."""
+        self._pair_response(k, tid, touching, c)
         if not touching and c.depth < 0.0 and self.wait_apart:
             # (the 1e-12 bounding radii cover the rounding of the gap and of the budget)
             self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
@@ -1411,8 +1442,12 @@ cdef class Engine:
                 self.active[mm] = kp
                 mm = mm + (self.h_skip[kp] <= budget)
             self.evals_t[tid, 0] = mm - lo
-            for kp in range(lo, mm):
-                self._pair(self.active[kp], tid)
+            if self.shape_kind == SHAPE_TABLET:
+                for kp in range(lo, mm):
+                    self._pair_tablet(self.active[kp], tid)
+            else:
+                for kp in range(lo, mm):
+                    self._pair_sphere(self.active[kp], tid)
             lo = <int>((<long long>n * tid) // team)
             hi = <int>((<long long>n * (tid + 1)) // team)
             for ip in range(lo, hi):

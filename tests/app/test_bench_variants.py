@@ -37,7 +37,8 @@ def test_liquid_patches_apply_and_leave_no_liquid_code_in_the_step():
     # the check must see the branches the patches delete, or it proves nothing
     assert {f for f, _ in before} == {"_keep_pairs", "_rebuild", "_advance"}, before
     # the dry contact functions call no liquid code at all (the wet copies are separate)
-    assert not [r for r in before if r[0] in ("_pair", "_walls", "_pair_response", "_wall_response")]
+    assert not [r for r in before if r[0] in ("_pair_sphere", "_pair_tablet", "_pair_settle", "_walls",
+                                              "_pair_response", "_wall_response")]
     for what, old, new in bench_lean.LIQUID_PATCHES:
         assert src.count(old) == 1, what
     out = bench_lean.liquid_free_source()
