@@ -51,9 +51,50 @@ def _openmp_flags():
     return ["-fopenmp"] if ok else []
 
 
+def _arch_flags():
+    """The instruction set of the compiled core.
+
+    PANCOAT_ARCH=auto (the default): -march=x86-64-v3 -mno-fma (AVX2, x86 CPUs since 2013)
+    when the compiler accepts it and the CPU building it has that level, else the compiler's
+    baseline.  A source build (make run, make test, pip install from the sdist) runs where
+    it was built, and there the three-operand forms take 9 % of the instructions of a
+    tablet step.  Fused multiply-adds are left out: they round a*b + c once instead of
+    twice, and that changed the results (the elastic-bounce test drew a 0.58 % energy
+    error where the baseline build has 0.24 %, its limit being 0.5 %); without them this
+    build gives the baseline build's numbers bit for bit.  PANCOAT_ARCH=portable keeps
+    the baseline, for a wheel or a bundle that will run on other machines; any other
+    value is passed as -march=VALUE (still without FMA)."""
+    want = os.environ.get("PANCOAT_ARCH", "auto").strip() or "auto"
+    if want == "portable":
+        print("pancoat: building the core for the compiler baseline (PANCOAT_ARCH=portable)", file=sys.stderr)
+        return []
+    if want != "auto":
+        return [f"-march={want}", "-mno-fma", "-mprefer-vector-width=128"]
+    cc = os.environ.get("CC", "cc")
+    tmp = tempfile.mkdtemp()
+    try:
+        src = os.path.join(tmp, "t.c")
+        with open(src, "w") as f:
+            f.write("int main(void){__builtin_cpu_init();"
+                    "return !__builtin_cpu_supports(\"x86-64-v3\");}\n")
+        exe = os.path.join(tmp, "t")
+        ok = (subprocess.run([cc, "-march=x86-64-v3", src, "-o", exe], capture_output=True).returncode == 0
+              and subprocess.run([exe], capture_output=True).returncode == 0)
+    except OSError:
+        ok = False
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"pancoat: building the core for {'x86-64-v3 without FMA (AVX2)' if ok else 'the compiler baseline'}"
+          " (PANCOAT_ARCH=portable for a build that runs on any x86-64)", file=sys.stderr)
+    # (128-bit vectors: with 256-bit ones GCC realigned the stack at every kernel call,
+    # 3.5 % of a step's instructions)
+    return ["-march=x86-64-v3", "-mno-fma", "-mprefer-vector-width=128"] if ok else []
+
+
 _shadow_include_tree()
 omp = _openmp_flags()
-compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + omp
+arch = _arch_flags()
+compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + arch + omp
 if os.environ.get("PANCOAT_PROFILE_BUILD"):
     compile_args.append("-g")
 
@@ -61,7 +102,9 @@ if os.environ.get("PANCOAT_PROFILE_BUILD"):
 def ext(name, source):
     return Extension(name, [source], include_dirs=[numpy.get_include()],
                      extra_compile_args=compile_args, extra_link_args=omp,
-                     define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")])
+                     define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
+                                    # the engine reports them (bench variants reuse them)
+                                    ("PANCOAT_ARCH_FLAGS", '"%s"' % " ".join(arch))])
 
 
 extensions = [

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from pancoat.core import _engine
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import Simulation
 
@@ -214,7 +215,8 @@ def main(args) -> int:
         return 0
     threads = [int(t) for t in str(args.threads).split(",") if t]
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
-          f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}", file=sys.stderr)
+          f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}; core built for "
+          f"{_engine.INSTRUCTION_SET}", file=sys.stderr)
     shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
     results = {}
     for shape in shapes:

@@ -83,7 +83,11 @@ def build_variant(src: str, kind: str, module: str, log=sys.stderr, profile: boo
     compiler flags of setup.py, so it differs from the installed engine only by the
     patches.  ``profile``: also -g and #line directives (as PANCOAT_PROFILE_BUILD=1 in
     setup.py), so callgrind_annotate attributes instructions to .pyx lines."""
-    key = hashlib.sha256((src + ("|profile" if profile else "")).encode()).hexdigest()[:12]
+    # the installed core's instruction set (setup.py's PANCOAT_ARCH), so the variant
+    # differs from it only by the patches
+    from pancoat.core import _engine
+    arch = _engine.ARCH_FLAGS.split()
+    key = hashlib.sha256((src + ("|profile" if profile else "") + "|".join(arch)).encode()).hexdigest()[:12]
     out = os.path.join(ROOT, "build", kind, key)
     os.makedirs(out, exist_ok=True)
     found = _find_so(out, module)
@@ -100,7 +104,7 @@ from Cython.Build import cythonize
 from setuptools import Extension, setup
 omp = ["-fopenmp"]
 ext = Extension({module!r}, [{pyx!r}], include_dirs=[numpy.get_include()],
-                extra_compile_args=["-O3", "-fno-math-errno", "-Wno-unused-function"] + omp + {["-g"] if profile else []!r},
+                extra_compile_args=["-O3", "-fno-math-errno", "-Wno-unused-function"] + {arch!r} + omp + {["-g"] if profile else []!r},
                 extra_link_args=omp, define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")])
 setup(name={kind!r}, ext_modules=cythonize([ext], language_level=3,
       include_path=[{os.path.join(ROOT, 'build', 'cython-include')!r}], quiet=True, emit_linenums={profile!r},

@@ -30,10 +30,27 @@ cdef extern from *:
     #else
     static int pancoat_team_size(void) { return 1; }
     #endif
+    #if defined(__AVX2__) && defined(__FMA__)
+    #define PANCOAT_INSTRUCTION_SET "x86-64-v3 (AVX2, FMA)"
+    #elif defined(__AVX2__)
+    #define PANCOAT_INSTRUCTION_SET "x86-64-v3 without FMA (AVX2)"
+    #else
+    #define PANCOAT_INSTRUCTION_SET "baseline"
+    #endif
+    #ifndef PANCOAT_ARCH_FLAGS
+    #define PANCOAT_ARCH_FLAGS ""
+    #endif
     """
     int pancoat_team_size() noexcept nogil
+    const char* PANCOAT_INSTRUCTION_SET
+    const char* PANCOAT_ARCH_FLAGS
 
 import numpy as np
+
+#: what setup.py compiled the core for (PANCOAT_ARCH): figures quote it
+INSTRUCTION_SET = PANCOAT_INSTRUCTION_SET.decode()
+#: and with which instruction-set flags (bench variants are built with the same)
+ARCH_FLAGS = PANCOAT_ARCH_FLAGS.decode()
 
 from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish

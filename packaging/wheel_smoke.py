@@ -11,7 +11,8 @@
 3. A fresh venv (no access to this tree) installs the wheel from ``dist/``; from an
    empty folder ``pancoat --version``, ``pancoat run`` on a 20-tablet drum,
    ``pancoat info`` and, when the installed CLI has it, ``pancoat gui --help`` work.
-   The installed run must not import Dask, Qt or VTK.
+   The installed run must not import Dask, Qt or VTK, and the wheel's core is built for
+   any x86-64 (``PANCOAT_ARCH=portable``), not for this machine's instruction set.
 
 Each phase prints its wall time.  Exit status 0 when all passed, 1 otherwise.
 """
@@ -80,7 +81,9 @@ def main(argv=None) -> int:
     try:
         for old in glob.glob(os.path.join(args.dist, "pancoat-*")):
             os.remove(old)
-        run([sys.executable, "-m", "build", "--outdir", args.dist, ROOT])
+        # a wheel travels: built for any x86-64 (setup.py's PANCOAT_ARCH), checked below
+        run([sys.executable, "-m", "build", "--outdir", args.dist, ROOT],
+            env={**os.environ, "PANCOAT_ARCH": "portable"})
         sdists = glob.glob(os.path.join(args.dist, "pancoat-*.tar.gz"))
         wheels = glob.glob(os.path.join(args.dist, "pancoat-*.whl"))
         if len(sdists) != 1 or len(wheels) != 1:
@@ -118,10 +121,12 @@ def main(argv=None) -> int:
         exe = os.path.join(venv, "bin", "pancoat")
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
         version = run([exe, "--version"], cwd=scratch, env=env).stdout.strip()
-        where = run([vpy, "-c", "import pancoat, pancoat.core._engine as e; print(pancoat.__file__); print(e.__file__)"],
-                    cwd=scratch, env=env).stdout.split()
-        if not all(os.path.join(venv, "") in w for w in where):
-            raise Failed(f"pancoat was imported from outside the fresh venv: {where}")
+        where = run([vpy, "-c", "import pancoat, pancoat.core._engine as e; print(pancoat.__file__); print(e.__file__);"
+                     " print(e.INSTRUCTION_SET)"], cwd=scratch, env=env).stdout.split("\n")
+        if not all(os.path.join(venv, "") in w for w in where[:2]):
+            raise Failed(f"pancoat was imported from outside the fresh venv: {where[:2]}")
+        if where[2] != "baseline":
+            raise Failed(f"the wheel's core is built for {where[2]!r}, not for any x86-64 (PANCOAT_ARCH=portable)")
         code = ("import sys\nfrom pancoat.cli import main\n"
                 f"rc = main(['run', {scene!r}, '-o', 'tiny.h5', '--quiet'])\n"
                 f"bad = [m for m in sys.modules if m.split('.')[0] in {NOT_IMPORTED!r}]\n"
