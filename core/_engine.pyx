@@ -833,12 +833,16 @@ cdef class Engine:
         cdef Contact c
         cdef double r_star
         cdef int w
+        cdef bint touching
         cdef unsigned char near = self.wall_near[i]     # 0 for fixed bodies (_near_walls)
         if near == 0:
             return
         for w in range(self.nwalls):
             if near & (1 << w):
-                self._wall_response(i, w, tid, self._wall_contact(i, w, &c, &r_star), &c, r_star)
+                # (the kernel first: C leaves the order of a call's arguments open, and
+                # r_star passed beside the call that sets it could be read before)
+                touching = self._wall_contact(i, w, &c, &r_star)
+                self._wall_response(i, w, tid, touching, &c, r_star)
 
     cdef void _walls_wet(self, int i, int tid) noexcept nogil:
         cdef Contact c

@@ -272,3 +272,29 @@ def test_two_threads_agree_with_one(shape):
     assert out[0][1][:3].sum() > 150
     assert np.array_equal(out[0][1], out[1][1])
     assert np.max(np.abs(out[0][0] - out[1][0])) < 1e-9
+
+
+def test_hertz_sphere_against_the_drum_wall_takes_the_concave_radius():
+    """A Hertz sphere (e = 1, no gravity, no friction) bouncing off the inside of the drum:
+    the contact lasts 2.9432 delta_max / v0 (Hertz), with the stiffness of the concave
+    contact, 1/R* = 1/r - 1/R_drum.  With R* = r it would last 1.7 % longer."""
+    r, E, nu, rho, v0, R = 0.004, 1e7, 0.3, 1200.0, 0.5, 0.05
+    sim = Simulation(scene([{"position": f"[{R - r - 1e-5}, 0, 0]", "velocity": f"[{v0}, 0, 0]"}],
+                           floor=False, particles=f'shape = "sphere"\ndiameter = {2 * r}',
+                           gravity="[0, 0, 0]", run="dt = 1e-7",
+                           material=f'normal_model = "hertz"\nyoungs_modulus = {E}\npoisson_ratio = {nu}\n'
+                                    f'restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0\ndensity = {rho}',
+                           extra=f"[drum]\ndiameter = {2 * R}\nwidth = 0.1\nspeed_rpm = 0.0\n"))
+    steps, started = 0, False
+    while steps < 100000:
+        sim.run(1)
+        if abs(sim.state["force_torque"][0, 0]) > 0.0:
+            started = True
+            steps += 1
+        elif started:
+            break
+    m = rho * 4.0 / 3.0 * np.pi * r ** 3
+    K = 4.0 / 3.0 * E / (2.0 * (1.0 - nu ** 2)) * np.sqrt(1.0 / (1.0 / r - 1.0 / R))
+    t_hertz = 2.9432 * (5.0 * m * v0 ** 2 / (4.0 * K)) ** 0.4 / v0
+    assert steps * 1e-7 == pytest.approx(t_hertz, rel=2e-3)
+    assert sim.state["velocity"][0, 0] == pytest.approx(-v0, rel=1e-6)
