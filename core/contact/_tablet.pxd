@@ -1576,9 +1576,10 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             c.depth = delta - m             # an upper bound of -gap
             c.normal[0] = n_hint[0]; c.normal[1] = n_hint[1]; c.normal[2] = n_hint[2]
             return 0
-        # (a second call site, so the compiler keeps the rest out of line)
+        # (a second call site, so the compiler keeps the rest out of line; nothing is
+        # valued, so n is not read: n_hint stands in for it, being initialised)
         return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, d, a, b,
-                               0, fa, fb, 0, v, n, PA, PB)
+                               0, fa, fb, 0, v, n_hint, PA, PB)
     elif code > 0:
         fa = (code - 1) // 5
         fb = (code - 1) % 5
