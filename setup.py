@@ -91,24 +91,51 @@ def _arch_flags():
     return ["-march=x86-64-v3", "-mno-fma", "-mprefer-vector-width=128"] if ok else []
 
 
+#: where a profile-guided build keeps GCC's profile (packaging/build_core.py)
+PGO_DIR = os.path.join(HERE, "build", "pgo")
+
+
+def _pgo_flags():
+    """(compile, link) flags of PANCOAT_PGO, for the engine only.
+
+    The profile-guided build is make's (packaging/build_core.py drives it): "generate"
+    builds an engine that counts its branches into build/pgo/, a training run on small
+    drums fills the counts, and "use" builds the engine again laid out by them.  GCC then
+    knows which way each branch of the step usually goes; the arithmetic is the same, so
+    the results are bit for bit those of a plain build (tests/core/test_build.py).
+    Unset (pip, the wheel): a plain build."""
+    mode = os.environ.get("PANCOAT_PGO", "").strip()
+    if mode == "generate":
+        return ["-fprofile-generate", f"-fprofile-dir={PGO_DIR}"], ["-fprofile-generate"]
+    if mode == "use":
+        # functions the training did not run are optimised as in a plain build
+        return ["-fprofile-use", f"-fprofile-dir={PGO_DIR}", "-fprofile-partial-training",
+                "-Wno-missing-profile"], []
+    if mode:
+        sys.exit(f"setup.py: PANCOAT_PGO={mode!r}: allowed are generate, use or unset")
+    return [], []
+
+
 _shadow_include_tree()
 omp = _openmp_flags()
 arch = _arch_flags()
+pgo_compile, pgo_link = _pgo_flags()
 compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + arch + omp
 if os.environ.get("PANCOAT_PROFILE_BUILD"):
     compile_args.append("-g")
 
 
-def ext(name, source):
+def ext(name, source, extra=(), link=()):
     return Extension(name, [source], include_dirs=[numpy.get_include()],
-                     extra_compile_args=compile_args, extra_link_args=omp,
+                     extra_compile_args=compile_args + list(extra), extra_link_args=omp + list(link),
                      define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
                                     # the engine reports them (bench variants reuse them)
-                                    ("PANCOAT_ARCH_FLAGS", '"%s"' % " ".join(arch))])
+                                    ("PANCOAT_ARCH_FLAGS", '"%s"' % " ".join(arch)),
+                                    ("PANCOAT_PGO", '"%s"' % os.environ.get("PANCOAT_PGO", "").strip())])
 
 
 extensions = [
-    ext("pancoat.core._engine", "core/_engine.pyx"),
+    ext("pancoat.core._engine", "core/_engine.pyx", pgo_compile, pgo_link),
     ext("pancoat.core.contact._probe", "core/contact/_probe.pyx"),
 ]
 # PANCOAT_ONLY=_probe builds only the extensions whose name contains that text (handy

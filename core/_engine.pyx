@@ -40,10 +40,14 @@ cdef extern from *:
     #ifndef PANCOAT_ARCH_FLAGS
     #define PANCOAT_ARCH_FLAGS ""
     #endif
+    #ifndef PANCOAT_PGO
+    #define PANCOAT_PGO ""
+    #endif
     """
     int pancoat_team_size() noexcept nogil
     const char* PANCOAT_INSTRUCTION_SET
     const char* PANCOAT_ARCH_FLAGS
+    const char* PANCOAT_PGO
 
 import numpy as np
 
@@ -51,6 +55,9 @@ import numpy as np
 INSTRUCTION_SET = PANCOAT_INSTRUCTION_SET.decode()
 #: and with which instruction-set flags (bench variants are built with the same)
 ARCH_FLAGS = PANCOAT_ARCH_FLAGS.decode()
+#: setup.py's PANCOAT_PGO: "use" for make's profile-guided build, "generate" for the
+#: counting build that trains it, "" for a plain build (pip, the wheel, bench variants)
+PGO = PANCOAT_PGO.decode()
 
 from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish
