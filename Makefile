@@ -63,8 +63,11 @@ $(VENV)/.installed: pyproject.toml setup.py | system-deps
 	$(PIP) install -q --no-build-isolation -e ".[test,gui,cluster,dist]"
 	touch $@
 
+# The core in place, profile-guided where the compiler is GCC (packaging/build_core.py:
+# a counting build, ~20 s of training on small drums, the final build; skipped when the
+# sources have not changed since).  PANCOAT_PGO=off: the plain build_ext --inplace.
 build: $(VENV)/.installed
-	$(PY) setup.py -q build_ext --inplace
+	$(PY) packaging/build_core.py
 
 # Build the sdist and the wheel (the wheel from the sdist) with `python -m build`, install
 # the wheel in a fresh venv and run a tiny scene with it (CI runs this after `make test`).

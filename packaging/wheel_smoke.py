@@ -81,9 +81,10 @@ def main(argv=None) -> int:
     try:
         for old in glob.glob(os.path.join(args.dist, "pancoat-*")):
             os.remove(old)
-        # a wheel travels: built for any x86-64 (setup.py's PANCOAT_ARCH), checked below
+        # a wheel travels: built for any x86-64 (setup.py's PANCOAT_ARCH), checked below,
+        # and plain (the profile-guided layout is make's, for this machine's own build)
         run([sys.executable, "-m", "build", "--outdir", args.dist, ROOT],
-            env={**os.environ, "PANCOAT_ARCH": "portable"})
+            env={**{k: v for k, v in os.environ.items() if k != "PANCOAT_PGO"}, "PANCOAT_ARCH": "portable"})
         sdists = glob.glob(os.path.join(args.dist, "pancoat-*.tar.gz"))
         wheels = glob.glob(os.path.join(args.dist, "pancoat-*.whl"))
         if len(sdists) != 1 or len(wheels) != 1:
