@@ -127,6 +127,17 @@ def _print_comparison(title: str, a_name: str, b_name: str, cost_name: str, out:
     return worst
 
 
+def _baseline(bench_variants):
+    """(path and module, Engine class) of what a variant is compared with: (None, None)
+    for the installed engine, or its plain build when it is profile-guided."""
+    base = bench_variants.baseline_engine()
+    if base is None:
+        return None, None
+    print("  the installed engine is profile-guided; the variants are compared with its plain "
+          "build (same source and flags)", file=sys.stderr)
+    return base, bench_variants.load_engine_class(*base)
+
+
 def guard_report(shapes, args) -> dict:
     """The run-time guard's cost on the prepared drum beds (app/bench_guard.py)."""
     from pancoat import bench_guard, bench_variants
@@ -143,17 +154,20 @@ def guard_report(shapes, args) -> dict:
             print(f"  timing the guard parts: {', '.join(parts)}", file=sys.stderr)
         so = bench_guard.build_guard_free(parts=parts)
         engine_class = bench_guard.load_engine_class(so)
+        base, normal = _baseline(bench_variants)
     except RuntimeError as e:
         print(f"pancoat bench --guard: {e}", file=sys.stderr)
         engine_class = None
+        base, normal = None, None
     rounds = int(getattr(args, "rounds", 31))
     out = {}
     for shape in shapes:
         sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
-        out[shape] = bench_guard.guard_cost(sim, args.steps, rounds=rounds, guard_free=engine_class)
+        out[shape] = bench_guard.guard_cost(sim, args.steps, rounds=rounds, guard_free=engine_class,
+                                            normal=normal)
         if engine_class is not None:
             out[shape]["timing"]["rounds"] = rounds
-            engines = {"with guard": None, "guard-free": (so, bench_guard.MODULE)}
+            engines = {"with guard": base, "guard-free": (so, bench_guard.MODULE)}
             out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
     if engine_class is None:
         for shape, r in out.items():
@@ -185,12 +199,13 @@ def lean_report(shapes, args) -> dict:
         print(f"pancoat bench --lean: {e}", file=sys.stderr)
         raise SystemExit(1)
     engine_class = bench_variants.load_engine_class(so, bench_lean.MODULE)
+    base, normal = _baseline(bench_variants)
     rounds = int(getattr(args, "rounds", 31))
     out = {}
     for shape in shapes:
         sim, state = bench_variants.prepared_bed(shape, args.count, args.settle, args.spin)
-        out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class)
-        engines = {"normal": None, "liquid-free": (so, bench_lean.MODULE)}
+        out[shape] = bench_lean.lean_cost(sim, args.steps, rounds, engine_class, normal=normal)
+        engines = {"normal": base, "liquid-free": (so, bench_lean.MODULE)}
         out[shape]["callgrind"] = _callgrind(engines, shape, state, args)
     _print_comparison("dry scene, engine with the liquid model vs the liquid-free build", "normal",
                       "liquid-free", "liquid cost", out)
@@ -216,7 +231,7 @@ def main(args) -> int:
     threads = [int(t) for t in str(args.threads).split(",") if t]
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
           f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}; core built for "
-          f"{_engine.INSTRUCTION_SET}", file=sys.stderr)
+          f"{_engine.INSTRUCTION_SET}{', profile-guided' if _engine.PGO == 'use' else ''}", file=sys.stderr)
     shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
     results = {}
     for shape in shapes:

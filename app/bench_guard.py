@@ -76,7 +76,7 @@ def _twin(sim, engine_class):
     return bench_variants.twin(sim, engine_class)
 
 
-def guard_cost(sim, steps: int, rounds: int = 31, guard_free=None) -> dict:
+def guard_cost(sim, steps: int, rounds: int = 31, guard_free=None, normal=None) -> dict:
     """Time ``steps`` steps per round, in chunks of steps // 10 as the runner calls them:
     the normal engine with the Python energy check after each chunk, and, if given, the
     guard-free engine without it.  Both start as fresh twins of ``sim``'s state, so they
@@ -97,7 +97,7 @@ def guard_cost(sim, steps: int, rounds: int = 31, guard_free=None) -> dict:
                 done += k
         return go
 
-    a = _twin(sim, Engine)
+    a = _twin(sim, normal or Engine)
     b = _twin(sim, guard_free) if guard_free is not None else None
     if b is not None:
         with_guard, without = bench_variants.paired_times(runner(a, True), runner(b, False), rounds)

@@ -121,6 +121,22 @@ setup(name={kind!r}, ext_modules=cythonize([ext], language_level=3,
     return found
 
 
+#: the module name of the plain build of the unpatched engine (see baseline_engine)
+REFERENCE_MODULE = "pancoat.core._engine_reference"
+
+
+def baseline_engine(log=sys.stderr):
+    """(path, module) of the engine a variant is compared with: None for the installed
+    one, unless that one was built profile-guided (make's build, setup.py PANCOAT_PGO=use).
+    The variants are plain builds, so against a profile-guided engine they would be
+    charged with the profile's layout too; the unpatched source built the variants' way
+    differs from them by the patches alone."""
+    from pancoat.core import _engine
+    if _engine.PGO != "use":
+        return None
+    return build_variant(engine_source(), "reference", REFERENCE_MODULE, log=log), REFERENCE_MODULE
+
+
 def load_engine_class(path: str, module: str):
     loader = importlib.machinery.ExtensionFileLoader(module, path)
     spec = importlib.util.spec_from_file_location(module, path, loader=loader)
