@@ -32,3 +32,62 @@ def test_core_has_no_fused_multiply_adds():
         assert len(text) > 100000, mod.__file__
         fused = FUSED.findall(text)
         assert not fused, f"{mod.__file__}: {len(fused)} fused multiply-adds ({sorted(set(fused))[:5]})"
+
+
+def test_core_reports_how_it_was_laid_out():
+    assert _engine.PGO in ("", "generate", "use")
+    # a counting build is only ever the training's, never what make leaves installed
+    assert _engine.PGO != "generate"
+
+
+DRUMS = {
+    "tablet": """
+[run]
+duration = 1.0
+dt = 1.5e-5
+[material]
+friction = 0.4
+wall_friction = 0.4
+[particles]
+shape = "tablet"
+diameter = 0.008
+center_thickness = 0.0051
+edge_thickness = 0.0032
+count = 120
+[drum]
+diameter = 0.1
+width = 0.03
+speed_rpm = 30.0
+settle_time = 0.0
+""",
+}
+DRUMS["sphere"] = DRUMS["tablet"].replace(
+    'shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032',
+    'shape = "sphere"\ndiameter = 0.00756')
+
+
+@pytest.mark.parametrize("shape", sorted(DRUMS))
+def test_profile_guided_engine_gives_the_plain_builds_results_bit_for_bit(shape):
+    """make builds the engine profile-guided (packaging/build_core.py): GCC lays the code
+    out by the training's branch counts but may not change the arithmetic.  The plain
+    build of the same source (bench_variants' reference, the way pip builds it) must give
+    the same trajectory to the last bit: 120 bodies falling into a turning drum and
+    piling up, 0.18 s (contacts, history, certificates, walls)."""
+    if _engine.PGO != "use":
+        pytest.skip("the installed engine is a plain build (not make's profile-guided one)")
+    import numpy as np
+    from pancoat import bench_variants
+    from pancoat.core.scene import load_scene
+    from pancoat.core.simulation import Simulation
+    path, module = bench_variants.baseline_engine()
+    plain = bench_variants.load_engine_class(path, module)
+    scene = load_scene(DRUMS[shape])
+    a = Simulation(scene)
+    b = bench_variants.twin(a, plain)
+    a.engine.set_threads(1)
+    assert type(b.engine) is plain and type(a.engine) is not plain
+    for _ in range(4):
+        assert a.engine.advance(3000) == (0, 3000) and b.engine.advance(3000) == (0, 3000)
+    assert sum(a.counts()) > 120, a.counts()          # a heap by now
+    for k in ("position", "velocity", "orientation", "omega_world"):
+        assert np.array_equal(a.state[k], b.state[k]), k
