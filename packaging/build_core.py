@@ -112,10 +112,20 @@ def _read_stamp() -> str | None:
         return None
 
 
+#: the wet training's coating liquid (wet_drop.toml's, Table 4.4)
+WET = """
+[liquid]
+viscosity = 0.1
+surface_tension = 0.021
+bridge_volume_ratio = 1.1e-4
+"""
+
+
 def _train() -> None:
     """The training workload: for each shape a 600-body drum packed at a coarse time step,
     then turning at the bench's step (the counts should be a flowing bed's, not a fill's
-    free fall).  One thread: the counters are not atomic."""
+    free fall), and the tablets' heap once more with a coating liquid.  One thread: the
+    counters are not atomic."""
     import numpy as np
     from pancoat.core import _engine
     if _engine.PGO != "generate" or not os.path.realpath(_engine.__file__).startswith(os.path.realpath(ROOT) + os.sep):
@@ -144,6 +154,17 @@ def _train() -> None:
         sim.run(5000)                     # at the bench's step
         print(f"  trained on {shape}s: {int(sum(sim.counts()))} contacts, "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        if shape == "tablet":
+            # the same heap coated (the liquid stages: bridges, dashpots, wet walls)
+            t0 = time.perf_counter()
+            wet = Simulation(load_scene(text + WET))
+            for k, v in wet.state.items():
+                np.copyto(v, fast.state[k])
+            wet.engine.drum_angle = fast.engine.drum_angle
+            wet.engine.set_threads(1)
+            wet.run(2000)
+            print(f"  trained on wet tablets: {sum(wet.engine.bridge_count())} bridges, "
+                  f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
 
 
 def build() -> int:
