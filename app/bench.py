@@ -64,18 +64,32 @@ def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr) 
     return sim
 
 
-def time_steps(sim: Simulation, steps: int, threads: int) -> dict:
+#: the timed steps are run in this many chunks, each timed too: their spread is the
+#: measurement's own scatter on this (shared) machine, printed next to the figure
+CHUNKS = 6
+
+
+def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) -> dict:
     sim.engine.set_threads(threads)
     sim.run(50)                             # warm caches and the thread pool
     r0 = sim.engine.rebuilds
+    chunks = max(1, min(chunks, steps))
+    rates = []
+    done = 0
     t0 = time.perf_counter()
-    sim.run(steps)
+    for c in range(chunks):
+        k = steps * (c + 1) // chunks - done
+        t1 = time.perf_counter()
+        sim.run(k)
+        rates.append(sim.n * k / (time.perf_counter() - t1))
+        done += k
     wall = time.perf_counter() - t0
     how = sim.engine.narrow_phase_stats()      # last step: (touching, apart) x (search, bound, renewed)
     return dict(threads=threads, steps=steps, wall_seconds=wall,
                 certified_touching=float(how[0, 1:].sum() / max(1, how[0].sum())),
                 certified_apart=float(how[1, 1:].sum() / max(1, how[1].sum())),
                 particle_steps_per_second=sim.n * steps / wall,
+                chunk_particle_steps_per_second=rates,
                 neighbour_rebuilds=int(sim.engine.rebuilds - r0),
                 contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
 
@@ -237,15 +251,16 @@ def main(args) -> int:
     for shape in shapes:
         sim = prepare(shape, args.count, args.settle, args.spin)
         results[shape] = [time_steps(sim, args.steps, t) for t in threads]
-    print(f"\n{'case':<8} {'threads':>7} {'wall s':>8} {'particle-steps/s':>17} {'contacts (pp / wall)':>22}"
-          f" {'pairs':>6} {'rebuilds':>8}")
+    print(f"\n{'case':<8} {'threads':>7} {'wall s':>8} {'particle-steps/s':>17} {f'{CHUNKS} chunks: min - max':>21}"
+          f" {'contacts (pp / wall)':>22} {'pairs':>6} {'rebuilds':>8}")
     for shape in shapes:
         for r in results[shape]:
             c = r["contacts"]
             pp = sum(c[:-2]) if shape == "tablet" else c[0]
             pw = sum(c[-2:]) if shape == "tablet" else c[1]
+            lo, hi = min(r["chunk_particle_steps_per_second"]), max(r["chunk_particle_steps_per_second"])
             print(f"{shape:<8} {r['threads']:>7} {r['wall_seconds']:8.2f} {r['particle_steps_per_second']:17.3e}"
-                  f" {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")
+                  f" {lo:10.3e} - {hi:<9.3e} {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")
     for r in results.get("tablet", [])[:1]:
         print(f"\ntablet pairs answered without a candidate search in the last step (certificate, "
               f"core/contact/_tablet.pxd): {100 * r['certified_touching']:.0f}% of touching, "
@@ -253,8 +268,12 @@ def main(args) -> int:
     print()
     for a, b in zip(results.get("tablet", []), results.get("sphere", [])):
         ratio = b["particle_steps_per_second"] / a["particle_steps_per_second"]
-        print(f"tablet/sphere cost ratio on {a['threads']} thread(s): {ratio:.2f}  "
-              f"(dissertation: ~60; target <= 2)")
+        # the ratio's range from the chunks' extremes (fastest spheres over slowest tablets
+        # and the other way round): what the machine's scatter allows it to be
+        lo = min(b["chunk_particle_steps_per_second"]) / max(a["chunk_particle_steps_per_second"])
+        hi = max(b["chunk_particle_steps_per_second"]) / min(a["chunk_particle_steps_per_second"])
+        print(f"tablet/sphere cost ratio on {a['threads']} thread(s): {ratio:.2f}  (chunks: {lo:.2f} - {hi:.2f}; "
+              f"dissertation: ~60; target <= 2)")
     print("peer figures on this machine (../shared/peer-bench, dt 2e-6, 1 core): LIGGGHTS spheres 6.5e6, "
           "Yade spheres 1.4e6, Yade 10-sphere clumps 8.5e4 particle-steps/s")
     if getattr(args, "json", None):
