@@ -121,6 +121,13 @@ bridge_volume_ratio = 1.1e-4
 """
 
 
+def _up_to_date(key: str) -> bool:
+    """The engine in core/ is the profile-guided build of these sources (no engine, no
+    key, or another file there: not)."""
+    stamp = _stamp(key)
+    return stamp is not None and stamp == _read_stamp()
+
+
 def _train() -> None:
     """The training workload: for each shape a 600-body drum packed at a coarse time step,
     then turning at the bench's step (the counts should be a flowing bed's, not a fill's
@@ -180,7 +187,7 @@ def build() -> int:
             _setup(None)
         return 0
     key = _key(compiler)
-    if _stamp(key) == _read_stamp():
+    if _up_to_date(key):
         return 0                          # built profile-guided from these very sources
     t0 = time.perf_counter()
     _say("profile-guided build of the engine (counting build, ~20 s of training, final build)")
@@ -200,6 +207,14 @@ def build() -> int:
         shutil.rmtree(PGO_DIR, ignore_errors=True)
         _setup(None, "--force")
         return 0
+    except KeyboardInterrupt:
+        # core/ may hold the counting build now: remove it rather than leave a slow engine
+        # that writes profiles behind (the next make builds again)
+        for so in glob.glob(os.path.join(ROOT, "core", "_engine.*.so")):
+            os.remove(so)
+        shutil.rmtree(PGO_DIR, ignore_errors=True)
+        _say("interrupted: the engine is not built; run make again")
+        return 130
     with open(KEY_FILE, "w") as f:
         f.write(_stamp(key))
     _say(f"engine built profile-guided in {time.perf_counter() - t0:.0f} s")

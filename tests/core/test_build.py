@@ -91,3 +91,38 @@ def test_profile_guided_engine_gives_the_plain_builds_results_bit_for_bit(shape)
     assert sum(a.counts()) > 120, a.counts()          # a heap by now
     for k in ("position", "velocity", "orientation", "omega_world"):
         assert np.array_equal(a.state[k], b.state[k]), k
+
+
+def _build_core_module():
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).resolve().parents[2] / "packaging" / "build_core.py"
+    spec = importlib.util.spec_from_file_location("pancoat_build_core", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_build_core_rebuilds_unless_this_engine_file_was_built_from_these_sources(tmp_path, monkeypatch):
+    """make's build step is skipped only when the key (sources, flags, compiler) and the
+    engine file itself match what the profile-guided build left; a missing engine, a
+    missing key, a plain rebuild in place, or a changed source asks for the build again."""
+    bc = _build_core_module()
+    monkeypatch.setattr(bc, "ROOT", str(tmp_path))
+    monkeypatch.setattr(bc, "KEY_FILE", str(tmp_path / "build" / "pgo" / "key"))
+    (tmp_path / "core" / "contact").mkdir(parents=True)
+    (tmp_path / "build" / "pgo").mkdir(parents=True)
+    engine = tmp_path / "core" / "_engine.cpython-311-x86_64-linux-gnu.so"
+    probe = tmp_path / "core" / "contact" / "_probe.cpython-311-x86_64-linux-gnu.so"
+    assert not bc._up_to_date("k1")                     # nothing built, no key
+    engine.write_bytes(b"profile-guided")
+    probe.write_bytes(b"probe")
+    assert not bc._up_to_date("k1")                     # built, but no key
+    (tmp_path / "build" / "pgo" / "key").write_text(bc._stamp("k1"))
+    assert bc._up_to_date("k1")
+    assert not bc._up_to_date("k2")                     # sources or flags changed
+    engine.write_bytes(b"a plain build, by hand")       # same sources, another file
+    assert not bc._up_to_date("k1")
+    (tmp_path / "build" / "pgo" / "key").write_text(bc._stamp("k1"))
+    engine.unlink()                                     # e.g. after an interrupted build
+    assert not bc._up_to_date("k1")
