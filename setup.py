@@ -103,17 +103,22 @@ def _pgo_flags():
     drums fills the counts, and "use" builds the engine again laid out by them.  GCC then
     knows which way each branch of the step usually goes; the arithmetic is the same, so
     the results are bit for bit those of a plain build (tests/core/test_build.py).
-    Unset (pip, the wheel): a plain build."""
-    mode = os.environ.get("PANCOAT_PGO", "").strip()
+    Unset or "off" (pip, the wheel): a plain build."""
+    mode = _pgo_mode()
     if mode == "generate":
         return ["-fprofile-generate", f"-fprofile-dir={PGO_DIR}"], ["-fprofile-generate"]
     if mode == "use":
         # functions the training did not run are optimised as in a plain build
         return ["-fprofile-use", f"-fprofile-dir={PGO_DIR}", "-fprofile-partial-training",
                 "-Wno-missing-profile"], []
-    if mode:
-        sys.exit(f"setup.py: PANCOAT_PGO={mode!r}: allowed are generate, use or unset")
     return [], []
+
+
+def _pgo_mode():
+    mode = os.environ.get("PANCOAT_PGO", "").strip()
+    if mode not in ("", "off", "generate", "use"):
+        sys.exit(f"setup.py: PANCOAT_PGO={mode!r}: allowed are generate, use, off or unset")
+    return "" if mode == "off" else mode
 
 
 _shadow_include_tree()
@@ -131,7 +136,7 @@ def ext(name, source, extra=(), link=()):
                      define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
                                     # the engine reports them (bench variants reuse them)
                                     ("PANCOAT_ARCH_FLAGS", '"%s"' % " ".join(arch)),
-                                    ("PANCOAT_PGO", '"%s"' % os.environ.get("PANCOAT_PGO", "").strip())])
+                                    ("PANCOAT_PGO", '"%s"' % _pgo_mode())])
 
 
 extensions = [

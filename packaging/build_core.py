@@ -175,10 +175,14 @@ def _train() -> None:
 
 
 def build() -> int:
-    compiler = None if os.environ.get("PANCOAT_PGO", "").strip() == "off" else _gcc_version()
+    asked = os.environ.get("PANCOAT_PGO", "").strip()
+    if asked not in ("", "off"):
+        print(f"pancoat build: PANCOAT_PGO={asked!r}: make's build takes off (a plain build) or "
+              f"nothing (profile-guided where the compiler allows)", file=sys.stderr)
+        return 2
+    compiler = None if asked == "off" else _gcc_version()
     if compiler is None:
-        why = ("PANCOAT_PGO=off" if os.environ.get("PANCOAT_PGO", "").strip() == "off"
-               else "the C compiler is not GCC >= 10")
+        why = "PANCOAT_PGO=off" if asked == "off" else "the C compiler is not GCC >= 10"
         if os.path.exists(PGO_DIR):       # the engine there is profile-guided: replace it
             _say(f"{why}: plain build (replacing the profile-guided engine)")
             shutil.rmtree(PGO_DIR, ignore_errors=True)
