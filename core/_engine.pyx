@@ -192,6 +192,11 @@ cdef class Engine:
     # (a bound on how far any pair has closed since the run's start) is below h_skip[k]
     cdef double[::1] h_skip
     cdef int[::1] active                    # this step's pairs to evaluate
+    # tablets: the step's touching pairs and their contacts, in pair order (thread t's in
+    # its share's slots), so their forces run as a loop of their own after the narrow phase
+    cdef int[::1] touched
+    cdef object cbuf_store
+    cdef Contact* cbuf
     cdef public double motion               # the budget [m], from 0 at each advance()
     cdef double rot_reach                   # the drift's lever for a turn (tablets: bounding radius)
     cdef double[:, ::1] vmax2_t, wmax2_t    # per thread, this step: largest |v|^2, |omega|^2
@@ -377,6 +382,10 @@ cdef class Engine:
         self.o_dir = np.zeros(capacity, np.int8)
         self.h_skip = np.zeros(capacity)     # 0: evaluate at the next step
         self.active = np.zeros(capacity, np.int32)
+        self.touched = np.zeros(capacity, np.int32)
+        self.cbuf_store = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1) * sizeof(Contact), np.uint8)
+        cdef unsigned char[::1] cb = self.cbuf_store
+        self.cbuf = <Contact*>&cb[0]
         self.capacity = capacity
         self.npairs = m
         if self.liquid_on:
@@ -754,6 +763,12 @@ cdef class Engine:
         """Dry tablet pair k (see _pair_settle)."""
         cdef Contact c
         self._pair_settle(k, tid, self._tablet_pair_contact(k, &c), &c)
+
+    cdef inline void _pair_apart(self, int k, const Contact* c) noexcept nogil:
+        """A dry pair found apart: its history cleared, and its wait (see _pair_settle)."""
+        self._clear_pair_history(k)
+        if c.depth < 0.0 and self.wait_apart:
+            self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
 
     cdef inline void _pair_settle(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
         """A dry pair's force, or its wait.  Apart, the kernels' depth is <= -gap (exact,
@@ -1452,7 +1467,7 @@ cdef class Engine:
         evaluates them, then takes its share of the bodies' walls.  Only thread 0 writes
         ft (the others have ft_extra), so it zeroes ft first itself."""
         cdef int nth = self.nthreads, n = self.n, npairs = self.npairs
-        cdef int tid, team, lo, hi, mm, kp, ip
+        cdef int tid, team, lo, hi, mm, kp, ip, k, nt
         cdef double budget = self.motion
         with parallel(num_threads=nth):
             tid = threadid()
@@ -1471,8 +1486,18 @@ cdef class Engine:
                 mm = mm + (self.h_skip[kp] <= budget)
             self.evals_t[tid, 0] = mm - lo
             if self.shape_kind == SHAPE_TABLET:
+                # the narrow phase of all, then the forces of those touching: two loops
+                # of like work, each its own branches, not one that alternates
+                nt = lo
                 for kp in range(lo, mm):
-                    self._pair_tablet(self.active[kp], tid)
+                    k = self.active[kp]
+                    self.touched[nt] = k
+                    if self._tablet_pair_contact(k, &self.cbuf[nt]):
+                        nt = nt + 1
+                    else:
+                        self._pair_apart(k, &self.cbuf[nt])
+                for kp in range(lo, nt):
+                    self._pair_response(self.touched[kp], tid, 1, &self.cbuf[kp])
             else:
                 for kp in range(lo, mm):
                     self._pair_sphere(self.active[kp], tid)
