@@ -74,7 +74,7 @@ LIQUID_PATCHES = (
 HOT_FUNCTIONS = ("_keep_pairs", "_rebuild", "_accumulate", "_accumulate_at", "_lever", "_velocity_at",
                  "_surface_velocity", "_normal_force",
                  "_apart_by_bounds", "_tablet_pair_contact", "_sphere_pair_contact",
-                 "_pair_contact", "_pair_force", "_pair_response", "_pair_sphere", "_pair_tablet",
+                 "_pair_contact", "_pair_force", "_pair_response", "_pair_sphere", "_pair_apart",
                  "_pair_settle", "_wall_contact",
                  "_wall_force", "_wall_response",
                  "_walls", "_integrate", "_integrate_sphere", "_leapfrog", "_after_move",

@@ -748,7 +748,7 @@ cdef class Engine:
             m_star = 1.0 / (self.inv_mass[i] + self.inv_mass[j])
         self._pair_force(k, tid, i, j, c, r_star, m_star)
 
-    # The step runs _pair_sphere or _pair_tablet and _walls (dry) or _pair_wet/_walls_wet
+    # The step runs _pair_sphere or the tablet pairs and _walls (dry) or _pair_wet/_walls_wet
     # (the scene has [liquid]), chosen once per step: a call into the liquid code, even one
     # never taken, keeps each Contact in memory and cost a dry sphere step 2.5 % (pancoat
     # bench --lean).
@@ -759,24 +759,24 @@ cdef class Engine:
         cdef Contact c
         self._pair_settle(k, tid, self._sphere_pair_contact(k, &c), &c)
 
-    cdef void _pair_tablet(self, int k, int tid) noexcept nogil:
-        """Dry tablet pair k (see _pair_settle)."""
-        cdef Contact c
-        self._pair_settle(k, tid, self._tablet_pair_contact(k, &c), &c)
+    # (dry tablet pairs: _dry_contacts runs _tablet_pair_contact, then _pair_apart or,
+    # in a loop of their own, _pair_response)
 
     cdef inline void _pair_apart(self, int k, const Contact* c) noexcept nogil:
-        """A dry pair found apart: its history cleared, and its wait (see _pair_settle)."""
+        """A dry pair found apart: its history cleared, and its wait.  The kernels' depth
+        is then <= -gap (exact, or a bound), and the pair cannot close before the budget
+        has grown by that gap."""
         self._clear_pair_history(k)
         if c.depth < 0.0 and self.wait_apart:
+            # (the 1e-12 bounding radii cover the rounding of the gap and of the budget)
             self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
 
     cdef inline void _pair_settle(self, int k, int tid, bint touching, const Contact* c) noexcept nogil:
-        """A dry pair's force, or its wait.  Apart, the kernels' depth is <= -gap (exact,
-        or a bound), and the pair cannot close before the budget has grown by that gap."""
-        self._pair_response(k, tid, touching, c)
-        if not touching and c.depth < 0.0 and self.wait_apart:
-            # (the 1e-12 bounding radii cover the rounding of the gap and of the budget)
-            self.h_skip[k] = self.motion - c.depth - 1e-12 * self.bound_radius
+        """A dry pair's force, or its wait (_pair_apart)."""
+        if touching:
+            self._pair_response(k, tid, 1, c)
+        else:
+            self._pair_apart(k, c)
 
     cdef void _pair_wet(self, int k, int tid) noexcept nogil:
         cdef Contact c
