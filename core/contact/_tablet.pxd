@@ -1576,10 +1576,8 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
             c.depth = delta - m             # an upper bound of -gap
             c.normal[0] = n_hint[0]; c.normal[1] = n_hint[1]; c.normal[2] = n_hint[2]
             return 0
-        # (a second call site, so the compiler keeps the rest out of line; nothing is
-        # valued, so n is not read: n_hint stands in for it, being initialised)
-        return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, d, a, b,
-                               0, fa, fb, 0, v, n_hint, PA, PB)
+        # (a second call site, so the compiler keeps the rest out of line)
+        return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, 0, 0)
     elif code > 0:
         fa = (code - 1) // 5
         fb = (code - 1) % 5
@@ -1600,25 +1598,39 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
                     PA[k] += xa[k]; PB[k] += xa[k]
                 _tt_fill(s, v, n, PA, PB, fa, fb, n_hint, c)
                 return v > 0.0
-    return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, d, a, b,
-                           code, fa, fb, valued, v, n, PA, PB)
+    return _tt_cached_rest(s, xa, Ra, xb, Rb, n_hint, cache, plb, c, code, valued)
 
 
 cdef inline bint _tt_cached_rest(const TabletShape* s, const double* xa, const double* Ra,
                           const double* xb, const double* Rb, double* n_hint,
                           double* cache, double* plb, Contact* c,
-                          const double* d, const double* a, const double* b,
-                          int code, int fa, int fb, bint valued, double v,
-                          const double* n, double* PA, double* PB) noexcept nogil:
+                          int code, bint valued) noexcept nogil:
     """tablet_tablet_cached past its hot path: a certificate whose squares did not settle
     it (the drift with roots, then a renewal), or no certificate (a search, and a new
-    certificate or apart mark after it).  valued: piece (fa, fb)'s closed form holds
-    here, with value v, normal n and points PA, PB (relative to A's centre)."""
-    cdef double m
+    certificate or apart mark after it).  valued: the certified piece's closed form holds
+    here.  The pose and that closed form are computed again here, from the same inputs
+    (so to the same bits): handed over by address, they would have to be kept in memory
+    on every call of the hot path, this rare one's sake."""
+    cdef double a[3]
+    cdef double b[3]
+    cdef double d[3]
+    cdef double n[3]
+    cdef double PA[3]
+    cdef double PB[3]
+    cdef double m, v = 0.0
     cdef double K[2]
-    cdef int k
+    cdef int k, fa = 0, fb = 0
     cdef bint touching, certified = 0
+    a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
+    b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
+    d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
     if code > 0 and valued:
+        fa = (code - 1) // 5
+        fb = (code - 1) % 5
+        if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
+            _tt_ball_pair(s, fa, fb, d, a, b, &v, n, PA, PB)
+        else:
+            _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB)
         certified = v <= cache[1] - _tt_drift(d, a, b, cache, cache[12], cache[13]) - 1e-15 * s.R1
         if not certified:
             cache[11] = TT_BY_RENEWED_BOUND
