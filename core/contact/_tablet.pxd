@@ -1537,6 +1537,14 @@ cdef inline double _tt_drift(const double* d, const double* a, const double* b,
             + Kb * _tt_dist3(b[0] - cache[8], b[1] - cache[9], b[2] - cache[10]))
 
 
+cdef inline void _tt_pose(const double* xa, const double* Ra, const double* xb,
+                          const double* Rb, double* d, double* a, double* b) noexcept nogil:
+    """The relative pose the certificate is kept in: d = x_B - x_A and the two axes."""
+    a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
+    b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
+    d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
+
+
 cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, const double* Ra,
                                       const double* xb, const double* Rb, double* n_hint,
                                       double* cache, double* plb, Contact* c) noexcept nogil:
@@ -1558,9 +1566,7 @@ cdef inline bint tablet_tablet_cached(const TabletShape* s, const double* xa, co
     cdef double v = 0.0, delta, m, x, slack
     cdef int code, fa = 0, fb = 0, k
     cdef bint valued = 0
-    a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
-    b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
-    d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
+    _tt_pose(xa, Ra, xb, Rb, d, a, b)
     code = <int>cache[0]
     if code == TT_APART:
         m = cache[1]
@@ -1611,26 +1617,21 @@ cdef inline bint _tt_cached_rest(const TabletShape* s, const double* xa, const d
     here.  The pose and that closed form are computed again here, from the same inputs
     (so to the same bits): handed over by address, they would have to be kept in memory
     on every call of the hot path, this rare one's sake."""
-    cdef double a[3]
+    cdef double a[3]                # the pose (_tt_pose)
     cdef double b[3]
     cdef double d[3]
+    cdef int k, fa = 0, fb = 0
+    cdef double m, v = 0.0          # the certified piece's value, normal and points
     cdef double n[3]
     cdef double PA[3]
     cdef double PB[3]
-    cdef double m, v = 0.0
     cdef double K[2]
-    cdef int k, fa = 0, fb = 0
     cdef bint touching, certified = 0
-    a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
-    b[0] = Rb[2]; b[1] = Rb[5]; b[2] = Rb[8]
-    d[0] = xb[0] - xa[0]; d[1] = xb[1] - xa[1]; d[2] = xb[2] - xa[2]
+    _tt_pose(xa, Ra, xb, Rb, d, a, b)
     if code > 0 and valued:
         fa = (code - 1) // 5
         fb = (code - 1) % 5
-        if fa <= FEAT_BOTTOM_CAP and fb <= FEAT_BOTTOM_CAP:
-            _tt_ball_pair(s, fa, fb, d, a, b, &v, n, PA, PB)
-        else:
-            _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB)
+        _tt_piece_value(s, fa, fb, d, a, b, &v, n, PA, PB)
         certified = v <= cache[1] - _tt_drift(d, a, b, cache, cache[12], cache[13]) - 1e-15 * s.R1
         if not certified:
             cache[11] = TT_BY_RENEWED_BOUND
