@@ -1617,17 +1617,24 @@ cdef class Engine:
         return float(np.max(np.asarray(self.maxdepth_t)[:, 0]))
 
     def energy(self):
-        """(kinetic, potential) [J]: translational + rotational, and -m g.x."""
+        """(kinetic, potential) [J]: translational + rotational, and -m g.x, both at the
+        velocities' time level.  Leapfrog keeps v at half steps (Eq. 2.3-2.4): after a
+        step the state holds x(n+1) and v(n+1/2), so the potential is taken at
+        x(n+1/2) = x(n+1) - v(n+1/2) dt/2.  Taken at x(n+1) instead, it is half a step
+        ahead of the kinetic energy, and the sum drifts by m g^2 dt^2 / 2 a step in free
+        flight and jumps by m g |v_z| dt at each bounce: over 100 bounces that was a
+        spurious 1-2 % (leapfrog itself is exact for a constant force)."""
         cdef int i
-        cdef double ke = 0.0, pe = 0.0
+        cdef double ke = 0.0, pe = 0.0, h = 0.5 * self.dt
         for i in range(self.n):
             if self.fixed[i]:
                 continue
             ke += 0.5 * self.mass[i] * (self.vel[i, 0] ** 2 + self.vel[i, 1] ** 2 + self.vel[i, 2] ** 2)
             ke += 0.5 * (self.inertia[i, 0] * self.omb[i, 0] ** 2 + self.inertia[i, 1] * self.omb[i, 1] ** 2
                          + self.inertia[i, 2] * self.omb[i, 2] ** 2)
-            pe -= self.mass[i] * (self.gravity[0] * self.pos[i, 0] + self.gravity[1] * self.pos[i, 1]
-                                  + self.gravity[2] * self.pos[i, 2])
+            pe -= self.mass[i] * (self.gravity[0] * (self.pos[i, 0] - h * self.vel[i, 0])
+                                  + self.gravity[1] * (self.pos[i, 1] - h * self.vel[i, 1])
+                                  + self.gravity[2] * (self.pos[i, 2] - h * self.vel[i, 2]))
         return ke, pe
 
     def narrow_phase_stats(self):

@@ -123,12 +123,10 @@ def _collision_outputs(sim: Simulation) -> dict:
     if int(np.sum(sim.counts())) > 0:
         raise ValueError("a body is still in contact at the end of the run: lengthen run.duration "
                          "so the comparison falls in free flight")
-    v_half = st["velocity"][moving]
-    v = v_half + 0.5 * sim.dt * g                      # v(t) from v(t - dt/2), free flight
-    ke, pe = sim.energy()
-    m = st["mass"][moving]
-    ke += 0.5 * float(np.sum(m[:, None] * (v * v - v_half * v_half)))
-    return dict(velocity=v.tolist(), spin=st["omega_world"][moving].tolist(), energy=ke + pe,
+    v = st["velocity"][moving] + 0.5 * sim.dt * g     # v(t) from v(t - dt/2), free flight
+    # (the engine's energy is taken at t - dt/2, where both the velocities and the
+    # potential it evaluates sit; in free flight that is the energy at t)
+    return dict(velocity=v.tolist(), spin=st["omega_world"][moving].tolist(), energy=float(sum(sim.energy())),
                 bounding_radius=sim.scene.particles.geometry.bounding_radius)
 
 
