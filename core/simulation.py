@@ -62,22 +62,89 @@ def contact_time(scene: Scene) -> tuple[float, str]:
     """Shortest contact duration among the interactions the scene has [s].
 
     Walton-Braun: loading half-period plus unloading half-period,
-    (pi/2) sqrt(m_eff/k1) (1 + e) with e = sqrt(k1/k2) (physics.md §5); m_eff = m/2 for
-    two free particles, m against a wall.  Hertz: the Rayleigh time
+    (pi/2) sqrt(m_eff/k1) (1 + e) with e = sqrt(k1/k2) (physics.md §5).  m_eff is that of
+    the stability check (core/stability.py): m/2 for two free particles, m against a wall,
+    each reduced by the contact's lever arm, 1/m_eff = sum of 1/m + (r x n)^T I^-1 (r x n)
+    at its largest over the surface (lever_terms).  A sphere's normal passes through its
+    centre; a tablet's rim does not, and a rim contact of the 420 mg tablet against a wall
+    lasts sqrt(126/422) = 0.55 of a flat one's.  Hertz: the Rayleigh time
     pi r sqrt(rho/G) / (0.1631 nu + 0.8766).
     """
     mat, geom = scene.material, scene.particles.geometry
-    m = body_mass_properties(scene)[0]      # a clump: one member contact with the body's mass
+    m, inertia = body_mass_properties(scene)   # a clump: one member contact with the body's mass
     n_free = _body_count(scene)
-    m_eff = m / 2.0 if n_free >= 2 else m
+    movers = 2 if n_free >= 2 else 1
     if mat.normal_model == "hertz":
         g_mod = mat.youngs_modulus / (2.0 * (1.0 + mat.poisson_ratio))
         r = geom.radius
         t_r = math.pi * r * math.sqrt(mat.density / g_mod) / (0.1631 * mat.poisson_ratio + 0.8766)
         return t_r, f"Rayleigh time {t_r:.3g} s (Hertz, r = {r * 1e3:.3g} mm)"
+    w_n = lever_terms(geom, m, inertia)[0]
+    m_eff = 1.0 / (movers * (1.0 / m + w_n))
     t_c = 0.5 * math.pi * math.sqrt(m_eff / mat.loading_stiffness) * (1.0 + mat.restitution)
     kind = "particle-particle" if n_free >= 2 else "particle-wall"
-    return t_c, f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg)"
+    lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
+    return t_c, (f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, "
+                 f"m_eff = {m_eff * 1e6:.4g} mg{lever})")
+
+
+def lever_terms(geom, mass: float, inertia) -> tuple[float, float]:
+    """(w_n, w_t): the largest (r x n)^T I^-1 (r x n) over the shape's surface normals n,
+    and the largest (r x t)^T I^-1 (r x t) over its tangents t [1/kg].
+
+    Spheres in closed form (w_n = 0, w_t = r^2 / I).  Tablets by sampling the two
+    caps (normal through the cap-sphere centre; flat faces: along the axis) and the rim
+    circle, whose normal sweeps the cone between the band and cap normals.  The shape
+    is symmetric about its axis, so one meridian (x-z plane) covers it.
+    """
+    inv_i = 1.0 / np.asarray(inertia, float)
+    if not hasattr(geom, "cap_radius"):
+        r = geom.radius
+        return 0.0, r * r * float(inv_i[0])
+    half1, rim = 0.5 * geom.edge_thickness, geom.rim_radius
+    pts, nrm = [], []
+    # band zone: normal through the centre (r x n = 0), only tangents matter
+    for a in np.linspace(-geom.alpha, geom.alpha, 9):
+        n = np.array([math.cos(a), 0.0, math.sin(a)])
+        pts.append(geom.band_radius * n)
+        nrm.append(n)
+    # caps
+    for s in np.linspace(0.0, 1.0, 33):
+        for sign in (1.0, -1.0):
+            if geom.is_flat:
+                p = np.array([s * rim, 0.0, sign * half1])
+                n = np.array([0.0, 0.0, sign])
+            else:
+                b = s * geom.beta
+                n = np.array([math.sin(b), 0.0, sign * math.cos(b)])
+                p = np.array([0.0, 0.0, -sign * geom.cap_offset]) + geom.cap_radius * n
+            pts.append(p)
+            nrm.append(n)
+    # rim circles: the normal cone between the band normal and the cap normal
+    for sign in (1.0, -1.0):
+        p = np.array([rim, 0.0, sign * half1])
+        n_band = p / np.linalg.norm(p)
+        n_cap = (np.array([0.0, 0.0, sign]) if geom.is_flat
+                 else np.array([math.sin(geom.beta), 0.0, sign * math.cos(geom.beta)]))
+        for s in np.linspace(0.0, 1.0, 17):
+            n = (1 - s) * n_band + s * n_cap
+            pts.append(p)
+            nrm.append(n / np.linalg.norm(n))
+    pts, nrm = np.array(pts), np.array(nrm)
+    rxn = np.cross(pts, nrm)
+    w_n = float(np.max(np.sum(rxn * rxn * inv_i, axis=1)))
+    # two orthonormal tangents per normal; the worst tangent is the top eigenvalue of the
+    # 2x2 form in that plane
+    helper = np.where(np.abs(nrm[:, 1:2]) < 0.9, np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+    t1 = np.cross(nrm, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nrm, t1)
+    a, b = np.cross(pts, t1), np.cross(pts, t2)
+    faa = np.sum(a * a * inv_i, axis=1)
+    fbb = np.sum(b * b * inv_i, axis=1)
+    fab = np.sum(a * b * inv_i, axis=1)
+    top = 0.5 * (faa + fbb) + np.sqrt(0.25 * (faa - fbb) ** 2 + fab ** 2)
+    return w_n, float(np.max(top))
 
 
 class LiquidExtrapolationWarning(UserWarning):

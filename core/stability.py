@@ -35,8 +35,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .scene import Scene
-from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, liquid_stiffness,
-                         particle_count)
+from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, lever_terms,
+                         liquid_stiffness, particle_count)
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
 MIN_STEPS_PER_CONTACT = 20
@@ -137,65 +137,6 @@ def choose_auto_dt_text(check: Check) -> str:
 
 
 # ------------------------------------------------------------------ lever arms
-def lever_terms(geom, mass: float, inertia) -> tuple[float, float]:
-    """(w_n, w_t): the largest (r x n)^T I^-1 (r x n) over the shape's surface normals n,
-    and the largest (r x t)^T I^-1 (r x t) over its tangents t [1/kg].
-
-    Spheres in closed form (w_n = 0, w_t = r^2 / I).  Tablets by sampling the two
-    caps (normal through the cap-sphere centre; flat faces: along the axis) and the rim
-    circle, whose normal sweeps the cone between the band and cap normals.  The shape
-    is symmetric about its axis, so one meridian (x-z plane) covers it.
-    """
-    inv_i = 1.0 / np.asarray(inertia, float)
-    if not hasattr(geom, "cap_radius"):
-        r = geom.radius
-        return 0.0, r * r * float(inv_i[0])
-    half1, rim = 0.5 * geom.edge_thickness, geom.rim_radius
-    pts, nrm = [], []
-    # band zone: normal through the centre (r x n = 0), only tangents matter
-    for a in np.linspace(-geom.alpha, geom.alpha, 9):
-        n = np.array([math.cos(a), 0.0, math.sin(a)])
-        pts.append(geom.band_radius * n)
-        nrm.append(n)
-    # caps
-    for s in np.linspace(0.0, 1.0, 33):
-        for sign in (1.0, -1.0):
-            if geom.is_flat:
-                p = np.array([s * rim, 0.0, sign * half1])
-                n = np.array([0.0, 0.0, sign])
-            else:
-                b = s * geom.beta
-                n = np.array([math.sin(b), 0.0, sign * math.cos(b)])
-                p = np.array([0.0, 0.0, -sign * geom.cap_offset]) + geom.cap_radius * n
-            pts.append(p)
-            nrm.append(n)
-    # rim circles: the normal cone between the band normal and the cap normal
-    for sign in (1.0, -1.0):
-        p = np.array([rim, 0.0, sign * half1])
-        n_band = p / np.linalg.norm(p)
-        n_cap = (np.array([0.0, 0.0, sign]) if geom.is_flat
-                 else np.array([math.sin(geom.beta), 0.0, sign * math.cos(geom.beta)]))
-        for s in np.linspace(0.0, 1.0, 17):
-            n = (1 - s) * n_band + s * n_cap
-            pts.append(p)
-            nrm.append(n / np.linalg.norm(n))
-    pts, nrm = np.array(pts), np.array(nrm)
-    rxn = np.cross(pts, nrm)
-    w_n = float(np.max(np.sum(rxn * rxn * inv_i, axis=1)))
-    # two orthonormal tangents per normal; the worst tangent is the top eigenvalue of the
-    # 2x2 form in that plane
-    helper = np.where(np.abs(nrm[:, 1:2]) < 0.9, np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
-    t1 = np.cross(nrm, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(nrm, t1)
-    a, b = np.cross(pts, t1), np.cross(pts, t2)
-    faa = np.sum(a * a * inv_i, axis=1)
-    fbb = np.sum(b * b * inv_i, axis=1)
-    fab = np.sum(a * b * inv_i, axis=1)
-    top = 0.5 * (faa + fbb) + np.sqrt(0.25 * (faa - fbb) ** 2 + fab ** 2)
-    return w_n, float(np.max(top))
-
-
 def _drum_froude(scene: Scene):
     drum = scene.drum
     if drum is None:

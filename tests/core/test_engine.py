@@ -100,12 +100,25 @@ def test_momentum_conserved_in_free_collision():
     assert abs(sim.state["velocity"][0, 0] - 0.2) > 1e-3
 
 
-def test_energy_drift_elastic_frictionless_bounces():
+def elastic_tumbler(spin, angle_deg, floor=True, gravity="[0, 0, -9.81]"):
+    return Simulation(scene([{"position": "[0, 0, 0.012]", "velocity": "[0.05, 0.02, 0]",
+                              "angular_velocity": f"[{spin[0]}, {spin[1]}, {spin[2]}]",
+                              "orientation": f"{{axis = [1, 0.3, 0], angle_deg = {angle_deg}}}"}],
+                            material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0",
+                            floor=floor, gravity=gravity))
+
+
+# Six tumbling starts.  Each bounce's error is of either sign (a contact starts and ends
+# between steps), so over 100 bounces it adds up like a random walk; a single start could
+# pass by luck.  With dt = auto taken from the tablet's mass alone (a rim contact then had
+# 27 steps) the worst start of these six drew 0.65 %, and 5 of 12 such starts broke 0.5 %.
+TUMBLES = [((7 + k, -3 + 0.5 * k, 11 - k), 40 + 3 * k) for k in range(0, 12, 2)]
+
+
+@pytest.mark.parametrize("spin, angle_deg", TUMBLES)
+def test_energy_drift_elastic_frictionless_bounces(spin, angle_deg):
     """e = 1, mu = 0, dt = auto: a tumbling tablet bouncing on the floor keeps its energy."""
-    sim = Simulation(scene([{"position": "[0, 0, 0.012]", "velocity": "[0.05, 0.02, 0]",
-                             "angular_velocity": "[7, -3, 11]",
-                             "orientation": "{axis = [1, 0.3, 0], angle_deg = 40}"}],
-                           material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0"))
+    sim = elastic_tumbler(spin, angle_deg)
     e0 = sum(sim.energy())
     bounces, was = 0, False
     worst = 0.0
@@ -119,6 +132,38 @@ def test_energy_drift_elastic_frictionless_bounces():
         was = now
     assert bounces == 100
     assert worst < 0.005
+
+
+def test_energy_is_read_at_one_time_level():
+    """In free flight leapfrog is exact for gravity, so the energy read-out must not move.
+    Taken with the potential at x(n+1) beside the kinetic energy at v(n+1/2) it drifted by
+    m g^2 dt^2 / 2 a step (4.6e-4 of it over these 20,000 steps)."""
+    sim = elastic_tumbler((7, -3, 11), 40, floor=False)
+    e0 = sum(sim.energy())
+    sim.run(20000)
+    assert abs(sum(sim.energy()) - e0) < 1e-10 * e0   # rounding: ~1e-12
+
+
+def test_dt_auto_resolves_a_rim_landing():
+    """dt = auto is 1/50 of the shortest contact, and a rim contact is shorter than a flat
+    one: its lever arm lowers the effective mass (126 mg against the 420 mg tablet's
+    421.6 mg), so it lasts 0.55 of the time.  Tilted 30 degrees, a tablet lands on its rim
+    (taken from the mass alone, dt = auto gave this landing 31 steps)."""
+    sim = Simulation(scene([{"position": "[0, 0, 0.0075]", "velocity": "[0, 0, -0.3]",
+                             "orientation": "{axis = [1, 0, 0], angle_deg = 30}"}],
+                           material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0"))
+    rim_column = list(sim.count_columns).index("particle-wall rim")
+    steps, on_rim, was = 0, 0, False
+    while True:
+        sim.run(1)
+        now = touching(sim)
+        steps += now
+        on_rim += int(sim.counts()[rim_column] > 0)
+        if was and not now:
+            break
+        was = now
+    assert on_rim == steps           # the whole contact is on the rim
+    assert steps >= 45
 
 
 def test_same_seed_one_thread_bit_identical():

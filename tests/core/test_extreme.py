@@ -176,7 +176,9 @@ position = SECOND
                                          ("sphere", "")])
 def test_particle_exactly_on_the_drum_axis(shape, dims):
     """A particle at r = 0 (where the drum kernel's radial direction is undefined) falls,
-    bounces out and comes to rest at the bottom, carried a little up the rising (-x) side."""
+    bounces out and stays at the wall near the bottom.  A lone tablet rocks and rolls there:
+    at 1.5 s it sits 4-25 degrees up the rising side or just past the bottom, depending on
+    dt (measured at 1e-6 to 3.7e-6 s), so the check is a 35 degree sector, not a spot."""
     sim = Simulation(load_scene(f"""
 [run]
 duration = 1.5
@@ -196,7 +198,7 @@ speed_rpm = 6
     x, y, z = sim.state["position"][0]
     assert np.all(np.isfinite(sim.state["position"]))
     assert math.hypot(x, z) == pytest.approx(0.145 - 0.004, abs=2.5e-3)    # touching the wall
-    assert z < -0.13 and abs(y) < 1e-9
+    assert z < -math.hypot(x, z) * math.cos(math.radians(35.0)) and abs(y) < 1e-9
 
 
 def test_60_rpm_in_a_29_cm_drum_froude_report_and_bounded_run():
