@@ -58,10 +58,10 @@ def _arch_flags():
     when the compiler accepts it and the CPU building it has that level, else the compiler's
     baseline.  A source build (make run, make test, pip install from the sdist) runs where
     it was built, and there the three-operand forms take 9 % of the instructions of a
-    tablet step.  Fused multiply-adds are left out: they round a*b + c once instead of
-    twice, and that changed the results (the elastic-bounce test drew a 0.58 % energy
-    error where the baseline build has 0.24 %, its limit being 0.5 %); without them this
-    build gives the baseline build's numbers bit for bit.  PANCOAT_ARCH=portable keeps
+    tablet step.  Fused multiply-adds are left out: without them this build gives the
+    baseline build's numbers bit for bit.  With them what GCC fuses follows what it
+    inlines, so the profile-guided and plain builds would part in the last bits (README,
+    Speed, ninth sitting: 5-6 % faster tablets, not kept).  PANCOAT_ARCH=portable keeps
     the baseline, for a wheel or a bundle that will run on other machines; any other
     value is passed as -march=VALUE (still without FMA)."""
     want = os.environ.get("PANCOAT_ARCH", "auto").strip() or "auto"
