@@ -47,13 +47,15 @@ density = 1200.0
 [particles]
 shape = "sphere"
 diameter = 0.008
-count = 80
+count = 150
 [drum]
 diameter = 0.1
 width = 0.03
 speed_rpm = 30
-# (0.1 s left the 80 spheres moving at 22 mm/s when the drum started, which the analysis
-# flags; in one realisation no frame then had enough surface points for a line fit)
+# (0.1 s left the spheres moving at 22 mm/s when the drum started, which the analysis
+# flags.  With 80 spheres the surface was undefined in 7 of the 8 frames of the window,
+# so the angle came from one frame, and in another rounding of the same run (an FMA
+# build) from none: NaN.  150 spheres give a surface in every frame.)
 settle_time = 0.2
 """
 
@@ -65,6 +67,7 @@ def test_drum_study_goes_through_the_analysis(tmp_path):
     assert st.kind == "drum" and st.metrics == ("angle", "profile", "energy")
     ref = st.reference.outputs
     assert 5 < ref["angle"] < 60 and len(ref["profile"]) == len(ref["x_bins"]) == 20
+    assert not [w for w in ref["warnings"] if "surface is undefined" in w], ref["warnings"]
     for r in st.rows:
         assert r.status == "ok" and r.wall_seconds > 0
         assert r.errors["angle"] >= 0 and r.errors["energy"] >= 0
