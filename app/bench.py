@@ -75,15 +75,18 @@ def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) 
     r0 = sim.engine.rebuilds
     chunks = max(1, min(chunks, steps))
     rates = []
+    touching = []                           # contacts at each chunk's end (outside its timing)
     done = 0
-    t0 = time.perf_counter()
+    wall = 0.0
     for c in range(chunks):
         k = steps * (c + 1) // chunks - done
         t1 = time.perf_counter()
         sim.run(k)
-        rates.append(sim.n * k / (time.perf_counter() - t1))
+        dt_wall = time.perf_counter() - t1
+        wall += dt_wall
+        rates.append(sim.n * k / dt_wall)
+        touching.append(int(sum(sim.counts())))
         done += k
-    wall = time.perf_counter() - t0
     how = sim.engine.narrow_phase_stats()      # last step: (touching, apart) x (search, bound, renewed)
     return dict(threads=threads, steps=steps, wall_seconds=wall,
                 certified_touching=float(how[0, 1:].sum() / max(1, how[0].sum())),
@@ -91,7 +94,33 @@ def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) 
                 particle_steps_per_second=sim.n * steps / wall,
                 chunk_particle_steps_per_second=rates,
                 neighbour_rebuilds=int(sim.engine.rebuilds - r0),
-                contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs))
+                contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs),
+                chunk_contacts=touching, mean_contacts=float(np.mean(touching)))
+
+
+#: issue 2's targets on one core (particle-steps/s): spheres as fast as LIGGGHTS 3.8 here,
+#: exact tablets at half that, i.e. a tablet/sphere cost ratio of at most 2
+TARGETS = dict(sphere=6e6, tablet=3e6, ratio=2.0)
+
+
+def target_lines(sphere: dict | None, tablet: dict | None) -> list[str]:
+    """The one-thread figures against TARGETS, each said met or not, and the cost ratio
+    taken apart: how much of it is the tablets' bed holding more contacts (it does not
+    dilate as the spheres' does) and how much is each contact's own cost."""
+    lines = []
+    for name, r in (("sphere", sphere), ("tablet", tablet)):
+        if r is not None:
+            x = r["particle_steps_per_second"]
+            lines.append(f"{name + 's':<8} {x / 1e6:6.2f} M particle-steps/s against >= {TARGETS[name] / 1e6:g} M: "
+                         f"{'met' if x >= TARGETS[name] else 'NOT met'}")
+    if sphere is not None and tablet is not None:
+        ratio = sphere["particle_steps_per_second"] / tablet["particle_steps_per_second"]
+        more = tablet["mean_contacts"] / max(sphere["mean_contacts"], 1.0)
+        lines.append(f"ratio    {ratio:6.2f} against <= {TARGETS['ratio']:g}: "
+                     f"{'met' if ratio <= TARGETS['ratio'] else 'NOT met'}  "
+                     f"(= {more:.2f} x the contacts ({tablet['mean_contacts']:.0f} against "
+                     f"{sphere['mean_contacts']:.0f}, pair + wall) x {ratio / more:.2f} the cost of each)")
+    return lines
 
 
 def _callgrind(label_engines: dict, shape: str, state: dict, args) -> dict | None:
@@ -274,7 +303,13 @@ def main(args) -> int:
         hi = max(b["chunk_particle_steps_per_second"]) / min(a["chunk_particle_steps_per_second"])
         print(f"tablet/sphere cost ratio on {a['threads']} thread(s): {ratio:.2f}  (chunks: {lo:.2f} - {hi:.2f}; "
               f"dissertation: ~60; target <= 2)")
-    print("peer figures on this machine (../shared/peer-bench, dt 2e-6, 1 core): LIGGGHTS spheres 6.5e6, "
+    one = {shape: next((r for r in results.get(shape, []) if r["threads"] == 1), None) for shape in ("sphere", "tablet")}
+    if any(one.values()):
+        print("\ntargets (one thread; issue 2)"
+              + (":" if args.count == 1500 else f", which are for 1500 particles (this run: {args.count}):"))
+        for line in target_lines(one["sphere"], one["tablet"]):
+            print("  " + line)
+    print("\npeer figures on this machine (../shared/peer-bench, dt 2e-6, 1 core): LIGGGHTS spheres 6.5e6, "
           "Yade spheres 1.4e6, Yade 10-sphere clumps 8.5e4 particle-steps/s")
     if getattr(args, "json", None):
         with open(args.json, "w") as f:
