@@ -552,7 +552,11 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
     topic, stop_name = f"pancoat-sweep-progress-{token}", f"pancoat-sweep-stop-{token}"
     progress = SweepProgress(len(todo), quiet, stream)
     cluster = client = None
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C as well as SIGTERM, set here rather than left to Python's default: a process
+    # started from a non-interactive shell's background (nohup ... &, some CI runners)
+    # inherits SIGINT ignored, and Python then never raises KeyboardInterrupt, so the
+    # sweep would run on through `kill -INT`; `pancoat run` handles both the same way
+    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     interrupted = False
     futures = []
     try:
@@ -600,7 +604,8 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         for closer in (client, cluster):
             if closer is not None:
                 try:

@@ -277,14 +277,18 @@ def test_sweep_survives_a_killed_worker(tmp_path):
         assert np.array_equal(a["frames/position"][()], b["frames/position"][()])
 
 
-def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path):
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["sigint-default", "sigint-ignored"])
+def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path, inherited):
+    # sigint-ignored: started as `nohup pancoat sweep ... &` from a script (or a CI runner)
+    # starts it, with SIGINT inherited ignored; the sweep must still stop on it
     write(tmp_path, "base.toml", BASE)
     # two short cases finish first; the two long ones are running when Ctrl-C comes
     sweep = write(tmp_path, "c.toml", 'scene = "base.toml"\nmode = "zip"\n[axes]\n'
                                       '"drum.speed_rpm" = [4, 8, 12, 16]\n"run.duration" = [0.05, 0.06, 1.0, 1.1]\n')
     out = tmp_path / "out"
     p = subprocess.Popen([PY, "-m", "pancoat", "sweep", str(sweep), "-o", str(out), "--workers", "2"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, inherited))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(rows_of(out / "summary.csv") if (out / "summary.csv").exists() else ()) < 1:
         time.sleep(0.1)
