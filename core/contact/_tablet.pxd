@@ -1627,6 +1627,11 @@ cdef inline bint _tt_cached_rest(const TabletShape* s, const double* xa, const d
     cdef double PB[3]
     cdef double K[2]
     cdef bint touching, certified = 0
+    # _tt_piece_value fills n, PA and PB whenever `valued` holds, the only case that reads
+    # them; GCC cannot see that through the flag, so they start at zero (this is the rare
+    # path: the stores cost nothing measurable)
+    for k in range(3):
+        n[k] = 0.0; PA[k] = 0.0; PB[k] = 0.0
     _tt_pose(xa, Ra, xb, Rb, d, a, b)
     if code > 0 and valued:
         fa = (code - 1) // 5
