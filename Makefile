@@ -18,7 +18,7 @@ APT_PACKAGES ?= libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.
   libx11-6 libx11-xcb1 libxcb1 libxcb-cursor0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 \
   libxcb-randr0 libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxcb-xkb1
 
-.PHONY: run test setup build system-deps clean bench validate wheel-smoke bundle
+.PHONY: run test setup build system-deps clean bench validate wheel-smoke test-portable bundle
 
 # With a display (X11 or Wayland) `make run` opens the GUI on the scene; without one it
 # runs the scene headless as before.
@@ -49,7 +49,8 @@ system-deps:
 	$(PYTHON) -c "import sysconfig,os,sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()['include'],'Python.h')))" || missing="$$missing python3-dev"; \
 	command -v cc >/dev/null 2>&1 || missing="$$missing gcc"; \
 	if [ -n "$$missing" ]; then \
-	  if [ "$$(id -u)" = 0 ]; then apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$missing; \
+	  if [ "$$(id -u)" = 0 ]; then echo "pancoat setup: installing Debian packages:$$missing"; packaging/stage.sh system-packages \
+	    sh -c "apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$missing" || exit 1; \
 	  else echo "pancoat: please install these Debian packages:$$missing (as root: apt-get install$$missing)"; exit 1; fi; \
 	fi
 
@@ -57,22 +58,33 @@ system-deps:
 # then the package is installed editable without build isolation so that rebuilding
 # the core after an edit is an incremental `build_ext --inplace`.
 $(VENV)/.installed: pyproject.toml setup.py | system-deps
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q $$($(PY) -c "import tomllib;print(' '.join(repr(r) for r in tomllib.load(open('pyproject.toml','rb'))['build-system']['requires']))" | tr -d "'")
-	$(PIP) install -q --no-build-isolation -e ".[test,gui,cluster,dist]"
-	touch $@
+	@test -x $(PY) || packaging/stage.sh venv $(PYTHON) -m venv $(VENV)
+	@packaging/stage.sh build-requirements sh -c '$(PIP) install -q --upgrade pip && \
+	  $(PIP) install -q $$($(PY) -c "import tomllib;print(\" \".join(tomllib.load(open(\"pyproject.toml\",\"rb\"))[\"build-system\"][\"requires\"]))")'
+	@packaging/stage.sh python-packages $(PIP) install -q --no-build-isolation -e ".[test,gui,cluster,dist]"
+	@touch $@
 
 # The core in place, profile-guided where the compiler is GCC (packaging/build_core.py:
 # a counting build, ~20 s of training on small drums, the final build; skipped when the
 # sources have not changed since).  PANCOAT_PGO=off: the plain build_ext --inplace.
 build: $(VENV)/.installed
-	$(PY) packaging/build_core.py
+	@packaging/stage.sh core $(PY) packaging/build_core.py
 
 # Build the sdist and the wheel (the wheel from the sdist) with `python -m build`, install
 # the wheel in a fresh venv and run a tiny scene with it (CI runs this after `make test`).
 wheel-smoke: setup
 	$(PY) packaging/wheel_smoke.py
+
+# The core and validation tests against the core built for the compiler baseline
+# (PANCOAT_ARCH=portable, as the wheel from wheel-smoke is): a fresh venv holding that
+# wheel and pytest, so the tests import the portable build and not the in-place one.
+PORTABLE_VENV := build/portable-venv
+test-portable: wheel-smoke
+	@rm -rf $(PORTABLE_VENV)
+	@packaging/stage.sh portable-venv sh -c '$(PYTHON) -m venv $(PORTABLE_VENV) && \
+	  $(PORTABLE_VENV)/bin/python -m pip install -q dist/pancoat-*.whl "pytest>=8.0"'
+	$(PORTABLE_VENV)/bin/python -c "import pancoat.core._engine as e; print('pancoat: testing the core built for', e.INSTRUCTION_SET, 'from', e.__file__)"
+	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider tests/core tests/validation
 
 # The one-folder desktop build (not in CI): dist/bundle/pancoat/pancoat starts the GUI.
 # Installs the gui and bundle extras into .venv, then runs PyInstaller on
