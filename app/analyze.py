@@ -8,7 +8,7 @@ import json
 import math
 import sys
 
-EXIT_OK, EXIT_INPUT = 0, 2
+from pancoat.console import EXIT_INPUT, EXIT_OK
 
 
 def _f(v, fmt, unit="", scale=1.0):

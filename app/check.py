@@ -11,11 +11,11 @@ import sys
 
 
 def main(args) -> int:
-    from pancoat.cli import EXIT_INPUT, EXIT_OK, _load
+    from pancoat.console import EXIT_INPUT, EXIT_OK, load_scene_args
     from pancoat.core.scene import SceneError
     from pancoat.core.stability import check_scene
     try:
-        scene = _load(args)
+        scene = load_scene_args(args)
         chk = check_scene(scene)
     except SceneError as e:
         print(str(e), file=sys.stderr)

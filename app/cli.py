@@ -8,76 +8,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
-import time
 
-EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 2, 3, 130
-
-
-def _fmt_eta(s: float) -> str:
-    if s != s or s == float("inf"):
-        return "--:--"
-    s = int(s + 0.5)
-    h, rem = divmod(s, 3600)
-    m, sec = divmod(rem, 60)
-    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
-
-
-class ProgressBar:
-    """One self-rewriting line on stderr: simulated time, steps/s, ETA."""
-
-    def __init__(self, quiet: bool, stream=sys.stderr):
-        self.quiet, self.stream, self.last = quiet, stream, 0.0
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
-
-    def update(self, p, force=False):
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if not force and now - self.last < (0.25 if self.tty else 5.0):
-            return
-        self.last = now
-        width = 24
-        done = int(width * p.fraction)
-        bar = "#" * done + "-" * (width - done)
-        line = (f"t = {p.time:8.4f} / {p.duration:g} s [{bar}] {100 * p.fraction:5.1f}%  "
-                f"{p.steps_per_second:9.0f} steps/s  ETA {_fmt_eta(p.eta_seconds)}")
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        self.stream.flush()
-
-    def finish(self):
-        if not self.quiet and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-class StopRequest:
-    """Ctrl-C / SIGTERM during a run: the handler only notes the request, and the run
-    stops at the next chunk boundary (<= 0.2 s), where no HDF5 call is in flight, so
-    the interrupt can neither land inside h5py (which may swallow it) nor corrupt the
-    file.  A second signal stops at once."""
-
-    def __init__(self):
-        self.signum = None
-
-    def __call__(self, signum, frame):
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def install(self):
-        self.previous = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
-        return self
-
-    def restore(self):
-        for s, h in self.previous.items():
-            signal.signal(s, h)
-
-
-def _load(args):
-    from pancoat.core.scene import load_scene
-    return load_scene(args.scene, overrides=args.set or ())
+from pancoat.console import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK, ProgressBar, StopRequest,
+                             load_scene_args)
 
 
 def cmd_run(args) -> int:
@@ -88,7 +22,7 @@ def cmd_run(args) -> int:
     from pancoat.core.simulation import NumericalFailure, Simulation
     from pancoat.core.stability import check_scene
     try:
-        scene = _load(args)
+        scene = load_scene_args(args)
         # the same verdict as `pancoat check`, before anything is allocated
         chk = check_scene(scene)
         if not chk.stable:

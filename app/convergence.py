@@ -9,7 +9,7 @@ import sys
 
 
 def main(args) -> int:
-    from pancoat.cli import EXIT_INPUT, EXIT_NUMERICAL, EXIT_OK
+    from pancoat.console import EXIT_INPUT, EXIT_NUMERICAL, EXIT_OK
     from pancoat.core import convergence
     from pancoat.core.scene import SceneError
     from pancoat.core.simulation import NumericalFailure

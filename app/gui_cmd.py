@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 import sys
 
-EXIT_OK, EXIT_INPUT = 0, 2
+from pancoat.console import EXIT_INPUT, EXIT_OK
 
 _MISSING = ("pancoat {cmd}: the GUI libraries are not installed ({err}); install them with "
             "`pip install 'pancoat[gui]'` (make setup does)")

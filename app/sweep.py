@@ -47,8 +47,8 @@ from itertools import product
 from pathlib import Path
 
 from . import sweep_summary
+from .console import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK, fmt_eta
 
-EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 2, 3, 130
 MODES = ("product", "zip")
 SWEEP_KEYS = ("scene", "mode", "set", "axes")
 #: how often a running case reports its progress and checks for a stop request [s]
@@ -335,11 +335,6 @@ def run_case(spec: dict) -> dict:
 
 
 # ------------------------------------------------------------------ the client
-def _fmt_clock(s: float) -> str:
-    from pancoat.cli import _fmt_eta
-    return _fmt_eta(s)
-
-
 class SweepProgress:
     """One self-rewriting stderr line: cases done/failed/running, elapsed, ETA.
 
@@ -377,8 +372,8 @@ class SweepProgress:
         frac = work / self.total if self.total else 1.0
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
         return (f"sweep: {self.finished}/{self.total} cases finished, {self.failed} failed, "
-                f"{len(self.running)} running [{bar}] {100 * frac:5.1f}%  elapsed {_fmt_clock(elapsed)}  "
-                f"ETA {_fmt_clock(eta)}")
+                f"{len(self.running)} running [{bar}] {100 * frac:5.1f}%  elapsed {fmt_eta(elapsed)}  "
+                f"ETA {fmt_eta(eta)}")
 
     def update(self, force: bool = False) -> None:
         if self.quiet:
