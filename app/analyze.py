@@ -1,6 +1,7 @@
 """``pancoat analyze OUT.h5 [--json] [--plot DIR]``: the drum analysis of a run, printed.
 
-Wiring only; the work is :func:`pancoat.core.analysis.analyze`.
+Wiring only; the work is :func:`pancoat.core.analysis.analyze`, the PNGs
+:func:`pancoat.plots.drum_plots`.
 """
 from __future__ import annotations
 
@@ -56,13 +57,14 @@ def summary(a) -> str:
 
 
 def main(args) -> int:
-    from pancoat.core.analysis import AnalysisError, analyze, plot
+    from pancoat.core.analysis import AnalysisError, analyze
+    from pancoat.plots import drum_plots
     try:
         a = analyze(args.file, bins=args.bins)
     except AnalysisError as e:
         print(f"pancoat analyze: {e}", file=sys.stderr)
         return EXIT_INPUT
-    paths = plot(a, args.plot) if args.plot else []
+    paths = drum_plots(a, args.plot) if args.plot else []
     if args.json:
         d = a.to_dict()
         d["plots"] = paths

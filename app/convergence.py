@@ -55,6 +55,7 @@ def main(args) -> int:
         with open(args.json, "w") as f:
             json.dump(st.to_dict(), f, indent=1)
     if args.plot:
-        (convergence.plot_shapes if shapes is not None else convergence.plot)(st, args.plot)
+        from pancoat import plots
+        (plots.shape_plot if shapes is not None else plots.convergence_plot)(st, args.plot)
         print(f"plot: {args.plot}")
     return EXIT_OK

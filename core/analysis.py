@@ -1,8 +1,9 @@
 """Drum analysis on recorded frames: free surface, dynamic angle of repose, surface-velocity
 profile, steady state, flow regime and contact shares (physics.md §6; thesis Sec. 3.4, 4.6).
 
-Pure numpy on the HDF5 frames (h5py to read them; matplotlib only inside :func:`plot`).
-Imports no Qt, VTK or pyqtgraph, so the GUI and the sweeps reuse it as is.
+Pure numpy on the HDF5 frames (h5py to read them).  Imports no Qt, VTK, pyqtgraph or
+matplotlib, so the GUI and the sweeps reuse it as is; the PNGs of ``pancoat analyze
+--plot`` are :func:`pancoat.plots.drum_plots`.
 
 Coordinates: the drum axis is y, the cross-section plane is x-z, gravity along -z; a
 positive speed_rpm turns counter-clockwise seen from +y, which carries the bed up the -x
@@ -608,91 +609,3 @@ def _analyze(f, bins: int) -> RunAnalysis:
         settle_reason=_text(f.attrs.get("settle_reason", "")),
         settled_mean_speed=float(f.attrs.get("settled_mean_speed", math.nan)),
         complete=bool(f.attrs.get("complete", True)), source=str(f.filename), snapshot=snapshot)
-
-
-# ---------------------------------------------------------------------------- plots
-def plot(analysis: RunAnalysis, out_dir) -> list[str]:
-    """Write PNGs (matplotlib, Agg) of angle and surface speed against rotation time, the
-    steady profile with its spread, and the last analysed frame's surface; return the paths."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    a = analysis
-    os.makedirs(out_dir, exist_ok=True)
-    paths = []
-    title = (f"{a.n_particles} {a.shape}s, {2 * a.drum_radius * 100:.3g} cm drum, {a.speed_rpm:g} rpm "
-             f"(Fr = {a.froude:.3g}, {a.regime})")
-    t = a.time - a.rotation_start
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    ax1.plot(t, a.angle_deg, ".-", ms=3, lw=0.8)
-    ax2.plot(t, 1e3 * a.mean_speed, ".-", ms=3, lw=0.8, color="C1")
-    w0, w1 = (v - a.rotation_start for v in a.window)
-    for ax in (ax1, ax2):
-        if math.isfinite(w0):
-            ax.axvspan(w0, w1, color="0.85", zorder=0,
-                       label="steady window" if a.steady else "averaging window (not steady)")
-        ax.axvline(0.0, color="0.5", lw=0.8, ls=":")
-        ax.grid(alpha=0.3)
-    if math.isfinite(a.angle_mean):
-        ax1.axhline(a.angle_mean, color="C3", lw=1,
-                    label=f"mean {a.angle_mean:.1f} ± {a.angle_std:.1f}°")
-    if math.isfinite(a.speed_mean):
-        ax2.axhline(1e3 * a.speed_mean, color="C3", lw=1,
-                    label=f"mean {1e3 * a.speed_mean:.0f} ± {1e3 * a.speed_std:.0f} mm/s")
-    ax1.set_ylabel("dynamic angle of repose [deg]")
-    ax2.set_ylabel("mean surface velocity [mm/s]")
-    ax2.set_xlabel("time since the drum started turning [s]")
-    ax1.legend(fontsize=8, loc="lower right")
-    ax2.legend(fontsize=8, loc="lower right")
-    ax1.set_title(title, fontsize=9)
-    fig.tight_layout()
-    p = os.path.join(out_dir, "angle_vs_time.png")
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    m, s = 1e3 * a.profile_mean, 1e3 * a.profile_std
-    ax.fill_between(a.x_bins, m - s, m + s, color="C0", alpha=0.25, label="± 1 sd over frames")
-    ax.plot(a.x_bins, m, "o-", ms=4, label="mean over the window")
-    ax.set_xlim(0, 1)
-    ax.set_xlabel("dimensionless distance along the surface chord x (0 = top, 1 = bottom)")
-    ax.set_ylabel("surface velocity along the surface [mm/s]")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = os.path.join(out_dir, "surface_velocity_profile.png")
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
-
-    snap = a.snapshot
-    if snap:
-        fs = snap["surface"]
-        fig, ax = plt.subplots(figsize=(5.5, 5.5))
-        ax.plot(1e2 * snap["x"], 1e2 * snap["z"], ".", ms=2, color="0.6", label="particle centres")
-        if fs.ok and fs.top.size:
-            ax.plot(1e2 * snap["x"][fs.top], 1e2 * snap["z"][fs.top], ".", ms=3, color="C0",
-                    label="top layer")
-        if len(fs.points):
-            ax.plot(1e2 * fs.points[:, 0], 1e2 * fs.points[:, 1], "o", ms=4, mfc="none", color="C1",
-                    label="surface points")
-        if fs.ok:
-            c0, c1 = fs.chord
-            ax.plot(1e2 * np.array([c0[0], c1[0]]), 1e2 * np.array([c0[1], c1[1]]), "-", color="C3",
-                    lw=1.5, label=f"fit, {fs.angle_deg:.1f}°")
-        th = np.linspace(0, 2 * np.pi, 300)
-        ax.plot(1e2 * a.drum_radius * np.cos(th), 1e2 * a.drum_radius * np.sin(th), "k-", lw=0.8)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x [cm]")
-        ax.set_ylabel("z [cm] (gravity along -z)")
-        ax.set_title(f"t = {snap['time']:.2f} s (frame used for the surface)", fontsize=9)
-        ax.legend(fontsize=7, loc="upper right")
-        fig.tight_layout()
-        p = os.path.join(out_dir, "surface_snapshot.png")
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths

@@ -337,44 +337,6 @@ def study(scene_source, dts, reference_dt=None, metrics=None, overrides=(), incl
     return Study(name, kind, metrics, ref, rows, time.perf_counter() - t_start)
 
 
-def _error_plot(st, path: str, point_label, ylabel: str, title: str, wall_line=None) -> None:
-    """Log-log relative error against wall time, one line per metric of st.metrics,
-    each point labelled by point_label(row); wall_line = (seconds, label) draws a
-    vertical line (the reference's cost)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4.8), dpi=120)
-    markers = dict(velocity="o", spin="s", energy="^", angle="o", profile="s")
-    for m in st.metrics:
-        pts = [(r.wall_seconds, r.relative[m], r) for r in st.rows
-               if r.status.startswith("ok") and r.relative.get(m, 0) > 0 and math.isfinite(r.relative[m])]
-        if not pts:
-            continue
-        pts.sort(key=lambda p: p[0])
-        ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker=markers.get(m, "o"), label=m)
-        for w, e, r in pts:
-            ax.annotate(point_label(r), (w, e), fontsize=7, xytext=(4, 3), textcoords="offset points")
-    if wall_line is not None:
-        ax.axvline(wall_line[0], color="k", ls="--", lw=0.8, label=wall_line[1])
-    ax.set_xlabel("wall time of the run [s]")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def plot(st: Study, path: str) -> None:
-    """Log-log relative error against wall time, one line per metric, points labelled by dt."""
-    _error_plot(st, path, lambda r: ("auto " if r.label == "auto" else "") + f"{r.dt:.2g}",
-                "relative error against the reference",
-                f"{os.path.basename(st.scene)}: error vs run time "
-                f"(reference dt = {st.reference.dt:.3g} s; labels: dt [s])")
-
-
 # ----------------------------------------------------------------- shape fidelity
 def parse_shapes(text: str) -> list:
     """"exact,10,26" -> ["exact", 10, 26]; raises ValueError naming the bad entry."""
@@ -480,12 +442,3 @@ def shape_study(scene_source, shapes, metrics=None, overrides=(), log=None, work
             (_collision_errors if kind == "collision" else _drum_errors)(r, ref)
     name = str(getattr(base, "source_path", None) or "scene")
     return ShapeStudy(name, kind, metrics, dt, ref, rows, time.perf_counter() - t_start)
-
-
-def plot_shapes(st: ShapeStudy, path: str) -> None:
-    """Log-log relative error (against the exact tablet) vs wall time, one line per
-    metric, points labelled by member count; the exact tablet's wall time as a line."""
-    _error_plot(st, path, lambda r: f"N={r.label}", "relative error against the exact tablet",
-                f"{os.path.basename(st.scene)}: multi-sphere tablets vs the exact tablet "
-                f"(dt = {st.dt:.3g} s)",
-                wall_line=(st.reference.wall_seconds, "exact tablet wall time"))

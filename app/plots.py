@@ -1,0 +1,147 @@
+"""The PNGs the commands write (matplotlib, Agg backend): ``pancoat analyze --plot`` and
+``pancoat convergence --plot``.  pancoat.core computes; the figures of its results are
+drawn here, so that the core imports no plotting library.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+
+def drum_plots(analysis, out_dir) -> list[str]:
+    """Write PNGs (matplotlib, Agg) of a :class:`pancoat.core.analysis.RunAnalysis`: angle
+    and surface speed against rotation time, the steady profile with its spread, and the
+    last analysed frame's surface; return the paths (``pancoat analyze --plot DIR``)."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    a = analysis
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    title = (f"{a.n_particles} {a.shape}s, {2 * a.drum_radius * 100:.3g} cm drum, {a.speed_rpm:g} rpm "
+             f"(Fr = {a.froude:.3g}, {a.regime})")
+    t = a.time - a.rotation_start
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    ax1.plot(t, a.angle_deg, ".-", ms=3, lw=0.8)
+    ax2.plot(t, 1e3 * a.mean_speed, ".-", ms=3, lw=0.8, color="C1")
+    w0, w1 = (v - a.rotation_start for v in a.window)
+    for ax in (ax1, ax2):
+        if math.isfinite(w0):
+            ax.axvspan(w0, w1, color="0.85", zorder=0,
+                       label="steady window" if a.steady else "averaging window (not steady)")
+        ax.axvline(0.0, color="0.5", lw=0.8, ls=":")
+        ax.grid(alpha=0.3)
+    if math.isfinite(a.angle_mean):
+        ax1.axhline(a.angle_mean, color="C3", lw=1,
+                    label=f"mean {a.angle_mean:.1f} ± {a.angle_std:.1f}°")
+    if math.isfinite(a.speed_mean):
+        ax2.axhline(1e3 * a.speed_mean, color="C3", lw=1,
+                    label=f"mean {1e3 * a.speed_mean:.0f} ± {1e3 * a.speed_std:.0f} mm/s")
+    ax1.set_ylabel("dynamic angle of repose [deg]")
+    ax2.set_ylabel("mean surface velocity [mm/s]")
+    ax2.set_xlabel("time since the drum started turning [s]")
+    ax1.legend(fontsize=8, loc="lower right")
+    ax2.legend(fontsize=8, loc="lower right")
+    ax1.set_title(title, fontsize=9)
+    fig.tight_layout()
+    p = os.path.join(out_dir, "angle_vs_time.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    m, s = 1e3 * a.profile_mean, 1e3 * a.profile_std
+    ax.fill_between(a.x_bins, m - s, m + s, color="C0", alpha=0.25, label="± 1 sd over frames")
+    ax.plot(a.x_bins, m, "o-", ms=4, label="mean over the window")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("dimensionless distance along the surface chord x (0 = top, 1 = bottom)")
+    ax.set_ylabel("surface velocity along the surface [mm/s]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = os.path.join(out_dir, "surface_velocity_profile.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+
+    snap = a.snapshot
+    if snap:
+        fs = snap["surface"]
+        fig, ax = plt.subplots(figsize=(5.5, 5.5))
+        ax.plot(1e2 * snap["x"], 1e2 * snap["z"], ".", ms=2, color="0.6", label="particle centres")
+        if fs.ok and fs.top.size:
+            ax.plot(1e2 * snap["x"][fs.top], 1e2 * snap["z"][fs.top], ".", ms=3, color="C0",
+                    label="top layer")
+        if len(fs.points):
+            ax.plot(1e2 * fs.points[:, 0], 1e2 * fs.points[:, 1], "o", ms=4, mfc="none", color="C1",
+                    label="surface points")
+        if fs.ok:
+            c0, c1 = fs.chord
+            ax.plot(1e2 * np.array([c0[0], c1[0]]), 1e2 * np.array([c0[1], c1[1]]), "-", color="C3",
+                    lw=1.5, label=f"fit, {fs.angle_deg:.1f}°")
+        th = np.linspace(0, 2 * np.pi, 300)
+        ax.plot(1e2 * a.drum_radius * np.cos(th), 1e2 * a.drum_radius * np.sin(th), "k-", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [cm]")
+        ax.set_ylabel("z [cm] (gravity along -z)")
+        ax.set_title(f"t = {snap['time']:.2f} s (frame used for the surface)", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+        fig.tight_layout()
+        p = os.path.join(out_dir, "surface_snapshot.png")
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _error_plot(st, path: str, point_label, ylabel: str, title: str, wall_line=None) -> None:
+    """Log-log relative error against wall time, one line per metric of st.metrics,
+    each point labelled by point_label(row); wall_line = (seconds, label) draws a
+    vertical line (the reference's cost)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.8), dpi=120)
+    markers = dict(velocity="o", spin="s", energy="^", angle="o", profile="s")
+    for m in st.metrics:
+        pts = [(r.wall_seconds, r.relative[m], r) for r in st.rows
+               if r.status.startswith("ok") and r.relative.get(m, 0) > 0 and math.isfinite(r.relative[m])]
+        if not pts:
+            continue
+        pts.sort(key=lambda p: p[0])
+        ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker=markers.get(m, "o"), label=m)
+        for w, e, r in pts:
+            ax.annotate(point_label(r), (w, e), fontsize=7, xytext=(4, 3), textcoords="offset points")
+    if wall_line is not None:
+        ax.axvline(wall_line[0], color="k", ls="--", lw=0.8, label=wall_line[1])
+    ax.set_xlabel("wall time of the run [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def convergence_plot(st, path: str) -> None:
+    """Log-log relative error of a :class:`pancoat.core.convergence.Study` against wall
+    time, one line per metric, points labelled by dt (``pancoat convergence --plot``)."""
+    _error_plot(st, path, lambda r: ("auto " if r.label == "auto" else "") + f"{r.dt:.2g}",
+                "relative error against the reference",
+                f"{os.path.basename(st.scene)}: error vs run time "
+                f"(reference dt = {st.reference.dt:.3g} s; labels: dt [s])")
+
+
+def shape_plot(st, path: str) -> None:
+    """Log-log relative error of a :class:`pancoat.core.convergence.ShapeStudy` (against
+    the exact tablet) vs wall time, one line per metric, points labelled by member count;
+    the exact tablet's wall time as a line (``pancoat convergence --shapes ... --plot``)."""
+    _error_plot(st, path, lambda r: f"N={r.label}", "relative error against the exact tablet",
+                f"{os.path.basename(st.scene)}: multi-sphere tablets vs the exact tablet "
+                f"(dt = {st.dt:.3g} s)",
+                wall_line=(st.reference.wall_seconds, "exact tablet wall time"))
