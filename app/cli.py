@@ -16,10 +16,9 @@ from pancoat.console import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_
 
 def cmd_run(args) -> int:
     from pancoat import __version__
-    from pancoat.core.io import RunWriter
-    from pancoat.core.runner import run_chunks
+    from pancoat.core.runner import DONE, FAILED, run_to_file
     from pancoat.core.scene import SceneError
-    from pancoat.core.simulation import NumericalFailure, Simulation
+    from pancoat.core.simulation import Simulation
     from pancoat.core.stability import check_scene
     try:
         scene = load_scene_args(args)
@@ -48,50 +47,34 @@ def cmd_run(args) -> int:
         print(f"pancoat: {sim.n} {scene.particles.shape}s, {sim.timestep.reason}", file=sys.stderr)
     stop = StopRequest().install()
     bar = ProgressBar(args.quiet)
-    writer = RunWriter(args.output, sim, __version__)
-    status = EXIT_OK
     try:
-        for p in run_chunks(sim, writer):
-            bar.update(p)
-            if stop.signum is not None:
-                raise KeyboardInterrupt
-        bar.finish()
-        writer.close(complete=True)
-        if not args.quiet:
-            wall = writer_wall(args.output)
-            print(f"pancoat: wrote {args.output} ({writer.frames} frames, {sim.step} steps, "
-                  f"{wall:.1f} s wall: {_time_split(wall, writer)})", file=sys.stderr)
-    except NumericalFailure as e:
-        bar.finish()
-        writer.close(complete=False, failure=str(e))
-        print(f"pancoat: numerical failure: {e}\n"
-              f"pancoat: the {writer.frames} frames before it are kept in {args.output}", file=sys.stderr)
-        status = EXIT_NUMERICAL
-    except KeyboardInterrupt:
-        bar.finish()
-        writer.close(complete=False)
-        print(f"pancoat: interrupted at t = {sim.time:.4g} s; {writer.frames} frames kept in "
-              f"{args.output} (complete = false)", file=sys.stderr)
-        status = EXIT_INTERRUPTED
+        res = run_to_file(sim, args.output, __version__, on_progress=bar.update, should_stop=stop.requested)
     finally:
         stop.restore()
-    return status
+        bar.finish()
+    if res.status == DONE:
+        if not args.quiet:
+            print(f"pancoat: wrote {args.output} ({res.frames} frames, {res.steps} steps, "
+                  f"{res.wall_seconds:.1f} s wall: {_time_split(res)})", file=sys.stderr)
+        return EXIT_OK
+    if res.status == FAILED:
+        print(f"pancoat: numerical failure: {res.message}\n"
+              f"pancoat: the {res.frames} frames before it are kept in {args.output}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    print(f"pancoat: interrupted at t = {res.time:.4g} s; {res.frames} frames kept in "
+          f"{args.output} (complete = false)", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
-def _time_split(wall: float, writer) -> str:
+def _time_split(res) -> str:
     """'engine 97.9%, frames 1.2%, other 0.9%' of a run's wall time."""
+    wall = res.wall_seconds
     if not wall > 0:
         return "no time measured"
-    e, o = writer.engine_seconds, writer.output_seconds
+    e, o = res.engine_seconds, res.output_seconds
     rest = max(0.0, wall - e - o)
     return (f"engine {100 * e / wall:.1f}%, frames {100 * o / wall:.1f}%, "
             f"set-up and other {100 * rest / wall:.1f}%")
-
-
-def writer_wall(path) -> float:
-    import h5py
-    with h5py.File(path, "r") as f:
-        return float(f.attrs["wall_seconds"])
 
 
 def cmd_info(args) -> int:

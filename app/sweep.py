@@ -286,42 +286,37 @@ def run_case(spec: dict) -> dict:
         and exceptions are recorded in the row, never raised, so the sweep goes on.
     """
     from pancoat import __version__
-    from pancoat.core.io import RunWriter
-    from pancoat.core.runner import run_chunks
+    from pancoat.core.runner import FAILED, INTERRUPTED, run_to_file
     from pancoat.core.scene import load_scene
-    from pancoat.core.simulation import NumericalFailure, Simulation
+    from pancoat.core.simulation import Simulation
 
     name, out = spec["name"], spec["output"]
     report, stop_requested = _reporter(spec.get("topic"), spec.get("stop_event"), name)
     row = {"case": name, "status": "done", "exit_code": EXIT_OK, "error": ""}
-    writer = None
     if stop_requested():        # queued behind the cases that were running at Ctrl-C
         row.update(status="interrupted", exit_code=EXIT_INTERRUPTED, error="not started: the sweep was interrupted")
         return row
+    # the stop flag is a round trip to the scheduler: asked once a report, not each chunk
+    last, stop = time.monotonic(), False
+
+    def on_progress(p):
+        nonlocal last, stop
+        now = time.monotonic()
+        if now - last >= REPORT_SECONDS:
+            last = now
+            report(p.fraction)
+            stop = stop_requested()
+
     try:
         scene = load_scene(spec["scene"])
         sim = Simulation(scene)
-        writer = RunWriter(out, sim, __version__)
-        last = time.monotonic()
-        for p in run_chunks(sim, writer):
-            now = time.monotonic()
-            if now - last >= REPORT_SECONDS:
-                last = now
-                report(p.fraction)
-                if stop_requested():
-                    writer.close(complete=False)
-                    row.update(status="interrupted", exit_code=EXIT_INTERRUPTED,
-                               error=f"stopped at t = {sim.time:.4g} s by the sweep's interrupt")
-                    break
-        else:
-            writer.close(complete=True)
-    except NumericalFailure as e:
-        if writer is not None:
-            writer.close(complete=False, failure=str(e))
-        row.update(status="failed", exit_code=EXIT_NUMERICAL, error=f"numerical failure: {e}")
-    except Exception as e:      # recorded in the summary; the other cases go on
-        if writer is not None:
-            writer.close(complete=False, failure=f"{type(e).__name__}: {e}")
+        res = run_to_file(sim, out, __version__, on_progress=on_progress, should_stop=lambda: stop)
+        if res.status == INTERRUPTED:
+            row.update(status="interrupted", exit_code=EXIT_INTERRUPTED,
+                       error=f"stopped at t = {res.time:.4g} s by the sweep's interrupt")
+        elif res.status == FAILED:
+            row.update(status="failed", exit_code=EXIT_NUMERICAL, error=f"numerical failure: {res.message}")
+    except Exception as e:      # recorded in the summary (and the file's failure attr); the other cases go on
         row.update(status="error", exit_code=None, error=f"{type(e).__name__}: {e}")
     if os.path.exists(out) and row["status"] != "interrupted":
         try:

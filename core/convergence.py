@@ -161,26 +161,25 @@ def _run_drum(scene: Scene, label: str, workdir: str, on_progress=None) -> RunRe
 
     from .analysis import analyze          # the drum analysis owns the angle and profile
     from .io import RunWriter
-    from .runner import run_chunks
+    from .runner import FAILED, INTERRUPTED, run_to_writer
     # the analysis reads positions and velocities only: write nothing else
     scene = replace(scene, output=replace(scene.output, fields=("position", "velocity")))
     sim = Simulation(scene)
     res = RunResult(sim.dt, label)
     path = os.path.join(workdir, f"run_{label}_{sim.dt:.3e}.h5")
-    t_engine = 0.0
-    with RunWriter(path, sim, "convergence") as w:
-        try:
-            t0 = time.perf_counter()
-            for p in run_chunks(sim, w):
-                if on_progress is not None:
-                    on_progress(p.fraction)
-            t_engine = time.perf_counter() - t0
-            w.close(complete=True)
-        except NumericalFailure as e:
-            res.wall_seconds = time.perf_counter() - t0
-            res.status = f"guard: {e.what} at t = {e.time:.4g} s"
-            res.steps = sim.step
-            return res
+    writer = RunWriter(path, sim, "convergence")
+    report = None if on_progress is None else (lambda p: on_progress(p.fraction))
+    t0 = time.perf_counter()
+    run = run_to_writer(sim, writer, on_progress=report)
+    t_engine = time.perf_counter() - t0
+    if run.status == INTERRUPTED:       # Ctrl-C ends the whole study, not this run alone
+        raise KeyboardInterrupt
+    if run.status == FAILED:
+        e = run.failure
+        res.wall_seconds = t_engine
+        res.status = f"guard: {e.what} at t = {e.time:.4g} s"
+        res.steps = sim.step
+        return res
     res.steps = sim.step
     res.wall_seconds = t_engine
     a = analyze(path)

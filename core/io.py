@@ -61,7 +61,7 @@ class RunWriter:
         f.attrs["steps"] = 0
         f.attrs["wall_seconds"] = 0.0
         # where the wall time went (extends the root attrs): engine steps, frames
-        self.engine_seconds = self.output_seconds = 0.0
+        self.engine_seconds = self.output_seconds = self.wall_seconds = 0.0
         f.attrs["engine_seconds"] = f.attrs["output_seconds"] = 0.0
         f.attrs["complete"] = False
         if scene.drum is not None:
@@ -132,7 +132,8 @@ class RunWriter:
 
     def _stamp(self) -> None:
         self.f.attrs["steps"] = self.sim.step
-        self.f.attrs["wall_seconds"] = _time.perf_counter() - self.t0
+        self.wall_seconds = _time.perf_counter() - self.t0
+        self.f.attrs["wall_seconds"] = self.wall_seconds
         self.f.attrs["engine_seconds"] = self.engine_seconds
         self.f.attrs["output_seconds"] = self.output_seconds
 

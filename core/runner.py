@@ -74,3 +74,75 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
         rate = (sim.step - step0) / elapsed if elapsed > 0 else 0.0
         eta = (total - sim.step) / rate if rate > 0 else float("inf")
         yield Progress(sim.time, duration, sim.step, rate, eta, frames, engine_s, output_s)
+
+
+#: how a run to a file ended (RunResult.status)
+DONE, FAILED, INTERRUPTED = "done", "failed", "interrupted"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How :func:`run_to_file` ended.
+
+    ``status`` is ``"done"`` (the file says ``complete = true``), ``"failed"`` (the
+    run-time guard raised NumericalFailure: ``message`` is its text, also the file's
+    ``failure`` attr, ``failure`` the exception) or ``"interrupted"`` (``should_stop``
+    answered true, or KeyboardInterrupt).  The file is closed in every case, and its
+    ``complete`` attr is true exactly when the status is ``"done"``.
+    """
+    status: str
+    frames: int                  # frames in the file
+    time: float                  # simulated time reached [s]
+    steps: int
+    message: str = ""
+    failure: Exception | None = None
+    #: the run's wall time and its split, as stamped in the file's root attrs [s]
+    wall_seconds: float = 0.0
+    engine_seconds: float = 0.0
+    output_seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == DONE
+
+
+def run_to_file(sim: Simulation, path, version: str, *, on_progress=None, should_stop=None) -> RunResult:
+    """Run ``sim`` to its duration into a new HDF5 file at ``path`` (the layout of
+    :mod:`pancoat.core.io`); see :func:`run_to_writer`.  An OSError opening the file
+    propagates before any step is taken."""
+    from .io import RunWriter
+    return run_to_writer(sim, RunWriter(path, sim, version), on_progress=on_progress, should_stop=should_stop)
+
+
+def run_to_writer(sim: Simulation, writer, *, on_progress=None, should_stop=None) -> RunResult:
+    """Run ``sim`` to its duration through :func:`run_chunks`, writing to the open
+    ``writer`` (a :class:`pancoat.core.io.RunWriter`), and close it.
+
+    After every chunk (about CHUNK_SECONDS of wall time, with no HDF5 call in flight)
+    ``on_progress(Progress)`` is called, then ``should_stop()``: a true answer ends the
+    run as interrupted.  A NumericalFailure ends it as failed and a KeyboardInterrupt
+    as interrupted; both are returned, not raised.  Any other exception closes the file
+    (``complete = false``, ``failure`` naming the exception) and propagates.
+    """
+    from .simulation import NumericalFailure
+    status, failure = None, None
+    try:
+        for p in run_chunks(sim, writer):
+            if on_progress is not None:
+                on_progress(p)
+            if should_stop is not None and should_stop():
+                status = INTERRUPTED
+                break
+        else:
+            status = DONE
+    except NumericalFailure as e:
+        status, failure = FAILED, e
+    except KeyboardInterrupt:
+        status = INTERRUPTED
+    except BaseException as e:
+        writer.close(complete=False, failure=f"{type(e).__name__}: {e}")
+        raise
+    message = str(failure) if failure is not None else ""
+    writer.close(complete=status == DONE, failure=message or None)
+    return RunResult(status, writer.frames, sim.time, sim.step, message, failure,
+                     writer.wall_seconds, writer.engine_seconds, writer.output_seconds)

@@ -1,7 +1,7 @@
 """The two background workers: the simulation and the renderer, each on its own QThread.
 
-SimWorker drives :func:`pancoat.core.runner.run_chunks` (the CLI's loop; each chunk is
-about 0.2 s of wall time with the GIL released), writes the HDF5 file through
+SimWorker drives :func:`pancoat.core.runner.run_to_writer` (the CLI's loop; each chunk
+is about 0.2 s of wall time with the GIL released), writes the HDF5 file through
 :class:`~pancoat.core.io.RunWriter`, and between chunks honours Pause and Stop.  It
 hands each chunk's state to the GUI and to a :class:`LatestFrame` slot; it never waits
 for anyone.
@@ -21,7 +21,7 @@ from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
 from pancoat.core import analysis
 from pancoat.core.io import RunWriter
-from pancoat.core.runner import run_chunks
+from pancoat.core.runner import DONE, FAILED, INTERRUPTED, run_to_writer
 from pancoat.core.scene import SceneError
 from pancoat.core.simulation import NumericalFailure, Simulation
 
@@ -93,45 +93,46 @@ class SimWorker(QObject):
         self.sim = sim
         self.started.emit(dict(n=sim.n, dt=sim.dt, reason=sim.timestep.reason,
                                rotation_start=float(getattr(sim, "rotation_start", 0.0))))
+        if self.slot is not None:
+            self.slot.put(sim.frame())
         try:
             writer = RunWriter(self.out_path, sim, __version__)
         except OSError as e:
             self.finished.emit("failed", f"cannot write {self.out_path}: {e}. Choose another output file.")
             return
-        status, message = "stopped", ""
         last_analysis, analysis_cost = 0.0, 0.0
-        try:
+
+        def on_progress(p):
+            nonlocal last_analysis, analysis_cost
+            frame = sim.frame()
             if self.slot is not None:
-                self.slot.put(sim.frame())
-            for p in run_chunks(sim, writer):
-                frame = sim.frame()
-                if self.slot is not None:
-                    self.slot.put(frame)
-                self.progressed.emit(p, frame)
-                now = time.perf_counter()
-                if (self.scene.drum is not None and now - last_analysis > max(ANALYSE_EVERY, analysis_cost / ANALYSE_SHARE)):
-                    last_analysis = now
-                    ra = _analyse_open(writer)
-                    analysis_cost = time.perf_counter() - now
-                    if ra is not None:
-                        self.analysed.emit(ra)
-                while not self._running.is_set():
-                    self._running.wait(0.05)
-                if self._stop.is_set():
-                    self.stopped_at = time.perf_counter()
-                    break
-            else:
-                status = "complete"
-        except NumericalFailure as e:
-            status, message = "failed", str(e)
-        finally:
-            writer.close(complete=status == "complete", failure=message or None)
+                self.slot.put(frame)
+            self.progressed.emit(p, frame)
+            now = time.perf_counter()
+            if (self.scene.drum is not None and now - last_analysis > max(ANALYSE_EVERY, analysis_cost / ANALYSE_SHARE)):
+                last_analysis = now
+                ra = _analyse_open(writer)
+                analysis_cost = time.perf_counter() - now
+                if ra is not None:
+                    self.analysed.emit(ra)
+            while not self._running.is_set():
+                self._running.wait(0.05)
+
+        def should_stop():
+            if self._stop.is_set():
+                self.stopped_at = time.perf_counter()
+                return True
+            return False
+
+        res = run_to_writer(sim, writer, on_progress=on_progress, should_stop=should_stop)
+        status = {DONE: "complete", FAILED: "failed", INTERRUPTED: "stopped"}[res.status]
+        message = res.message
         if status != "failed" and self.scene.drum is not None:
             ra = _analyse_path(self.out_path)
             if ra is not None:
                 self.analysed.emit(ra)
         if status == "failed":
-            message = (f"{message}\n\nThe {writer.frames} frames before it are kept in {self.out_path}.")
+            message = (f"{message}\n\nThe {res.frames} frames before it are kept in {self.out_path}.")
         self.finished.emit(status, message)
 
 
