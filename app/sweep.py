@@ -337,8 +337,8 @@ class SweepProgress:
     ones report) by the rate of work finished in this session.
     """
 
-    def __init__(self, total: int, quiet: bool = False, stream=sys.stderr):
-        self.total, self.quiet, self.stream = total, quiet, stream
+    def __init__(self, total: int, quiet: bool = False, stream=sys.stderr, label: str = "sweep"):
+        self.total, self.quiet, self.stream, self.label = total, quiet, stream, label
         self.tty = hasattr(stream, "isatty") and stream.isatty()
         self.t0 = time.monotonic()
         self.last = 0.0
@@ -366,7 +366,7 @@ class SweepProgress:
         width = 24
         frac = work / self.total if self.total else 1.0
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        return (f"sweep: {self.finished}/{self.total} cases finished, {self.failed} failed, "
+        return (f"{self.label}: {self.finished}/{self.total} cases finished, {self.failed} failed, "
                 f"{len(self.running)} running [{bar}] {100 * frac:5.1f}%  elapsed {fmt_eta(elapsed)}  "
                 f"ETA {fmt_eta(eta)}")
 
@@ -388,12 +388,19 @@ class SweepProgress:
 
 def _case_done(case: Case, h5_path: Path, row: dict | None) -> bool:
     """A case is done when its row says so and its file is complete with the same scene."""
-    if row is None or row.get("status") != "done" or not h5_path.exists():
+    if row is None or row.get("status") != "done":
+        return False
+    return run_is_complete(h5_path, case.scene_toml)
+
+
+def run_is_complete(h5_path, scene_toml: str) -> bool:
+    """The run file exists, says ``complete = true`` and holds the scene ``scene_toml``."""
+    if not Path(h5_path).exists():
         return False
     try:
         import h5py
         with h5py.File(h5_path, "r") as f:
-            return bool(f.attrs["complete"]) and _same_scene(f.attrs["scene"], case.scene_toml)
+            return bool(f.attrs["complete"]) and _same_scene(f.attrs["scene"], scene_toml)
     except (OSError, KeyError):
         return False
 
@@ -484,14 +491,14 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
         for case in sweep.cases:
             (cases_dir / f"{case.name}.toml").write_text(case.scene_toml, encoding="utf-8")
 
-    def flush_table():
+    def flush_table(case=None, row=None):
         sweep_summary.write_csv(csv_path, sweep, rows)
 
     interrupted = False
     t0 = time.monotonic()
     if todo:
-        interrupted = _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers,
-                                   quiet, stream)
+        interrupted = run_cases(todo, cases_dir, rows, prepare=prepare, on_row=flush_table, scheduler=scheduler,
+                                workers=workers, quiet=quiet, stream=stream)
     else:
         prepare()
     if interrupted and not cases_dir.exists():      # stopped while the cluster started
@@ -530,17 +537,28 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
     return result
 
 
-def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers, quiet, stream) -> bool:
-    """Start or reach the cluster, call ``prepare``, submit ``todo`` and collect rows as
-    cases finish; True when interrupted."""
+def run_cases(todo, cases_dir, rows: dict, *, prepare=None, on_row=None, scheduler: str | None = None,
+              workers: int | None = None, quiet: bool = False, stream=sys.stderr, label: str = "sweep") -> bool:
+    """The batch driver of ``pancoat sweep`` and ``pancoat study``: start or reach the
+    Dask cluster, call ``prepare()``, run each :class:`Case` of ``todo`` with
+    :func:`run_case` into ``cases_dir/<name>.h5``, and put each finished case's row in
+    ``rows[name]`` (then ``on_row(case, row)``).  One progress line (:class:`SweepProgress`,
+    prefixed ``label``) on ``stream``.  Ctrl-C / SIGTERM asks the running cases to close
+    their files and keeps the rows that finished.  Returns True when interrupted.
+
+    ``workers``: local worker processes, one thread each (default one per core, at most
+    one per case); ``scheduler``: an existing cluster's address instead (raises
+    SweepError when unreachable).
+    """
     import logging
 
     import dask
     from distributed import Client, Event, LocalCluster, as_completed
 
-    token = hashlib.sha1(f"{os.getpid()} {time.time()} {sweep.path}".encode()).hexdigest()[:12]
-    topic, stop_name = f"pancoat-sweep-progress-{token}", f"pancoat-sweep-stop-{token}"
-    progress = SweepProgress(len(todo), quiet, stream)
+    token = hashlib.sha1(f"{os.getpid()} {time.time()} {cases_dir}".encode()).hexdigest()[:12]
+    topic, stop_name = f"pancoat-{label}-progress-{token}", f"pancoat-{label}-stop-{token}"
+    progress = SweepProgress(len(todo), quiet, stream, label)
+    on_row = on_row or (lambda case, row: None)
     cluster = client = None
     # Ctrl-C as well as SIGTERM, set here rather than left to Python's default: a process
     # started from a non-interactive shell's background (nohup ... &, some CI runners)
@@ -563,7 +581,8 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
                 client = Client(cluster)
                 from pancoat._dask_plugins import IgnoreInterrupt
                 client.register_plugin(IgnoreInterrupt())
-            prepare()
+            if prepare is not None:
+                prepare()
             client.subscribe_topic(topic, lambda ev: progress.event(ev[1]))
             stop = Event(stop_name, client=client)
             by_key = {}
@@ -581,7 +600,7 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
                         case = by_key[fut.key]
                         rows[case.name] = _collect(fut, case)
                         progress.case_finished(case.name, rows[case.name]["status"] == "done")
-                        flush_table()
+                        on_row(case, rows[case.name])
                         progress.update(force=True)
                     progress.update()
                     time.sleep(0.1)
@@ -590,7 +609,7 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
             except KeyboardInterrupt:
                 interrupted = True
                 progress.finish()
-                _stop_running(client, stop, futures, by_key, rows, flush_table)
+                _stop_running(client, stop, futures, by_key, rows, on_row)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -617,7 +636,7 @@ def _collect(fut, case: Case) -> dict:
     return row
 
 
-def _stop_running(client, stop, futures, by_key, rows, flush_table) -> None:
+def _stop_running(client, stop, futures, by_key, rows, on_row) -> None:
     """Ctrl-C: ask running cases to close their files, keep what finished, cancel the rest."""
     try:
         stop.set()
@@ -632,7 +651,7 @@ def _stop_running(client, stop, futures, by_key, rows, flush_table) -> None:
             row = _collect(fut, case)
             if row["status"] != "interrupted":
                 rows[case.name] = row
-    flush_table()
+                on_row(case, row)
     client.cancel([f for f in futures if f.status == "pending"])
 
 

@@ -1,6 +1,7 @@
 """The one run-to-HDF5 loop (pancoat.core.runner.run_to_file), which pancoat run, the
-sweep's cases, the GUI and the convergence study's drum runs all
-go through: how a run ends, and what the file says about it."""
+sweep's cases (and so the study's, which run on the sweep's batch driver), the GUI and
+the convergence study's drum runs all go through: how a run ends, and what the file
+says about it."""
 import h5py
 import pytest
 
@@ -100,3 +101,34 @@ def test_any_other_error_closes_the_file_incomplete_and_propagates(tmp_path):
     assert bool(attrs["complete"]) is False
     assert attrs["failure"] == "ZeroDivisionError: in a progress callback"
 
+
+def test_the_study_runs_its_cases_through_the_sweeps_batch_driver(tmp_path, monkeypatch, capsys):
+    """pancoat study on two tiny drums: both run on the Dask driver of pancoat sweep into
+    DIR/runs, the report is written, and --reuse then runs nothing."""
+    pytest.importorskip("distributed")
+    import argparse
+
+    from pancoat import study
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    (scenes / "a.toml").write_text(DRUM)
+    (scenes / "b.toml").write_text(DRUM.replace("speed_rpm = 10", "speed_rpm = 20"))
+    monkeypatch.setattr(study, "SCENES", scenes)
+    monkeypatch.setattr(study, "CASES", (study.Case("a", "a.toml", True), study.Case("b", "b.toml", True)))
+    out = tmp_path / "out"
+    args = argparse.Namespace(name="thesis-drum", quick=False, output=str(out), jobs=2, only=None, reuse=False)
+    assert study.main(args) == 0
+    err = capsys.readouterr().err
+    assert "2 cases, 2 to run" in err and "study: 2/2 cases finished, 0 failed" in err
+    for name in ("a", "b"):
+        attrs, frames = attrs_and_frames(out / "runs" / f"{name}.h5")
+        assert bool(attrs["complete"]) is True and frames == 9
+    report = (out / "report.md").read_text()
+    assert "`a`: overrides `run.threads=1`; status ok" in report
+    assert (out / "report.json").exists()
+
+    args.reuse = True
+    assert study.main(args) == 0
+    err = capsys.readouterr().err
+    assert "2 cases, 0 to run" in err
+    assert "`b`: overrides `run.threads=1`; status reused" in (out / "report.md").read_text()
