@@ -228,7 +228,7 @@ def write_h5(path, sweep, rows: dict) -> Path:
 # ------------------------------------------------------------------------ plots
 def _axis_label(key: str) -> str:
     """The scene key with the schema's description of it (which holds its unit)."""
-    from pancoat.core.scene import SCHEMA, SubTable
+    from pancoat.core.scene import SCHEMA
     table, doc = SCHEMA, ""
     for part in key.split("."):
         part = re.sub(r"\[\d+\]$", "", part)

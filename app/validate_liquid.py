@@ -171,10 +171,6 @@ def run_sticking(dt=1e-6) -> dict:
     return dict(dt=dt, rows=rows, wall_seconds=time.perf_counter() - t0)
 
 
-def _fmt_ratio(x):
-    return f"{x:6.3f}"
-
-
 def main_liquid(args) -> int:
     fine = run_table(1e-6)
     auto = run_table("auto")

@@ -20,15 +20,12 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout
                                QSizePolicy, QSpinBox, QVBoxLayout, QWidget)
 
 from pancoat.core import analysis
-from pancoat.core.scene import SCHEMA, SceneError, dump_toml, load_scene
+from pancoat.core.scene import SceneError, dump_toml, load_scene
 from pancoat.core.simulation import choose_dt
 
 #: factor from the shown unit to SI
 UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "rpm": 1.0, "%": 1e-2, "g/cm³": 1e3, "N/m": 1.0,
          "cP": 1e-3, "mN/m": 1e-3, "deg": 1.0, "s": 1.0, "ms": 1e-3, "µs": 1e-6, "": 1.0}
-
-#: does this build's scene schema have a [liquid] table (the liquid-bridge issue)?
-HAS_LIQUID = any(r.key == "liquid" for r in SCHEMA.rows)
 
 ERROR_STYLE = "background: #5a1f1f; border: 1px solid #e05050;"
 
@@ -280,10 +277,6 @@ class SceneForm(QWidget):
         self.liquid_info = QLabel("")
         self.liquid_info.setWordWrap(True)
         f.addRow(self.liquid_info)
-        if not HAS_LIQUID:
-            g.setEnabled(False)
-            self.liquid_info.setText("This build's scene schema has no [liquid] table yet "
-                                     "(the liquid-bridge engine is not merged); dry runs only.")
         self.viscosity.set_si(0.1)
         self.surface_tension.set_si(0.07)
         self.bridge_ratio.setValue(1.1e-4)
@@ -344,8 +337,7 @@ class SceneForm(QWidget):
             self._set(self.restitution, m.get("restitution", 0.707))
             self._set(self.k1, m.get("loading_stiffness", 2.918e4))
             liq = raw.get("liquid")
-            if HAS_LIQUID:
-                self.liquid_group.setChecked(liq is not None)
+            self.liquid_group.setChecked(liq is not None)
             if liq:
                 for w, k in ((self.viscosity, "viscosity"), (self.surface_tension, "surface_tension"),
                              (self.bridge_ratio, "bridge_volume_ratio"), (self.contact_angle, "contact_angle_deg")):
@@ -424,7 +416,7 @@ class SceneForm(QWidget):
                  wall_friction=self.wall_friction.value(), restitution=self.restitution.value(),
                  loading_stiffness=self.k1.value())
         raw["material"] = m
-        if HAS_LIQUID and self.liquid_group.isChecked():
+        if self.liquid_group.isChecked():
             liq = dict(raw.get("liquid", {}))
             liq.update(viscosity=self.viscosity.si(), surface_tension=self.surface_tension.si(),
                        bridge_volume_ratio=self.bridge_ratio.value(),
@@ -503,20 +495,13 @@ class SceneForm(QWidget):
             self.dt_info.setText(choose_dt(scene).reason)
         except (ValueError, ZeroDivisionError) as e:
             self.dt_info.setText(str(e))
-        if HAS_LIQUID:
-            liquid = getattr(scene, "liquid", None)
-            self.liquid_info.setText("dry: no liquid code runs" if liquid is None
-                                     else _liquid_note(liquid, geom.volume))
+        self.liquid_info.setText("dry: no liquid code runs" if scene.liquid is None
+                                 else _liquid_note(scene.liquid, geom.volume))
 
 
 def _liquid_note(liquid, particle_volume: float) -> str:
     """S_c and the rupture gap the [liquid] table resolves to, and whether S_c is set,
     within the measured Fig. 4.25 range or extrapolated (the words are the core's)."""
-    parts = []
-    if hasattr(liquid, "limiting_separation_value"):
-        parts.append(f"S_c = {liquid.limiting_separation_value * 1e3:.3g} mm "
-                     f"({getattr(liquid, 'limiting_separation_source', '')})")
-    if hasattr(liquid, "rupture_distance_value"):
-        parts.append(f"rupture gap {liquid.rupture_distance_value(particle_volume) * 1e3:.3g} mm")
-    warns = liquid.warnings() if hasattr(liquid, "warnings") else []
-    return "; ".join(parts) + "".join(f"\n⚠ {w}" for w in warns)
+    parts = [f"S_c = {liquid.limiting_separation_value * 1e3:.3g} mm ({liquid.limiting_separation_source})",
+             f"rupture gap {liquid.rupture_distance_value(particle_volume) * 1e3:.3g} mm"]
+    return "; ".join(parts) + "".join(f"\n⚠ {w}" for w in liquid.warnings())
