@@ -164,7 +164,7 @@ def main(args) -> int:
 
     if todo:
         interrupted = sweep.run_cases([case for _, case in todo], runs, {}, on_row=on_row, workers=n_jobs,
-                                      label="study")
+                                      stream=sys.stderr, label="study")
         if interrupted:
             print("pancoat study: interrupted; writing the report from the runs that finished",
                   file=sys.stderr)
