@@ -27,32 +27,48 @@ def fmt_eta(s: float) -> str:
     return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
 
 
-class ProgressBar:
-    """One self-rewriting line on stderr: simulated time, steps/s, ETA."""
+class StatusLine:
+    """One self-rewriting status line (stderr by default): rewritten in place at most
+    every ``tty_every`` s on a terminal, else a new line every ``log_every`` s (a log
+    file or CI gets a readable trail, not a torrent)."""
 
-    def __init__(self, quiet: bool, stream=sys.stderr):
-        self.quiet, self.stream, self.last = quiet, stream, 0.0
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+    def __init__(self, quiet: bool, stream=None, tty_every: float = 0.25, log_every: float = 5.0):
+        self.quiet, self.last = quiet, 0.0
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.every = tty_every if self.tty else log_every
 
-    def update(self, p, force=False):
+    def due(self, force: bool = False) -> bool:
+        """Whether a line is to be shown now (and, if so, the clock restarts)."""
         if self.quiet:
-            return
+            return False
         now = time.monotonic()
-        if not force and now - self.last < (0.25 if self.tty else 5.0):
-            return
+        if not force and now - self.last < self.every:
+            return False
         self.last = now
-        width = 24
-        done = int(width * p.fraction)
-        bar = "#" * done + "-" * (width - done)
-        line = (f"t = {p.time:8.4f} / {p.duration:g} s [{bar}] {100 * p.fraction:5.1f}%  "
-                f"{p.steps_per_second:9.0f} steps/s  ETA {fmt_eta(p.eta_seconds)}")
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
+        return True
+
+    def show(self, line: str, pad: str = "") -> None:
+        self.stream.write(("\r" + line + pad) if self.tty else (line + "\n"))
         self.stream.flush()
 
-    def finish(self):
+    def finish(self) -> None:
         if not self.quiet and self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+class ProgressBar(StatusLine):
+    """The run's status line: simulated time, steps/s, ETA."""
+
+    def update(self, p, force=False):
+        if not self.due(force):
+            return
+        width = 24
+        done = int(width * p.fraction)
+        bar = "#" * done + "-" * (width - done)
+        self.show(f"t = {p.time:8.4f} / {p.duration:g} s [{bar}] {100 * p.fraction:5.1f}%  "
+                  f"{p.steps_per_second:9.0f} steps/s  ETA {fmt_eta(p.eta_seconds)}")
 
 
 class StopRequest:

@@ -47,7 +47,7 @@ from itertools import product
 from pathlib import Path
 
 from . import sweep_summary
-from .console import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK, fmt_eta
+from .console import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK, StatusLine, fmt_eta
 
 MODES = ("product", "zip")
 SWEEP_KEYS = ("scene", "mode", "set", "axes")
@@ -330,18 +330,17 @@ def run_case(spec: dict) -> dict:
 
 
 # ------------------------------------------------------------------ the client
-class SweepProgress:
-    """One self-rewriting stderr line: cases done/failed/running, elapsed, ETA.
+class SweepProgress(StatusLine):
+    """The batch's status line: cases done/failed/running, elapsed, ETA.
 
     The ETA divides the work left (cases not finished, less the fraction the running
     ones report) by the rate of work finished in this session.
     """
 
-    def __init__(self, total: int, quiet: bool = False, stream=sys.stderr, label: str = "sweep"):
-        self.total, self.quiet, self.stream, self.label = total, quiet, stream, label
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+    def __init__(self, total: int, quiet: bool = False, stream=None, label: str = "sweep"):
+        super().__init__(quiet, stream, tty_every=0.5)
+        self.total, self.label = total, label
         self.t0 = time.monotonic()
-        self.last = 0.0
         self.finished = 0
         self.failed = 0
         self.running: dict[str, float] = {}
@@ -371,19 +370,8 @@ class SweepProgress:
                 f"ETA {fmt_eta(eta)}")
 
     def update(self, force: bool = False) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if not force and now - self.last < (0.5 if self.tty else 5.0):
-            return
-        self.last = now
-        self.stream.write(("\r" + self.line() + "   ") if self.tty else (self.line() + "\n"))
-        self.stream.flush()
-
-    def finish(self) -> None:
-        if not self.quiet and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.due(force):
+            self.show(self.line(), pad="   ")
 
 
 def _case_done(case: Case, h5_path: Path, row: dict | None) -> bool:
@@ -538,12 +526,12 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
 
 
 def run_cases(todo, cases_dir, rows: dict, *, prepare=None, on_row=None, scheduler: str | None = None,
-              workers: int | None = None, quiet: bool = False, stream=sys.stderr, label: str = "sweep") -> bool:
+              workers: int | None = None, quiet: bool = False, stream=None, label: str = "sweep") -> bool:
     """The batch driver of ``pancoat sweep`` and ``pancoat study``: start or reach the
     Dask cluster, call ``prepare()``, run each :class:`Case` of ``todo`` with
     :func:`run_case` into ``cases_dir/<name>.h5``, and put each finished case's row in
     ``rows[name]`` (then ``on_row(case, row)``).  One progress line (:class:`SweepProgress`,
-    prefixed ``label``) on ``stream``.  Ctrl-C / SIGTERM asks the running cases to close
+    prefixed ``label``) on ``stream`` (default: stderr).  Ctrl-C / SIGTERM asks the running cases to close
     their files and keeps the rows that finished.  Returns True when interrupted.
 
     ``workers``: local worker processes, one thread each (default one per core, at most
