@@ -28,8 +28,9 @@ so a re-run finds its cases again: a case whose file says ``complete = true`` an
 row says ``done`` is skipped.  Everything else (failed, interrupted, missing) runs.
 
 The engine work happens in :func:`run_case`, which a Dask worker imports from this
-module; the client only validates, submits, collects rows and writes the table.  Dask
-is imported only here (``pancoat run`` never imports it).
+module; the client only validates, submits (:func:`run_cases`, the batch driver that
+``pancoat study`` uses too), collects rows and writes the table.  Dask is imported only
+here (``pancoat run`` never imports it).
 """
 from __future__ import annotations
 

@@ -1,8 +1,12 @@
-"""Drive a Simulation to its duration, writing frames: the loop the CLI and GUI share.
+"""Drive a Simulation to its duration, writing frames: the one run loop of pancoat.
 
 ``run_chunks`` is a generator: it advances the engine in chunks short enough that an
 interrupt (Ctrl-C, SIGTERM, a GUI's Stop) takes effect promptly, and yields a
-:class:`Progress` after each chunk.  It imports no Qt and no VTK.
+:class:`Progress` after each chunk.  :func:`run_to_file` (and :func:`run_to_writer`)
+runs it into an HDF5 file and closes the file as done, failed or interrupted, returning
+a :class:`RunResult`: ``pancoat run``, the sweep's and the study's cases, the GUI and
+the convergence study's drum runs all use it, each adding only its own presentation.
+It imports no Qt and no VTK.
 """
 from __future__ import annotations
 
