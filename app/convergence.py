@@ -9,7 +9,7 @@ import sys
 
 
 def main(args) -> int:
-    from pancoat.cli import EXIT_INPUT, EXIT_NUMERICAL, EXIT_OK
+    from pancoat.console import EXIT_INPUT, EXIT_NUMERICAL, EXIT_OK
     from pancoat.core import convergence
     from pancoat.core.scene import SceneError
     from pancoat.core.simulation import NumericalFailure
@@ -55,6 +55,7 @@ def main(args) -> int:
         with open(args.json, "w") as f:
             json.dump(st.to_dict(), f, indent=1)
     if args.plot:
-        (convergence.plot_shapes if shapes is not None else convergence.plot)(st, args.plot)
+        from pancoat import plots
+        (plots.shape_plot if shapes is not None else plots.convergence_plot)(st, args.plot)
         print(f"plot: {args.plot}")
     return EXIT_OK

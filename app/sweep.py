@@ -28,8 +28,9 @@ so a re-run finds its cases again: a case whose file says ``complete = true`` an
 row says ``done`` is skipped.  Everything else (failed, interrupted, missing) runs.
 
 The engine work happens in :func:`run_case`, which a Dask worker imports from this
-module; the client only validates, submits, collects rows and writes the table.  Dask
-is imported only here (``pancoat run`` never imports it).
+module; the client only validates, submits (:func:`run_cases`, the batch driver that
+``pancoat study`` uses too), collects rows and writes the table.  Dask is imported only
+here (``pancoat run`` never imports it).
 """
 from __future__ import annotations
 
@@ -47,8 +48,8 @@ from itertools import product
 from pathlib import Path
 
 from . import sweep_summary
+from .console import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_OK, StatusLine, fmt_eta
 
-EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_INTERRUPTED = 0, 2, 3, 130
 MODES = ("product", "zip")
 SWEEP_KEYS = ("scene", "mode", "set", "axes")
 #: how often a running case reports its progress and checks for a stop request [s]
@@ -286,42 +287,37 @@ def run_case(spec: dict) -> dict:
         and exceptions are recorded in the row, never raised, so the sweep goes on.
     """
     from pancoat import __version__
-    from pancoat.core.io import RunWriter
-    from pancoat.core.runner import run_chunks
+    from pancoat.core.runner import FAILED, INTERRUPTED, run_to_file
     from pancoat.core.scene import load_scene
-    from pancoat.core.simulation import NumericalFailure, Simulation
+    from pancoat.core.simulation import Simulation
 
     name, out = spec["name"], spec["output"]
     report, stop_requested = _reporter(spec.get("topic"), spec.get("stop_event"), name)
     row = {"case": name, "status": "done", "exit_code": EXIT_OK, "error": ""}
-    writer = None
     if stop_requested():        # queued behind the cases that were running at Ctrl-C
         row.update(status="interrupted", exit_code=EXIT_INTERRUPTED, error="not started: the sweep was interrupted")
         return row
+    # the stop flag is a round trip to the scheduler: asked once a report, not each chunk
+    last, stop = time.monotonic(), False
+
+    def on_progress(p):
+        nonlocal last, stop
+        now = time.monotonic()
+        if now - last >= REPORT_SECONDS:
+            last = now
+            report(p.fraction)
+            stop = stop_requested()
+
     try:
         scene = load_scene(spec["scene"])
         sim = Simulation(scene)
-        writer = RunWriter(out, sim, __version__)
-        last = time.monotonic()
-        for p in run_chunks(sim, writer):
-            now = time.monotonic()
-            if now - last >= REPORT_SECONDS:
-                last = now
-                report(p.fraction)
-                if stop_requested():
-                    writer.close(complete=False)
-                    row.update(status="interrupted", exit_code=EXIT_INTERRUPTED,
-                               error=f"stopped at t = {sim.time:.4g} s by the sweep's interrupt")
-                    break
-        else:
-            writer.close(complete=True)
-    except NumericalFailure as e:
-        if writer is not None:
-            writer.close(complete=False, failure=str(e))
-        row.update(status="failed", exit_code=EXIT_NUMERICAL, error=f"numerical failure: {e}")
-    except Exception as e:      # recorded in the summary; the other cases go on
-        if writer is not None:
-            writer.close(complete=False, failure=f"{type(e).__name__}: {e}")
+        res = run_to_file(sim, out, __version__, on_progress=on_progress, should_stop=lambda: stop)
+        if res.status == INTERRUPTED:
+            row.update(status="interrupted", exit_code=EXIT_INTERRUPTED,
+                       error=f"stopped at t = {res.time:.4g} s by the sweep's interrupt")
+        elif res.status == FAILED:
+            row.update(status="failed", exit_code=EXIT_NUMERICAL, error=f"numerical failure: {res.message}")
+    except Exception as e:      # recorded in the summary (and the file's failure attr); the other cases go on
         row.update(status="error", exit_code=None, error=f"{type(e).__name__}: {e}")
     if os.path.exists(out) and row["status"] != "interrupted":
         try:
@@ -335,23 +331,17 @@ def run_case(spec: dict) -> dict:
 
 
 # ------------------------------------------------------------------ the client
-def _fmt_clock(s: float) -> str:
-    from pancoat.cli import _fmt_eta
-    return _fmt_eta(s)
-
-
-class SweepProgress:
-    """One self-rewriting stderr line: cases done/failed/running, elapsed, ETA.
+class SweepProgress(StatusLine):
+    """The batch's status line: cases done/failed/running, elapsed, ETA.
 
     The ETA divides the work left (cases not finished, less the fraction the running
     ones report) by the rate of work finished in this session.
     """
 
-    def __init__(self, total: int, quiet: bool = False, stream=sys.stderr):
-        self.total, self.quiet, self.stream = total, quiet, stream
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+    def __init__(self, total: int, quiet: bool = False, stream=None, label: str = "sweep"):
+        super().__init__(quiet, stream, tty_every=0.5)
+        self.total, self.label = total, label
         self.t0 = time.monotonic()
-        self.last = 0.0
         self.finished = 0
         self.failed = 0
         self.running: dict[str, float] = {}
@@ -376,34 +366,30 @@ class SweepProgress:
         width = 24
         frac = work / self.total if self.total else 1.0
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        return (f"sweep: {self.finished}/{self.total} cases finished, {self.failed} failed, "
-                f"{len(self.running)} running [{bar}] {100 * frac:5.1f}%  elapsed {_fmt_clock(elapsed)}  "
-                f"ETA {_fmt_clock(eta)}")
+        return (f"{self.label}: {self.finished}/{self.total} cases finished, {self.failed} failed, "
+                f"{len(self.running)} running [{bar}] {100 * frac:5.1f}%  elapsed {fmt_eta(elapsed)}  "
+                f"ETA {fmt_eta(eta)}")
 
     def update(self, force: bool = False) -> None:
-        if self.quiet:
-            return
-        now = time.monotonic()
-        if not force and now - self.last < (0.5 if self.tty else 5.0):
-            return
-        self.last = now
-        self.stream.write(("\r" + self.line() + "   ") if self.tty else (self.line() + "\n"))
-        self.stream.flush()
-
-    def finish(self) -> None:
-        if not self.quiet and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.due(force):
+            self.show(self.line(), pad="   ")
 
 
 def _case_done(case: Case, h5_path: Path, row: dict | None) -> bool:
     """A case is done when its row says so and its file is complete with the same scene."""
-    if row is None or row.get("status") != "done" or not h5_path.exists():
+    if row is None or row.get("status") != "done":
+        return False
+    return run_is_complete(h5_path, case.scene_toml)
+
+
+def run_is_complete(h5_path, scene_toml: str) -> bool:
+    """The run file exists, says ``complete = true`` and holds the scene ``scene_toml``."""
+    if not Path(h5_path).exists():
         return False
     try:
         import h5py
         with h5py.File(h5_path, "r") as f:
-            return bool(f.attrs["complete"]) and _same_scene(f.attrs["scene"], case.scene_toml)
+            return bool(f.attrs["complete"]) and _same_scene(f.attrs["scene"], scene_toml)
     except (OSError, KeyError):
         return False
 
@@ -494,14 +480,14 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
         for case in sweep.cases:
             (cases_dir / f"{case.name}.toml").write_text(case.scene_toml, encoding="utf-8")
 
-    def flush_table():
+    def flush_table(case=None, row=None):
         sweep_summary.write_csv(csv_path, sweep, rows)
 
     interrupted = False
     t0 = time.monotonic()
     if todo:
-        interrupted = _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers,
-                                   quiet, stream)
+        interrupted = run_cases(todo, cases_dir, rows, prepare=prepare, on_row=flush_table, scheduler=scheduler,
+                                workers=workers, quiet=quiet, stream=stream)
     else:
         prepare()
     if interrupted and not cases_dir.exists():      # stopped while the cluster started
@@ -540,17 +526,28 @@ def execute(sweep: Sweep, out_dir, scheduler: str | None = None, workers: int | 
     return result
 
 
-def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, workers, quiet, stream) -> bool:
-    """Start or reach the cluster, call ``prepare``, submit ``todo`` and collect rows as
-    cases finish; True when interrupted."""
+def run_cases(todo, cases_dir, rows: dict, *, prepare=None, on_row=None, scheduler: str | None = None,
+              workers: int | None = None, quiet: bool = False, stream=None, label: str = "sweep") -> bool:
+    """The batch driver of ``pancoat sweep`` and ``pancoat study``: start or reach the
+    Dask cluster, call ``prepare()``, run each :class:`Case` of ``todo`` with
+    :func:`run_case` into ``cases_dir/<name>.h5``, and put each finished case's row in
+    ``rows[name]`` (then ``on_row(case, row)``).  One progress line (:class:`SweepProgress`,
+    prefixed ``label``) on ``stream`` (default: stderr).  Ctrl-C / SIGTERM asks the running cases to close
+    their files and keeps the rows that finished.  Returns True when interrupted.
+
+    ``workers``: local worker processes, one thread each (default one per core, at most
+    one per case); ``scheduler``: an existing cluster's address instead (raises
+    SweepError when unreachable).
+    """
     import logging
 
     import dask
     from distributed import Client, Event, LocalCluster, as_completed
 
-    token = hashlib.sha1(f"{os.getpid()} {time.time()} {sweep.path}".encode()).hexdigest()[:12]
-    topic, stop_name = f"pancoat-sweep-progress-{token}", f"pancoat-sweep-stop-{token}"
-    progress = SweepProgress(len(todo), quiet, stream)
+    token = hashlib.sha1(f"{os.getpid()} {time.time()} {cases_dir}".encode()).hexdigest()[:12]
+    topic, stop_name = f"pancoat-{label}-progress-{token}", f"pancoat-{label}-stop-{token}"
+    progress = SweepProgress(len(todo), quiet, stream, label)
+    on_row = on_row or (lambda case, row: None)
     cluster = client = None
     # Ctrl-C as well as SIGTERM, set here rather than left to Python's default: a process
     # started from a non-interactive shell's background (nohup ... &, some CI runners)
@@ -573,7 +570,8 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
                 client = Client(cluster)
                 from pancoat._dask_plugins import IgnoreInterrupt
                 client.register_plugin(IgnoreInterrupt())
-            prepare()
+            if prepare is not None:
+                prepare()
             client.subscribe_topic(topic, lambda ev: progress.event(ev[1]))
             stop = Event(stop_name, client=client)
             by_key = {}
@@ -591,7 +589,7 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
                         case = by_key[fut.key]
                         rows[case.name] = _collect(fut, case)
                         progress.case_finished(case.name, rows[case.name]["status"] == "done")
-                        flush_table()
+                        on_row(case, rows[case.name])
                         progress.update(force=True)
                     progress.update()
                     time.sleep(0.1)
@@ -600,7 +598,7 @@ def _run_on_dask(sweep, todo, cases_dir, rows, prepare, flush_table, scheduler, 
             except KeyboardInterrupt:
                 interrupted = True
                 progress.finish()
-                _stop_running(client, stop, futures, by_key, rows, flush_table)
+                _stop_running(client, stop, futures, by_key, rows, on_row)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -627,7 +625,7 @@ def _collect(fut, case: Case) -> dict:
     return row
 
 
-def _stop_running(client, stop, futures, by_key, rows, flush_table) -> None:
+def _stop_running(client, stop, futures, by_key, rows, on_row) -> None:
     """Ctrl-C: ask running cases to close their files, keep what finished, cancel the rest."""
     try:
         stop.set()
@@ -642,7 +640,7 @@ def _stop_running(client, stop, futures, by_key, rows, flush_table) -> None:
             row = _collect(fut, case)
             if row["status"] != "interrupted":
                 rows[case.name] = row
-    flush_table()
+                on_row(case, row)
     client.cancel([f for f in futures if f.status == "pending"])
 
 
