@@ -1,5 +1,5 @@
 """``pancoat study thesis-drum [--quick] [-o DIR] [--jobs N]``: the dissertation's drum
-results (Song 2006, Sec. 4.6; physics.md §6) rerun and put beside its numbers.
+results (Song 2006, Sec. 4.6; docs/physics.md §6) rerun and put beside its numbers.
 
 Runs the bundled ``thesis_*`` and ``drum_*_1500`` scenes in parallel through the batch
 driver of ``pancoat sweep`` (:func:`pancoat.sweep.run_cases`: a local Dask cluster of

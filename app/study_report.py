@@ -1,5 +1,5 @@
 """The Markdown + PNG report of ``pancoat study thesis-drum``: our numbers beside the
-dissertation's (Song 2006, Sec. 4.6; physics.md §6), with plain verdicts."""
+dissertation's (Song 2006, Sec. 4.6; docs/physics.md §6), with plain verdicts."""
 from __future__ import annotations
 
 import datetime
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-#: the dissertation's numbers (Sec. 4.6, physics.md §6)
+#: the dissertation's numbers (Sec. 4.6, docs/physics.md §6)
 THESIS = dict(steady_time=6.0, dp_exponent=-0.5, r_exponent=2.0, angle_f015=31.8, angle_f026=34.6,
               tablet_angle=32.0, sphere_angle=25.2, cost_ratio=60.0, rim_rim=0.05,
               peak_x_58=0.6, peak_x_29=0.4)
@@ -120,8 +120,8 @@ def write(out: Path, cases, results: dict, *, quick: bool, wall: float, jobs: in
                      f"{n_not} not steady", verdict(good)))
         if good is False:
             disagree.append(f"Steady state: ours after {_fmt(med, '.1f', ' s')} of rotation (median of the "
-                            f"steady runs; {n_not} runs were not steady by our criterion, README 'Drum "
-                            f"analysis') against about 6 s. Our beds settle at rest before the drum turns, so "
+                            f"steady runs; {n_not} runs were not steady by our criterion, docs/physics.md §6"
+                            f") against about 6 s. Our beds settle at rest before the drum turns, so "
                             f"the transient is the first lift of the bed to its angle (under a second at "
                             f"12 rpm); we think the dissertation's longer transient came from starting with "
                             f"an unsettled bed, which it does not describe."

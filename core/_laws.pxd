@@ -1,4 +1,4 @@
-# Contact force laws, one place for each model (physics.md §3).  Pure functions of the
+# Contact force laws, one place for each model (docs/physics.md §3).  Pure functions of the
 # contact geometry and the per-contact history passed by pointer; the engine composes
 # them per contact (normal first: the tangential law needs its force).
 from libc.math cimport sqrt, fabs, cbrt

@@ -1,4 +1,4 @@
-# Liquid bridges between touching surfaces (physics.md §4; dissertation Sec. 2.6, 4.5).
+# Liquid bridges between touching surfaces (docs/physics.md §4; dissertation Sec. 2.6, 4.5).
 # The one place of the model: bridge life (form on touch, break at the rupture gap),
 # the local effective radius, Fisher's toroidal capillary force (Eq. 2.54) in closed
 # form, the lubrication coefficients of Eq. 2.55 / 2.57 with S -> max(S, S_c), and the

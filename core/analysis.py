@@ -1,5 +1,5 @@
 """Drum analysis on recorded frames: free surface, dynamic angle of repose, surface-velocity
-profile, steady state, flow regime and contact shares (physics.md §6; thesis Sec. 3.4, 4.6).
+profile, steady state, flow regime and contact shares (docs/physics.md §6; thesis Sec. 3.4, 4.6).
 
 Pure numpy on the HDF5 frames (h5py to read them).  Imports no Qt, VTK, pyqtgraph or
 matplotlib, so the GUI and the sweeps reuse it as is; the PNGs of ``pancoat analyze
@@ -80,7 +80,7 @@ class AnalysisError(ValueError):
 
 # ----------------------------------------------------------------------------- regime
 def froude(drum_radius: float, omega: float, g: float = 9.81) -> float:
-    """Froude number Fr = omega^2 R / g (physics.md §6)."""
+    """Froude number Fr = omega^2 R / g (docs/physics.md §6)."""
     return float(omega) ** 2 * float(drum_radius) / float(g)
 
 

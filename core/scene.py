@@ -83,7 +83,7 @@ DEFAULT_PACKING_FRACTION = 0.6
 #: A bed is looser along its boundaries (drum wall, end walls, free surface): its solid
 #: fraction is DEFAULT_PACKING_FRACTION (1 - WALL_LAYER d S / V), S the boundary area, V
 #: the bed volume, d the equal-volume diameter.  Fitted to pancoat's own settled sphere
-#: beds (c = 0.226-0.255 for d S / V = 0.67-0.78; README, Drum analysis).
+#: beds (c = 0.226-0.255 for d S / V = 0.67-0.78; docs/physics.md §6).
 WALL_LAYER = 0.24
 
 
@@ -742,7 +742,7 @@ def _least_squares_line(xs, ys) -> tuple[float, float]:
 
 
 #: S_c [mm] = slope * mu [cP] + intercept, the least-squares line through Fig. 4.25
-#: (0.00588 and 0.484, R^2 = 0.995; physics.md §4).
+#: (0.00588 and 0.484, R^2 = 0.995; docs/physics.md §4).
 FIG_4_25_SLOPE_MM_PER_CP, FIG_4_25_INTERCEPT_MM = _least_squares_line(
     FIG_4_25_VISCOSITY_CP, FIG_4_25_LIMITING_SEPARATION_MM)
 
@@ -757,7 +757,7 @@ def limiting_separation_fit(viscosity: float) -> tuple[float, bool]:
 
 @dataclass(frozen=True)
 class Liquid:
-    """``[liquid]``: liquid bridges between touching surfaces (physics.md §4).
+    """``[liquid]``: liquid bridges between touching surfaces (docs/physics.md §4).
 
     Attributes
     ----------

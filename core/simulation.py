@@ -62,7 +62,7 @@ def contact_time(scene: Scene) -> tuple[float, str]:
     """Shortest contact duration among the interactions the scene has [s].
 
     Walton-Braun: loading half-period plus unloading half-period,
-    (pi/2) sqrt(m_eff/k1) (1 + e) with e = sqrt(k1/k2) (physics.md §5).  m_eff is that of
+    (pi/2) sqrt(m_eff/k1) (1 + e) with e = sqrt(k1/k2) (docs/physics.md §5).  m_eff is that of
     the stability check (core/stability.py): m/2 for two free particles, m against a wall,
     each reduced by the contact's lever arm, 1/m_eff = sum of 1/m + (r x n)^T I^-1 (r x n)
     at its largest over the surface (lever_terms).  A sphere's normal passes through its

@@ -8,7 +8,7 @@ on a linear spring k with effective mass m_eff only while
     dt < 2 sqrt(m_eff / k)                                   (omega dt < 2)
 
 - Walton-Braun normal spring: k is the unloading stiffness k2 = k1 / e^2, the stiffest
-  branch (physics.md §5).  m_eff = m/2 between two free particles, m against a wall or
+  branch (docs/physics.md §5).  m_eff = m/2 between two free particles, m against a wall or
   a fixed body, both reduced by the contact's lever arm:
   1/m_eff = sum over the bodies of 1/m + (r x n)^T I^-1 (r x n), maximised over the
   surface of the shape (0 for a sphere, whose normal passes through its centre; not 0

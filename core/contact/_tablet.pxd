@@ -1,4 +1,4 @@
-# Exact narrow-phase kernels for bi-convex tablets (physics.md §1-2).
+# Exact narrow-phase kernels for bi-convex tablets (docs/physics.md §1-2).
 #
 # Everything is `cdef inline ... noexcept nogil` in this .pxd so the engine inlines it.
 #
@@ -683,7 +683,7 @@ cdef inline bint _tt_search(const TabletShape* s, _TT* t, const double* xa,
     # h_A, h_B replaced by the supports of the features' own sets (cap / band ball, rim
     # circle).  The tablet lies in each of its balls and contains its rims, so
     # h_ball >= h_tablet everywhere and h_circle <= h_tablet, each with equality exactly
-    # in the feature's region of directions (physics.md §2).  Soundness: at a stationary
+    # in the feature's region of directions (docs/physics.md §2).  Soundness: at a stationary
     # direction n of F whose rim features (if any) have n in their regions, F(n) >= f(n)
     # >= min f, so its closed-form value is an upper bound needing no support evaluation.
     # Completeness: per body the difference |h_feature - h_tablet| >= 0 vanishes on the

@@ -4,7 +4,7 @@
 # Frames: a body's orientation is passed as its body->world rotation matrix R, row-major
 # (R[3*i + j]), so  world = x + R @ body.  Tablet body frame: symmetry axis = body z.
 
-# Features of a tablet (physics.md §1-2).  A sphere is a single FEAT_SPHERE; walls are
+# Features of a tablet (docs/physics.md §1-2).  A sphere is a single FEAT_SPHERE; walls are
 # FEAT_PLANE or FEAT_DRUM.
 cdef enum:
     FEAT_TOP_CAP = 0      # cap sphere centred at (0,0,-Z), radius R2 (flat face if flat)
