@@ -77,14 +77,15 @@ wheel-smoke: setup
 
 # The core and validation tests against the core built for the compiler baseline
 # (PANCOAT_ARCH=portable, as the wheel from wheel-smoke is): a fresh venv holding that
-# wheel and pytest, so the tests import the portable build and not the in-place one.
+# wheel and pytest, so the tests import the portable build and not the in-place one
+# (the slow ones, long runs of the same kernels, ran already in make test).
 PORTABLE_VENV := build/portable-venv
 test-portable: wheel-smoke
 	@rm -rf $(PORTABLE_VENV)
 	@packaging/stage.sh portable-venv sh -c '$(PYTHON) -m venv $(PORTABLE_VENV) && \
 	  $(PORTABLE_VENV)/bin/python -m pip install -q dist/pancoat-*.whl "pytest>=8.0"'
 	$(PORTABLE_VENV)/bin/python -c "import pancoat.core._engine as e; print('pancoat: testing the core built for', e.INSTRUCTION_SET, 'from', e.__file__)"
-	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider tests/core tests/validation
+	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider -m "not slow" tests/core tests/validation
 
 # The one-folder desktop build (not in CI): dist/bundle/pancoat/pancoat starts the GUI.
 # Installs the gui and bundle extras into .venv, then runs PyInstaller on

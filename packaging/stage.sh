@@ -10,8 +10,8 @@ log=build/logs/$name.log
 start=$(date +%s)
 if "$@" >"$log" 2>&1; then
   # a stage's own summary lines (packaging/build_core.py and setup.py say what they built)
-  summary=$(grep -E '^pancoat( build)?: ' "$log" | tail -n 2 | tr '\n' ' ')
-  echo "pancoat setup: $name done in $(( $(date +%s) - start )) s${summary:+: $summary}(log: $log)"
+  summary=$(grep -E '^pancoat( build)?: ' "$log" | tail -n 2 | paste -s -d ';' - | sed 's/;/; /g')
+  echo "pancoat setup: $name done in $(( $(date +%s) - start )) s${summary:+: $summary} (log: $log)"
 else
   status=$?
   echo "pancoat setup: $name FAILED (exit $status); the last lines of $log:" >&2
