@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from pancoat.core.contact import _probe
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import NumericalFailure, Simulation
 
@@ -253,19 +254,55 @@ def test_free_sphere_spin_turns_orientation_by_omega_t():
     assert np.allclose(sim.state["omega_world"][0], w, rtol=0, atol=1e-12)
 
 
+def correctly_rounded_cbrt(x: float) -> float:
+    """The double nearest to x^(1/3) (x >= 0), by exact integer arithmetic: a first guess
+    moves one double at a time until x lies between the cubes of the midpoints to its two
+    neighbours.  A midpoint has an odd significand of 54 bits, so its cube is never a
+    double: there are no ties.  The guess (libm's pow) only sets where the walk starts."""
+    if x == 0.0:
+        return 0.0
+    p, q = x.as_integer_ratio()
+
+    def cube_below_x(c, d):                  # ((c + d) / 2)^3 < x, exactly
+        (a, b), (u, v) = c.as_integer_ratio(), d.as_integer_ratio()
+        return (a * v + u * b) ** 3 * q < p * (2 * b * v) ** 3
+
+    c = x ** (1.0 / 3.0)
+    while True:
+        up, down = math.nextafter(c, math.inf), math.nextafter(c, 0.0)
+        if cube_below_x(c, up):
+            c = up
+        elif not cube_below_x(c, down):
+            c = down
+        else:
+            return c
+
+
 def test_tangential_law_cube_root_is_accurate():
-    """The friction law's own cube root (faster than libm's) agrees with numpy's to an
-    ulp over [0, 1], including 0, 1 and the tiny values it hands to cbrt."""
-    P = pytest.importorskip("pancoat.core.contact._probe")
+    """The friction law's own cube root (core/_laws.pxd: faster than libm's) is within one
+    ulp of the correctly rounded root over [1e-30, 1], and exact at 0 and 1.
+
+    The bound is the algorithm's, not one machine's: after the Halley steps y is ~30 ulps
+    from the root, the Newton step squares that away, and what is left is rounding: y*y*y
+    (2 roundings, ~2/3 ulp of the root once divided by 3y^2) and the last subtraction
+    (1/2 ulp), so |y - root| < 1.2 ulp and |y - correctly rounded| < 1.7 ulp: at most one
+    double apart.  A fused y*y*y - x (an FMA build) only rounds less.  Below 1e-30 (where
+    the stiffness is nil) the law hands x to libm's cbrt, which is not correctly rounded
+    either (3 ulps here, glibc on x86-64): that branch is held to 4 ulps."""
+    P = _probe
     rng = np.random.default_rng(5)
     x = np.concatenate([rng.random(200000), 10.0 ** rng.uniform(-40, 0, 20000),
                         [0.0, 1.0, 0.5, 1e-30, 1e-31, np.nextafter(1.0, 0.0)]])
     y = P.cube_root_unit(x)
-    ref = np.cbrt(x)
-    ours = x >= 1e-30           # below that it is libm's cbrt, a few ulps from numpy's
+    ref = np.array([correctly_rounded_cbrt(float(v)) for v in x])
+    ours = x >= 1e-30
     assert np.all(np.abs(y - ref)[ours] <= np.spacing(ref[ours]))
-    np.testing.assert_allclose(y[~ours], ref[~ours], rtol=1e-15, atol=0)
+    assert np.all(np.abs(y - ref)[~ours] <= 4 * np.spacing(ref[~ours]))
     assert y[x == 0.0][0] == 0.0 and y[x == 1.0][0] == 1.0
+    # the reference itself gives back c from c^3 where that cube is a double (c with a
+    # 17-bit significand: c^3 has at most 51 bits)
+    c = rng.integers(1, 2 ** 17, 200) * 2.0 ** -17
+    assert all(correctly_rounded_cbrt(float(v) ** 3) == v for v in c)
 
 
 @pytest.mark.parametrize("shape", ["tablet", "sphere"])

@@ -17,7 +17,7 @@ import zlib
 import numpy as np
 import pytest
 
-P = pytest.importorskip("pancoat.core.contact._probe")
+from pancoat.core.contact import _probe as P
 
 MM = 1e-3
 SHAPES = {  # (L1, L2, L3) mm
@@ -521,7 +521,10 @@ def test_tablet_plane_random(name):
     o = oracle_support(so, -nw, a) - np.sum(nw * (x - p0), 1)
     np.testing.assert_allclose(k["depth"], o, rtol=0, atol=1e-12)
     h = k["hit"]
-    assert np.array_equal(h, o > 0)
+    # contact / no contact as the oracle says, but for poses within the depth's
+    # tolerance of touching (the oracle's numpy sums may round otherwise elsewhere)
+    assert np.all((h == (o > 0)) | (np.abs(o) <= 1e-12))
+    assert np.array_equal(h, k["depth"] > 0)
     # contact point = support point lifted by depth/2 along nw
     _, ps = oracle_support(so, -nw[h], a[h], points=True)
     ok = ~np.isin(k["feature_a"][h], (F["top_cap"], F["bottom_cap"])) | (sh["flat"] == 0)
