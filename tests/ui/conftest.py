@@ -5,6 +5,14 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 import pytest  # noqa: E402
 
+# Without the gui extra these tests cannot be collected: skip them all, saying why
+# (`make test` installs the extra, so there they always run).
+for _name in ("PySide6", "vtk", "pyqtgraph"):
+    try:
+        __import__(_name)
+    except ImportError:
+        pytest.skip(f"the gui extra is not installed ({_name}): pip install -e '.[gui]'", allow_module_level=True)
+
 from pancoat.core.io import RunWriter  # noqa: E402
 from pancoat.core.runner import run_chunks  # noqa: E402
 from pancoat.core.scene import load_scene  # noqa: E402
