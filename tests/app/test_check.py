@@ -1,45 +1,26 @@
 """`pancoat check` and the stability verdict `pancoat run` applies first (core/stability.py)."""
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, pancoat, scene_path, scene_toml, sphere
 from pancoat.core.scene import load_scene
 from pancoat.core.shapes import SphereGeometry, TabletGeometry
 from pancoat.core.stability import check_scene, lever_terms
 
-PY = sys.executable
 
-DROP = """
-[run]
-duration = 0.02
-output_interval = 0.01
-dt = {dt}
-[material]
-density = 1100.0
-friction = {mu}
-[particles]
-shape = "{shape}"
-diameter = 0.0105
-{dims}
-[[body]]
-position = [0.0, 0.0, 0.01]
-[floor]
-point = [0.0, 0.0, 0.0]
-normal = [0.0, 0.0, 1.0]
-"""
-TABLET_DIMS = "center_thickness = 0.0051\nedge_thickness = 0.0033"
+def drop_toml(dt="auto", mu=0.4, shape="tablet"):
+    """A 10.5 mm tablet (or sphere) 1 cm above the floor."""
+    return scene_toml(run={"duration": 0.02, "output_interval": 0.01, "dt": dt},
+                      material={"density": 1100.0, "friction": mu},
+                      particles=TABLET_420MG if shape == "tablet" else sphere(0.0105),
+                      floor=FLOOR, bodies=[{"position": [0.0, 0.0, 0.01]}])
 
 
-def drop(dt='"auto"', mu=0.4, shape="tablet"):
-    return load_scene(DROP.format(dt=dt, mu=mu, shape=shape, dims=TABLET_DIMS if shape == "tablet" else ""))
-
-
-def pancoat(*args):
-    return subprocess.run([PY, "-m", "pancoat", *args], capture_output=True, text=True)
+def drop(dt="auto", mu=0.4, shape="tablet"):
+    return load_scene(drop_toml(dt, mu, shape))
 
 
 def test_sphere_limits_are_the_closed_forms():
@@ -84,7 +65,7 @@ def test_tablet_lever_arm_matches_brute_force_over_the_surface():
 
 def test_unstable_dt_is_refused_by_check_and_run_with_one_line(tmp_path):
     scene = tmp_path / "drop.toml"
-    scene.write_text(DROP.format(dt="1e-3", mu=0.4, shape="tablet", dims=TABLET_DIMS))
+    scene.write_text(drop_toml(dt=1e-3))
     r = pancoat("check", str(scene))
     assert r.returncode == 2
     line = r.stderr.strip()
@@ -96,18 +77,9 @@ def test_unstable_dt_is_refused_by_check_and_run_with_one_line(tmp_path):
     assert pancoat("check", str(scene), "--force").returncode == 0
 
 
-def test_check_json_and_drum_froude(tmp_path):
-    scene = tmp_path / "drum.toml"
-    scene.write_text("""
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 10
-[drum]
-diameter = 0.29
-width = 0.05
-speed_rpm = 60
-""")
+def test_check_json_and_drum_froude(make_scene):
+    scene = make_scene("drum.toml", particles=sphere(0.008) | {"count": 10},
+                       drum={"diameter": 0.29, "width": 0.05, "speed_rpm": 60})
     r = pancoat("check", str(scene), "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
@@ -122,7 +94,7 @@ speed_rpm = 60
 
 def test_liquid_dashpot_limit_is_the_liquid_models_and_does_not_bind():
     from pancoat.core.simulation import liquid_stiffness
-    sc = load_scene("resources/scenes/wet_drop.toml")
+    sc = load_scene(scene_path("wet_drop.toml"))
     chk = check_scene(sc)
     liq = [l for l in chk.limits if l.interaction.startswith("liquid dashpot")]
     assert len(liq) == 1 and not liq[0].binds
@@ -130,7 +102,7 @@ def test_liquid_dashpot_limit_is_the_liquid_models_and_does_not_bind():
     # 30,960 cP with S_c = 0.1 um: an explicit dashpot would need dt 1000x below auto; the
     # check still passes (exact per-bridge integration) with the spring as the limit, and
     # the run at dt = auto stays finite and never speeds up
-    thick = load_scene("resources/scenes/wet_drop.toml",
+    thick = load_scene(scene_path("wet_drop.toml"),
                        overrides=("liquid.viscosity=30.96", "liquid.limiting_separation=1e-7"))
     chk = check_scene(thick)
     liq = next(l for l in chk.limits if l.interaction.startswith("liquid dashpot"))
@@ -143,5 +115,5 @@ def test_liquid_dashpot_limit_is_the_liquid_models_and_does_not_bind():
         sim.run(100)
         vmax = max(vmax, float(np.linalg.norm(sim.state["velocity"][1])))
     assert np.all(np.isfinite(sim.state["position"])) and vmax <= v0 * 1.01
-    dry = check_scene(load_scene("resources/scenes/two_tablets_table43.toml"))
+    dry = check_scene(load_scene(scene_path("two_tablets_table43.toml")))
     assert not any(l.interaction.startswith("liquid") for l in dry.limits)

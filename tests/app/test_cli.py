@@ -9,29 +9,15 @@ import h5py
 import numpy as np
 import pytest
 
+from factories import TABLET_8MM, pancoat, scene_toml
+
 PY = sys.executable
 
-
-def pancoat(*args, **kw):
-    return subprocess.run([PY, "-m", "pancoat", *args], capture_output=True, text=True, **kw)
-
-
-SMALL = """
-[run]
-duration = 0.02
-output_interval = 0.005
-[particles]
-shape = "tablet"
-diameter = 0.008
-center_thickness = 0.0051
-edge_thickness = 0.0032
-count = 20
-[drum]
-diameter = 0.1
-width = 0.03
-speed_rpm = 10
-settle_time = 0.0   # this file tests the layout and timing, not the fill
-"""
+SMALL = scene_toml(
+    run={"duration": 0.02, "output_interval": 0.005},
+    particles=TABLET_8MM | {"count": 20},
+    # no settling: this file tests the layout and timing, not the fill
+    drum={"diameter": 0.1, "width": 0.03, "speed_rpm": 10, "settle_time": 0.0})
 
 
 @pytest.fixture
@@ -154,26 +140,12 @@ def test_explain_lists_stages_and_what_is_left_out(small_scene):
     assert r.returncode == 2
 
 
-SPIN = """
-gravity = [0, 0, 0]
-[run]
-duration = 0.1
-dt = 5e-5
-output_interval = 1e-3
-[particles]
-shape = "tablet"
-edge_thickness = 3.2e-3
-center_thickness = 5.1e-3
-diameter = 8.0e-3
-[drum]
-diameter = 0.1
-width = 0.03
-speed_rpm = 10
-settle_time = 0.0
-[[body]]
-position = [0.0, 0.0, 0.0]
-angular_velocity = [3e4, 0, 1e5]
-"""
+SPIN = scene_toml(
+    gravity=[0, 0, 0],
+    run={"duration": 0.1, "dt": 5e-5, "output_interval": 1e-3},
+    particles=TABLET_8MM,
+    drum={"diameter": 0.1, "width": 0.03, "speed_rpm": 10, "settle_time": 0.0},
+    bodies=[{"position": [0.0, 0.0, 0.0], "angular_velocity": [3e4, 0, 1e5]}])
 
 
 def test_a_runaway_spin_stops_the_run_before_any_non_finite_frame(tmp_path):

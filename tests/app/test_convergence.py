@@ -1,11 +1,10 @@
 """`pancoat convergence`: errors shrink with dt, every run is timed, bad input is refused."""
 import json
-import subprocess
-import sys
 
+from factories import pancoat, scene_path, scene_toml, sphere
 from pancoat.core import convergence
 
-SCENE = "resources/scenes/two_tablets_table43.toml"
+SCENE = scene_path("two_tablets_table43.toml")
 SHORT = ("run.duration=0.001",)          # the rebound is over by 0.3 ms
 
 
@@ -25,39 +24,27 @@ def test_collision_errors_shrink_with_dt_and_runs_are_timed():
 
 def test_cli_table_json_plot_and_a_refused_metric(tmp_path):
     js, png = tmp_path / "c.json", tmp_path / "c.png"
-    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", SCENE, "--dt", "5e-6,1e-4",
-                        "--reference", "1e-6", "--no-auto", "--quiet", "--json", str(js), "--plot", str(png),
-                        *[a for s in SHORT for a in ("--set", s)]], capture_output=True, text=True)
+    r = pancoat("convergence", SCENE, "--dt", "5e-6,1e-4",
+                "--reference", "1e-6", "--no-auto", "--quiet", "--json", str(js), "--plot", str(png),
+                *[a for s in SHORT for a in ("--set", s)])
     assert r.returncode == 0, r.stderr
     assert "velocity err [m/s]" in r.stdout and "stability limit" in r.stdout   # 1e-4 is past it
     d = json.loads(js.read_text())
     assert [row["dt"] for row in d["rows"]] == [5e-6, 1e-4] and d["reference"]["dt"] == 1e-6
     assert png.read_bytes()[:4] == b"\x89PNG"
-    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", SCENE, "--metric", "angle"],
-                       capture_output=True, text=True)
+    r = pancoat("convergence", SCENE, "--metric", "angle")
     assert r.returncode == 2 and "angle" in r.stderr and "\n" not in r.stderr.strip()
 
 
-DRUM = """
-[run]
-duration = 0.3
-output_interval = 0.02
-[material]
-density = 1200.0
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 150
-[drum]
-diameter = 0.1
-width = 0.03
-speed_rpm = 30
-# (0.1 s left the spheres moving at 22 mm/s when the drum started, which the analysis
-# flags.  With 80 spheres the surface was undefined in 7 of the 8 frames of the window,
-# so the angle came from one frame, and in another rounding of the same run (an FMA
-# build) from none: NaN.  150 spheres give a surface in every frame.)
-settle_time = 0.2
-"""
+DRUM = scene_toml(
+    run={"duration": 0.3, "output_interval": 0.02},
+    material={"density": 1200.0},
+    particles=sphere(0.008) | {"count": 150},
+    # (0.1 s of settling left the spheres moving at 22 mm/s when the drum started, which
+    # the analysis flags.  With 80 spheres the surface was undefined in 7 of the 8 frames
+    # of the window, so the angle came from one frame, and in another rounding of the same
+    # run (an FMA build) from none: NaN.  150 spheres give a surface in every frame.)
+    drum={"diameter": 0.1, "width": 0.03, "speed_rpm": 30, "settle_time": 0.2})
 
 
 def test_drum_study_goes_through_the_analysis(tmp_path):
@@ -75,7 +62,7 @@ def test_drum_study_goes_through_the_analysis(tmp_path):
 
 
 # ----------------------------------------------------------------- --shapes
-FIG418 = "resources/scenes/multisphere_fig4_18.toml"
+FIG418 = scene_path("multisphere_fig4_18.toml")
 
 
 def test_shape_study_compares_clumps_with_the_exact_tablet():
@@ -93,16 +80,14 @@ def test_shape_study_compares_clumps_with_the_exact_tablet():
 
 def test_cli_shapes_json_plot_and_refusals(tmp_path):
     js, png = tmp_path / "s.json", tmp_path / "s.png"
-    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", FIG418, "--shapes", "exact,10",
-                        "--quiet", "--json", str(js), "--plot", str(png)], capture_output=True, text=True)
+    r = pancoat("convergence", FIG418, "--shapes", "exact,10",
+                "--quiet", "--json", str(js), "--plot", str(png))
     assert r.returncode == 0, r.stderr
     d = json.loads(js.read_text())
     assert d["reference"]["label"] == "exact" and [row["label"] for row in d["rows"]] == ["10"]
     assert png.read_bytes()[:4] == b"\x89PNG"
     for bad in ("exact,ten", "0", ","):
-        r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", FIG418, "--shapes", bad],
-                           capture_output=True, text=True)
+        r = pancoat("convergence", FIG418, "--shapes", bad)
         assert r.returncode == 2 and "--shapes" in r.stderr, (bad, r.stderr)
-    r = subprocess.run([sys.executable, "-m", "pancoat", "convergence", "resources/scenes/drum_spheres_1500.toml",
-                        "--shapes", "exact,10"], capture_output=True, text=True)
+    r = pancoat("convergence", scene_path("drum_spheres_1500.toml"), "--shapes", "exact,10")
     assert r.returncode == 2 and "needs a tablet" in r.stderr

@@ -16,26 +16,18 @@ import h5py
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed")
+from factories import ROOT, pancoat, scene_path, scene_toml, sphere
+
+# the cluster extra (`make test` installs it); without it pancoat sweep cannot run at all
+pytest.importorskip("distributed", reason="the cluster extra is not installed: pip install -e '.[cluster]'")
 
 from pancoat.sweep import SweepError, case_name, load_sweep  # noqa: E402
 
 PY = sys.executable
 
-BASE = """
-[run]
-duration = 0.1
-output_interval = 0.01
-[particles]
-shape = "sphere"
-diameter = 0.006
-count = 30
-[drum]
-diameter = 0.06
-width = 0.02
-speed_rpm = 10
-settle_time = 0.0
-"""
+BASE = scene_toml(run={"duration": 0.1, "output_interval": 0.01},
+                  particles=sphere(0.006) | {"count": 30},
+                  drum={"diameter": 0.06, "width": 0.02, "speed_rpm": 10, "settle_time": 0.0})
 
 FOUR = """
 scene = "base.toml"
@@ -44,10 +36,6 @@ mode = "product"
 "drum.speed_rpm" = [5, 20]
 "material.friction" = [0.3, 0.5]
 """
-
-
-def pancoat(*args, **kw):
-    return subprocess.run([PY, "-m", "pancoat", *args], capture_output=True, text=True, **kw)
 
 
 def write(dirpath, name, text):
@@ -255,10 +243,14 @@ def test_sweep_survives_a_killed_worker(tmp_path):
                 key = next(iter(busy[victim]))
             time.sleep(0.05)
         assert victim is not None, "no case ever ran"
-        time.sleep(0.3)                     # into the case: its file is being written
+        case = load_sweep(sweep).cases[int(str(key).rsplit("-", 1)[1])]
+        # into the case: its file is being written
+        started = out / "cases" / f"{case.name}.h5"
+        while not started.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert started.exists(), "the case never opened its file"
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
-        case = load_sweep(sweep).cases[int(str(key).rsplit("-", 1)[1])]
         table = out / "summary.csv"
         assert case.name not in (rows_of(table) if table.exists() else {}), "killed after the case had finished"
         stdout, stderr = p.communicate(timeout=180)
@@ -320,8 +312,7 @@ def test_pancoat_run_imports_no_dask(tmp_path):
 
 def test_bundled_sweeps_validate():
     import glob
-    root = os.path.join(os.path.dirname(__file__), "..", "..", "resources", "sweeps")
-    files = glob.glob(os.path.join(root, "*.toml"))
+    files = glob.glob(os.path.join(ROOT, "resources", "sweeps", "*.toml"))
     assert files
     for f in files:
         assert load_sweep(f).cases
@@ -334,8 +325,7 @@ def test_a_scene_without_a_drum_records_the_basic_outputs(tmp_path):
     from pancoat.core.scene import load_scene
     from pancoat.core.simulation import Simulation
     from pancoat.sweep_summary import case_outputs
-    scene = load_scene(os.path.join(os.path.dirname(__file__), "..", "..", "resources", "scenes",
-                                    "drop_on_floor.toml"), overrides=["run.duration=0.01"])
+    scene = load_scene(scene_path("drop_on_floor.toml"), overrides=["run.duration=0.01"])
     sim = Simulation(scene)
     path = tmp_path / "drop.h5"
     writer = RunWriter(path, sim, "test")
