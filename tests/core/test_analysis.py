@@ -3,12 +3,11 @@ too few particles, steady-state detection, and one tiny real run through the CLI
 reached, ``pancoat analyze --json``)."""
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from factories import pancoat, scene_toml, sphere
 from pancoat.core import analysis as A
 
 R, W, D = 0.145, 0.105, 0.0075
@@ -113,20 +112,11 @@ def test_steady_state_detection_on_synthetic_series():
     assert not st.steady and "drifts" in st.reason
 
 
-TINY = """
-[run]
-duration = 0.1
-dt = 1e-5          # ~1/18 of the contact time: coarse but stable, and keeps the test short
-output_interval = 0.05
-[particles]
-shape = "sphere"
-diameter = 0.008
-[drum]
-diameter = 0.12
-width = 0.04
-speed_rpm = 10
-fill_fraction = 0.3
-"""
+TINY = scene_toml(
+    # dt ~1/18 of the contact time: coarse but stable, and keeps the test short
+    run={"duration": 0.1, "dt": 1e-5, "output_interval": 0.05},
+    particles=sphere(0.008),
+    drum={"diameter": 0.12, "width": 0.04, "speed_rpm": 10, "fill_fraction": 0.3})
 
 
 def test_analyze_json_on_a_tiny_settled_run(tmp_path):
@@ -135,11 +125,9 @@ def test_analyze_json_on_a_tiny_settled_run(tmp_path):
     fields."""
     scene, out = tmp_path / "tiny.toml", tmp_path / "tiny.h5"
     scene.write_text(TINY)
-    r = subprocess.run([sys.executable, "-m", "pancoat", "run", str(scene), "-o", str(out), "--quiet"],
-                       capture_output=True, text=True)
+    r = pancoat("run", str(scene), "-o", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
-    r = subprocess.run([sys.executable, "-m", "pancoat", "analyze", str(out), "--json"],
-                       capture_output=True, text=True)
+    r = pancoat("analyze", str(out), "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert d["fill_fraction_asked"] == 0.3
@@ -154,6 +142,5 @@ def test_analyze_json_on_a_tiny_settled_run(tmp_path):
               "angle_mean", "angle_std", "froude", "warnings"):
         assert k in d
     # a file without a drum is refused with exit 2 and one line
-    r = subprocess.run([sys.executable, "-m", "pancoat", "analyze", str(tmp_path / "missing.h5")],
-                       capture_output=True, text=True)
+    r = pancoat("analyze", str(tmp_path / "missing.h5"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1

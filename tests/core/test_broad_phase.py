@@ -2,8 +2,11 @@
 import numpy as np
 import pytest
 
+from factories import TABLET_8MM, scene_toml, sphere
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import Simulation
+
+DRUM = {"diameter": 0.15, "width": 0.04, "speed_rpm": 20}
 
 
 def brute_force_pairs(pos, cutoff, fixed):
@@ -15,10 +18,8 @@ def brute_force_pairs(pos, cutoff, fixed):
 
 @pytest.mark.parametrize("shape", ["tablet", "sphere"])
 def test_cell_list_equals_brute_force_on_a_settling_bed(shape):
-    part = ('shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032'
-            if shape == "tablet" else 'shape = "sphere"\ndiameter = 0.00756')
-    sim = Simulation(load_scene(f"[run]\ndt = 1e-5\n[particles]\n{part}\ncount = 400\n"
-                                "[drum]\ndiameter = 0.15\nwidth = 0.04\nspeed_rpm = 20\n"))
+    part = TABLET_8MM if shape == "tablet" else sphere(0.00756)
+    sim = Simulation(load_scene(scene_toml(run={"dt": 1e-5}, particles=part | {"count": 400}, drum=DRUM)))
     rng = np.random.default_rng(3)
     for _ in range(4):
         sim.run(int(rng.integers(500, 3000)))
@@ -35,18 +36,9 @@ def test_cell_list_equals_brute_force_on_a_settling_bed(shape):
 
 def test_scattered_particles_do_not_make_a_huge_grid():
     """Two far-apart bodies: the grid is coarsened instead of allocating (extent/cell)^3 cells."""
-    text = """
-gravity = [0, 0, 0]
-[particles]
-shape = "sphere"
-diameter = 0.001
-[[body]]
-position = [0, 0, 0]
-[[body]]
-position = [1000.0, 1000.0, 1000.0]
-[[body]]
-position = [0.0009, 0, 0]
-"""
+    text = scene_toml(gravity=[0, 0, 0], particles=sphere(0.001),
+                      bodies=[{"position": [0, 0, 0]}, {"position": [1000.0, 1000.0, 1000.0]},
+                              {"position": [0.0009, 0, 0]}])
     sim = Simulation(load_scene(text))
     i, j = sim.engine.neighbour_pairs()
     assert set(zip(i.tolist(), j.tolist())) == {(0, 2)}
@@ -55,9 +47,7 @@ position = [0.0009, 0, 0]
 def test_growing_the_pair_list_keeps_history_bit_for_bit(monkeypatch):
     """A list that starts far too small is grown during rebuilds (restoring the old list
     and its contact history first); the trajectory must not notice."""
-    text = ('[run]\ndt = 1e-5\n[particles]\nshape = "tablet"\ndiameter = 0.008\n'
-            'center_thickness = 0.0051\nedge_thickness = 0.0032\ncount = 300\n'
-            '[drum]\ndiameter = 0.15\nwidth = 0.04\nspeed_rpm = 20\n')
+    text = scene_toml(run={"dt": 1e-5}, particles=TABLET_8MM | {"count": 300}, drum=DRUM)
 
     def run():
         sim = Simulation(load_scene(text))

@@ -4,21 +4,16 @@ import math
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, scene_path, scene_toml, sphere
 from pancoat.core.contact import _probe
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import NumericalFailure, Simulation
 
-TABLET_420 = 'shape = "tablet"\ndiameter = 0.0105\ncenter_thickness = 0.0051\nedge_thickness = 0.0033'
-
-
-def scene(bodies, particles=TABLET_420, floor=True, material="", run="", gravity="[0, 0, -9.81]", extra=""):
-    text = f"gravity = {gravity}\n[run]\nduration = 1.0\n{run}\n[material]\n{material}\n[particles]\n{particles}\n"
-    if floor:
-        text += "[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n"
-    text += extra
-    for b in bodies:
-        text += "[[body]]\n" + "\n".join(f"{k} = {v}" for k, v in b.items()) + "\n"
-    return load_scene(text)
+def scene(bodies, particles=TABLET_420MG, floor=True, material=None, run=None, gravity=(0, 0, -9.81), drum=None):
+    """Bodies (dicts of [[body]] keys) over a floor at z = 0 (or none), run for 1 s."""
+    return load_scene(scene_toml(gravity=gravity, run={"duration": 1.0} | (run or {}), material=material or {},
+                                 particles=particles, floor=FLOOR if floor else None, drum=drum,
+                                 bodies=bodies))
 
 
 def touching(sim):
@@ -26,8 +21,8 @@ def touching(sim):
 
 
 def test_free_fall_matches_g_t2_over_2():
-    sim = Simulation(scene([{"position": "[0, 0, 1.0]", "velocity": "[0.3, 0, 0.5]"}], floor=False,
-                           run="dt = 1e-4"))
+    sim = Simulation(scene([{"position": [0, 0, 1.0], "velocity": [0.3, 0, 0.5]}], floor=False,
+                           run={"dt": 1e-4}))
     sim.run(2000)
     t = sim.time
     x = sim.state["position"][0]
@@ -36,12 +31,11 @@ def test_free_fall_matches_g_t2_over_2():
     assert x[2] == pytest.approx(1.0 + 0.5 * t - 0.5 * 9.81 * t * t, rel=1e-12)
 
 
-def drop_flat(dt="1e-6", restitution=0.707, friction=0.4):
+def drop_flat(dt=1e-6, restitution=0.707, friction=0.4):
     """A 420 mg tablet falls flat onto the floor; returns (v_in, v_out, contact_time, sim)."""
     half = 0.0051 / 2
-    sim = Simulation(scene([{"position": f"[0, 0, {half + 1e-4}]", "velocity": "[0, 0, -1.0]"}],
-                           material=f"restitution = {restitution}\nfriction = {friction}",
-                           run=f"dt = {dt}"))
+    sim = Simulation(scene([{"position": [0, 0, half + 1e-4], "velocity": [0, 0, -1.0]}],
+                           material={"restitution": restitution, "friction": friction}, run={"dt": dt}))
     def pushed():
         return abs(sim.state["force_torque"][0, 2]) > 0.0
 
@@ -80,11 +74,11 @@ def test_elastic_drop_restitution_one():
 def test_momentum_conserved_in_free_collision():
     # two tablets, no gravity, no walls, oblique impact with spin and friction
     sim = Simulation(scene([
-        {"position": "[0, 0, 0]", "velocity": "[0.2, 0, 0]", "angular_velocity": "[0, 5, 1]",
-         "orientation": "{axis = [1, 1, 0], angle_deg = 30}"},
-        {"position": "[0.0115, 0.002, 0.001]", "velocity": "[-0.3, 0.05, 0]",
-         "orientation": "{axis = [0, 1, 0], angle_deg = 70}"}],
-        floor=False, gravity="[0, 0, 0]", run="dt = 2e-6"))
+        {"position": [0, 0, 0], "velocity": [0.2, 0, 0], "angular_velocity": [0, 5, 1],
+         "orientation": {"axis": [1, 1, 0], "angle_deg": 30}},
+        {"position": [0.0115, 0.002, 0.001], "velocity": [-0.3, 0.05, 0],
+         "orientation": {"axis": [0, 1, 0], "angle_deg": 70}}],
+        floor=False, gravity=[0, 0, 0], run={"dt": 2e-6}))
     m = sim.state["mass"]
     p0 = (m[:, None] * sim.state["velocity"]).sum(axis=0)
     hit = False
@@ -101,12 +95,14 @@ def test_momentum_conserved_in_free_collision():
     assert abs(sim.state["velocity"][0, 0] - 0.2) > 1e-3
 
 
-def elastic_tumbler(spin, angle_deg, floor=True, gravity="[0, 0, -9.81]"):
-    return Simulation(scene([{"position": "[0, 0, 0.012]", "velocity": "[0.05, 0.02, 0]",
-                              "angular_velocity": f"[{spin[0]}, {spin[1]}, {spin[2]}]",
-                              "orientation": f"{{axis = [1, 0.3, 0], angle_deg = {angle_deg}}}"}],
-                            material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0",
-                            floor=floor, gravity=gravity))
+ELASTIC = {"restitution": 1.0, "friction": 0.0, "wall_friction": 0.0}
+
+
+def elastic_tumbler(spin, angle_deg, floor=True):
+    return Simulation(scene([{"position": [0, 0, 0.012], "velocity": [0.05, 0.02, 0],
+                              "angular_velocity": list(spin),
+                              "orientation": {"axis": [1, 0.3, 0], "angle_deg": angle_deg}}],
+                            material=ELASTIC, floor=floor))
 
 
 # Six tumbling starts.  Each bounce's error is of either sign (a contact starts and ends
@@ -150,9 +146,8 @@ def test_dt_auto_resolves_a_rim_landing():
     one: its lever arm lowers the effective mass (126 mg against the 420 mg tablet's
     421.6 mg), so it lasts 0.55 of the time.  Tilted 30 degrees, a tablet lands on its rim
     (taken from the mass alone, dt = auto gave this landing 31 steps)."""
-    sim = Simulation(scene([{"position": "[0, 0, 0.0075]", "velocity": "[0, 0, -0.3]",
-                             "orientation": "{axis = [1, 0, 0], angle_deg = 30}"}],
-                           material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0"))
+    sim = Simulation(scene([{"position": [0, 0, 0.0075], "velocity": [0, 0, -0.3],
+                             "orientation": {"axis": [1, 0, 0], "angle_deg": 30}}], material=ELASTIC))
     rim_column = list(sim.count_columns).index("particle-wall rim")
     steps, on_rim, was = 0, 0, False
     while True:
@@ -168,7 +163,7 @@ def test_dt_auto_resolves_a_rim_landing():
 
 
 def test_same_seed_one_thread_bit_identical():
-    text = open("resources/scenes/default.toml").read()
+    text = open(scene_path("default.toml")).read()
 
     def go():
         sim = Simulation(load_scene(text, overrides=["particles.count=60", "run.threads=1"]))
@@ -183,8 +178,7 @@ def test_same_seed_one_thread_bit_identical():
 def test_huge_dt_is_caught_with_a_clear_failure():
     # leapfrog on a linear spring is stable only for dt < 2 sqrt(m/k1) = 2.4e-4 s here;
     # 1e-3 s drives the tablet 40 % of its size into the floor in one step
-    sim = Simulation(scene([{"position": "[0, 0, 0.003]", "velocity": "[0, 0, -2]"}],
-                           run="dt = 1e-3"))
+    sim = Simulation(scene([{"position": [0, 0, 0.003], "velocity": [0, 0, -2]}], run={"dt": 1e-3}))
     with pytest.raises(NumericalFailure) as err:
         sim.run(400)
     assert "run.dt" in str(err.value)
@@ -198,23 +192,13 @@ def test_sphere_drum_carries_bed_up_the_rising_wall():
     omega = +y: the wall velocity omega e_y x p is -omega R e_x at the bottom, so the bed's
     centre of mass moves to x < 0; in a drum at rest it stays centred.
     """
-    text = """
-[run]
-dt = 2e-5
-[material]
-friction = 0.5
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 60
-[drum]
-diameter = 0.2
-width = 0.03
-speed_rpm = {rpm}
-"""
+    def drum(rpm):
+        return scene_toml(run={"dt": 2e-5}, material={"friction": 0.5}, particles=sphere(0.008) | {"count": 60},
+                          drum={"diameter": 0.2, "width": 0.03, "speed_rpm": rpm})
+
     com = {}
     for rpm in (0, 20):
-        sim = Simulation(load_scene(text.format(rpm=rpm)))
+        sim = Simulation(load_scene(drum(rpm)))
         sim.run(int(1.0 / 2e-5))
         com[rpm] = sim.state["position"][:, 0].mean()
     assert abs(com[0]) < 2e-3
@@ -226,25 +210,22 @@ def test_energy_growth_without_a_source_is_caught():
     limit 2 sqrt(m/k1) = 2.4e-4 s: the oscillation grows from nothing, and the energy
     check trips long before the overlap is large or anything is non-finite."""
     half = 0.0051 / 2
-    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
-                           material="restitution = 1.0", run="dt = 3e-4"))
+    sim = Simulation(scene([{"position": [0, 0, half - 1.4e-7]}], material={"restitution": 1.0}, run={"dt": 3e-4}))
     with pytest.raises(NumericalFailure) as err:
         for _ in range(2000):
             sim.run(1)
     assert "energy grew" in str(err.value)
     assert np.all(np.isfinite(sim.state["position"]))
     # and the same tablet at a stable dt rests quietly
-    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
-                           material="restitution = 1.0", run="dt = 1e-5"))
+    sim = Simulation(scene([{"position": [0, 0, half - 1.4e-7]}], material={"restitution": 1.0}, run={"dt": 1e-5}))
     for _ in range(200):
         sim.run(10)
 
 
 def test_free_sphere_spin_turns_orientation_by_omega_t():
     w = np.array([3.0, -4.0, 12.0])            # |w| = 13 rad/s
-    sim = Simulation(scene([{"position": "[0, 0, 0]", "angular_velocity": "[3.0, -4.0, 12.0]"}],
-                           particles='shape = "sphere"\ndiameter = 0.01', floor=False,
-                           gravity="[0, 0, 0]", run="dt = 1e-4"))
+    sim = Simulation(scene([{"position": [0, 0, 0], "angular_velocity": [3.0, -4.0, 12.0]}],
+                           particles=sphere(0.01), floor=False, gravity=[0, 0, 0], run={"dt": 1e-4}))
     sim.run(1000)                                # t = 0.1 s: 1.3 rad about w/|w|
     q = sim.state["orientation"][0]
     angle = 13.0 * sim.time
@@ -361,12 +342,11 @@ def test_hertz_sphere_against_the_drum_wall_takes_the_concave_radius():
     the contact lasts 2.9432 delta_max / v0 (Hertz), with the stiffness of the concave
     contact, 1/R* = 1/r - 1/R_drum.  With R* = r it would last 1.7 % longer."""
     r, E, nu, rho, v0, R = 0.004, 1e7, 0.3, 1200.0, 0.5, 0.05
-    sim = Simulation(scene([{"position": f"[{R - r - 1e-5}, 0, 0]", "velocity": f"[{v0}, 0, 0]"}],
-                           floor=False, particles=f'shape = "sphere"\ndiameter = {2 * r}',
-                           gravity="[0, 0, 0]", run="dt = 1e-7",
-                           material=f'normal_model = "hertz"\nyoungs_modulus = {E}\npoisson_ratio = {nu}\n'
-                                    f'restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0\ndensity = {rho}',
-                           extra=f"[drum]\ndiameter = {2 * R}\nwidth = 0.1\nspeed_rpm = 0.0\n"))
+    sim = Simulation(scene([{"position": [R - r - 1e-5, 0, 0], "velocity": [v0, 0, 0]}],
+                           floor=False, particles=sphere(2 * r), gravity=[0, 0, 0], run={"dt": 1e-7},
+                           material={"normal_model": "hertz", "youngs_modulus": E, "poisson_ratio": nu,
+                                     "restitution": 1.0, "friction": 0.0, "wall_friction": 0.0, "density": rho},
+                           drum={"diameter": 2 * R, "width": 0.1, "speed_rpm": 0.0}))
     steps, started = 0, False
     while steps < 100000:
         sim.run(1)

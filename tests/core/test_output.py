@@ -1,36 +1,26 @@
 """[output]: frames write only the fields asked for, at the interval asked for."""
-import subprocess
-import sys
-
 import h5py
 import numpy as np
 import pytest
 
+from factories import pancoat, scene_toml, sphere
 from pancoat.core.io import RunWriter, read_run
 from pancoat.core.runner import run_chunks
 from pancoat.core.scene import FRAME_FIELDS, SceneError, load_scene
 from pancoat.core.simulation import Simulation
 
-SCENE = """
-[run]
-duration = 0.01
-output_interval = 0.005
-dt = 1e-5
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 5
-[drum]
-diameter = 0.1
-width = 0.03
-speed_rpm = 10
-settle_time = 0.0
-{output}
-"""
+DRUM = scene_toml(run={"duration": 0.01, "output_interval": 0.005, "dt": 1e-5},
+                  particles=sphere(0.008) | {"count": 5},
+                  drum={"diameter": 0.1, "width": 0.03, "speed_rpm": 10, "settle_time": 0.0})
+
+
+def scene(output=""):
+    """Five spheres in a small drum, with an [output] table (TOML text) or none."""
+    return load_scene(DRUM + output + "\n")
 
 
 def run_to(tmp_path, output):
-    sc = load_scene(SCENE.format(output=output))
+    sc = scene(output)
     sim = Simulation(sc)
     path = tmp_path / "o.h5"
     with RunWriter(path, sim, "test") as w:
@@ -64,7 +54,7 @@ def test_no_fields_and_info_copes(tmp_path):
     _, path = run_to(tmp_path, "[output]\nfields = []")
     with h5py.File(path) as f:
         assert "position" not in f["frames"] and f["frames/time"].shape == (3,)
-    r = subprocess.run([sys.executable, "-m", "pancoat", "info", str(path)], capture_output=True, text=True)
+    r = pancoat("info", str(path))
     assert r.returncode == 0, r.stderr
     assert "5 spheres, 3 frames" in r.stdout and "frame fields: none" in r.stdout
 
@@ -79,18 +69,18 @@ def test_no_fields_and_info_copes(tmp_path):
 ])
 def test_bad_output_is_refused_naming_the_key(output, key):
     with pytest.raises(SceneError) as err:
-        load_scene(SCENE.format(output=output))
+        scene(output)
     assert err.value.key == key
     assert "\n" not in str(err.value)
 
 
 def test_output_round_trips_through_to_toml():
-    sc = load_scene(SCENE.format(output='[output]\nfields = ["orientation"]\ninterval = 0.002'))
+    sc = scene('[output]\nfields = ["orientation"]\ninterval = 0.002')
     assert load_scene(sc.to_toml()) == sc
 
 
 def test_frames_copy_only_the_fields_asked_for():
-    sim = Simulation(load_scene(SCENE.format(output="")))
+    sim = Simulation(scene())
     f = sim.frame(("position",))
     assert "position" in f and not any(k in f for k in ("orientation", "velocity", "angular_velocity"))
     assert set(FRAME_FIELDS) <= set(sim.frame())
