@@ -1,5 +1,5 @@
 """Extreme cases, each with a specific expected outcome: finite and bounded, the right
-answer, or a clear refusal (issue 6).  Decisions recorded here:
+answer, or a clear refusal.  Decisions recorded here:
 
 - Two bodies closer than 90 % of the particle size (coincident is the extreme) are
   refused at scene load: they would overlap by more than the guard's 10 % in any
@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, TABLET_8MM, pancoat, scene_path, scene_toml, sphere, write_scene
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.shapes import TabletGeometry
 from pancoat.core.simulation import Simulation
@@ -23,14 +24,12 @@ from pancoat.core.stability import check_scene
 
 PY = sys.executable
 E = 0.707
+#: the dissertation's 29 cm pan, 10.5 cm wide
+DRUM_29 = {"diameter": 0.29, "width": 0.105}
 
 # (L1, L2, L3) in mm: the shape families the geometry supports
 SHAPES = {"flat": (3.0, 3.0, 8.0), "lens": (0.0, 4.0, 10.0), "thin": (0.5, 0.8, 10.0),
           "near_spherical": (0.5, 9.9, 10.0)}
-
-
-def pancoat(*args):
-    return subprocess.run([PY, "-m", "pancoat", *args], capture_output=True, text=True)
 
 
 def lowest_point_depth(g: TabletGeometry, tilt: float) -> float:
@@ -52,33 +51,18 @@ def lowest_point_depth(g: TabletGeometry, tilt: float) -> float:
     return h
 
 
-def drop(dims_mm, tilt_deg, v0=1.0, material=""):
+def drop(dims_mm, tilt_deg, v0=1.0, material=None):
     """A tablet released 20 um above the floor moving down at v0, tilted about x.
     Returns (sim, vz at the end of the first contact, max depth, KE before and after)."""
     L1, L2, L3 = (x * 1e-3 for x in dims_mm)
     g = TabletGeometry(L1, L2, L3)
     z0 = float(lowest_point_depth(g, math.radians(tilt_deg))) + 2e-5
-    sim = Simulation(load_scene(f"""
-[run]
-duration = 0.01
-output_interval = 0.01
-[material]
-density = 1100.0
-friction = 0.4
-{material}
-[particles]
-shape = "tablet"
-diameter = {L3!r}
-center_thickness = {L2!r}
-edge_thickness = {L1!r}
-[[body]]
-position = [0.0, 0.0, {z0!r}]
-velocity = [0.0, 0.0, {-v0!r}]
-orientation = {{ axis = [1.0, 0.0, 0.0], angle_deg = {tilt_deg!r} }}
-[floor]
-point = [0.0, 0.0, 0.0]
-normal = [0.0, 0.0, 1.0]
-"""))
+    sim = Simulation(load_scene(scene_toml(
+        run={"duration": 0.01, "output_interval": 0.01},
+        material={"density": 1100.0, "friction": 0.4} | (material or {}),
+        particles={"shape": "tablet", "diameter": L3, "center_thickness": L2, "edge_thickness": L1},
+        floor=FLOOR, bodies=[{"position": [0.0, 0.0, z0], "velocity": [0.0, 0.0, -v0],
+                              "orientation": {"axis": [1.0, 0.0, 0.0], "angle_deg": tilt_deg}}])))
     ke0 = sim.energy()[0]
     touched, depth, vz = False, 0.0, None
     for _ in range(int(0.003 / sim.dt)):
@@ -126,7 +110,7 @@ def test_tablet_shapes_dropped_in_every_orientation(shape):
 def test_stiffness_1e8_with_dt_auto_is_finite_and_right():
     """k1 = 1e8 N/m (3400x the default): dt = auto follows the contact time down, the
     check passes, and the flat drop still rebounds at e = 0.707 with a tiny overlap."""
-    sim, g, vz, depth, ke0, ke1 = drop(SHAPES["flat"], 0.0, material="loading_stiffness = 1e8")
+    sim, g, vz, depth, ke0, ke1 = drop(SHAPES["flat"], 0.0, material={"loading_stiffness": 1e8})
     chk = check_scene(sim.scene)
     assert chk.stable and chk.steps_per_contact == pytest.approx(50, rel=0.05)
     assert vz == pytest.approx(E, rel=0.01)
@@ -135,7 +119,7 @@ def test_stiffness_1e8_with_dt_auto_is_finite_and_right():
 
 def test_dt_ten_times_the_limit_refused_then_caught_with_force(tmp_path):
     scene = tmp_path / "drop.toml"
-    scene.write_text(open("resources/scenes/drop_on_floor.toml").read())
+    scene.write_text(open(scene_path("drop_on_floor.toml")).read())
     limit = check_scene(load_scene(scene)).dt_limit
     dt = 10 * limit
     sets = ["--set", f"run.dt={dt!r}", "--set", "run.output_interval=0.005"]
@@ -152,48 +136,27 @@ def test_dt_ten_times_the_limit_refused_then_caught_with_force(tmp_path):
         assert np.all(np.isfinite(f["frames/position"][()]))
 
 
-@pytest.mark.parametrize("second", ["[0.0, 0.0, 0.0]", "[0.0, 0.0, 0.001]"])
+@pytest.mark.parametrize("second", [[0.0, 0.0, 0.0], [0.0, 0.0, 0.001]])
 def test_coincident_or_deeply_overlapping_tablets_are_refused_at_load(second):
-    text = """
-[particles]
-shape = "tablet"
-diameter = 0.0105
-center_thickness = 0.0051
-edge_thickness = 0.0033
-[[body]]
-position = [0.0, 0.0, 0.0]
-[[body]]
-position = SECOND
-"""
+    def two(second):
+        return scene_toml(particles=TABLET_420MG, bodies=[{"position": [0.0, 0.0, 0.0]}, {"position": second}])
+
     with pytest.raises(SceneError) as err:
-        load_scene(text.replace("SECOND", second))
+        load_scene(two(second))
     assert err.value.key == "body[1].position" and "body[0]" in str(err.value)
     # far enough apart: accepted
-    load_scene(text.replace("SECOND", "[0.0, 0.0, 0.006]"))
+    load_scene(two([0.0, 0.0, 0.006]))
 
 
-@pytest.mark.parametrize("shape, dims", [("tablet", "center_thickness = 0.0051\nedge_thickness = 0.0032"),
-                                         ("sphere", "")])
-def test_particle_exactly_on_the_drum_axis(shape, dims):
+@pytest.mark.parametrize("particles", [TABLET_8MM, sphere(0.008)], ids=["tablet", "sphere"])
+def test_particle_exactly_on_the_drum_axis(particles):
     """A particle at r = 0 (where the drum kernel's radial direction is undefined) falls,
     bounces out and stays at the wall near the bottom.  A lone tablet rocks and rolls there:
     at 1.5 s it sits 4-25 degrees up the rising side or just past the bottom, depending on
     dt (measured at 1e-6 to 3.7e-6 s), so the check is a 35 degree sector, not a spot."""
-    sim = Simulation(load_scene(f"""
-[run]
-duration = 1.5
-output_interval = 0.5
-[particles]
-shape = "{shape}"
-diameter = 0.008
-{dims}
-[[body]]
-position = [0.0, 0.0, 0.0]
-[drum]
-diameter = 0.29
-width = 0.105
-speed_rpm = 6
-"""))
+    sim = Simulation(load_scene(scene_toml(run={"duration": 1.5, "output_interval": 0.5}, particles=particles,
+                                           drum=DRUM_29 | {"speed_rpm": 6},
+                                           bodies=[{"position": [0.0, 0.0, 0.0]}])))
     sim.run(int(round(1.5 / sim.dt)))
     x, y, z = sim.state["position"][0]
     assert np.all(np.isfinite(sim.state["position"]))
@@ -202,23 +165,15 @@ speed_rpm = 6
 
 
 def test_60_rpm_in_a_29_cm_drum_froude_report_and_bounded_run():
-    text = """
-[run]
-duration = 0.3
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 40
-[drum]
-diameter = 0.29
-width = 0.05
-speed_rpm = {rpm}
-"""
-    chk = check_scene(load_scene(text.format(rpm=60)))
+    def text(rpm):
+        return scene_toml(run={"duration": 0.3}, particles=sphere(0.008) | {"count": 40},
+                          drum={"diameter": 0.29, "width": 0.05, "speed_rpm": rpm})
+
+    chk = check_scene(load_scene(text(60)))
     assert chk.froude == pytest.approx((2 * math.pi) ** 2 * 0.145 / 9.81, rel=1e-12)
     assert chk.regime.startswith("cataracting") and "76%" in chk.regime
-    assert check_scene(load_scene(text.format(rpm=90))).regime.startswith("centrifuging")
-    sim = Simulation(load_scene(text.format(rpm=60)))
+    assert check_scene(load_scene(text(90))).regime.startswith("centrifuging")
+    sim = Simulation(load_scene(text(60)))
     sim.run(int(round(0.3 / sim.dt)))
     pos = sim.state["position"]
     assert np.all(np.isfinite(pos))
@@ -227,22 +182,8 @@ speed_rpm = {rpm}
 
 
 def test_one_and_zero_particles_run_to_completion(tmp_path):
-    scene = tmp_path / "few.toml"
-    scene.write_text("""
-[run]
-duration = 0.01
-output_interval = 0.005
-[particles]
-shape = "tablet"
-diameter = 0.008
-center_thickness = 0.0051
-edge_thickness = 0.0032
-count = 1
-[drum]
-diameter = 0.29
-width = 0.105
-settle_time = 0.0
-""")
+    scene = write_scene(tmp_path / "few.toml", run={"duration": 0.01, "output_interval": 0.005},
+                        particles=TABLET_8MM | {"count": 1}, drum=DRUM_29 | {"settle_time": 0.0})
     for count in (1, 0):
         out = tmp_path / f"n{count}.h5"
         r = pancoat("run", str(scene), "-o", str(out), "--quiet", "--set", f"particles.count={count}")
@@ -261,23 +202,12 @@ def test_20000_tablets_construct_and_step_within_2_gb():
 import resource
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import Simulation
-sim = Simulation(load_scene('''
-[particles]
-shape = "tablet"
-diameter = 0.008
-center_thickness = 0.0051
-edge_thickness = 0.0032
-count = 20000
-[drum]
-diameter = 0.58
-width = 0.3
-speed_rpm = 6
-'''))
+sim = Simulation(load_scene(%r))
 sim.run(20)
 import numpy as np
 assert sim.n == 20000 and np.all(np.isfinite(sim.state["position"]))
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-"""
+""" % scene_toml(particles=TABLET_8MM | {"count": 20000}, drum={"diameter": 0.58, "width": 0.3, "speed_rpm": 6})
     r = subprocess.run([PY, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     rss_bytes = int(r.stdout.split()[-1]) * 1024

@@ -4,29 +4,30 @@ import math
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, TABLET_8MM, scene_toml, sphere
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.simulation import Simulation
 
-L1, L2, L3 = 3.3e-3, 5.1e-3, 10.5e-3
-TABLET = f'[particles]\nshape = "tablet"\ndiameter = {L3}\ncenter_thickness = {L2}\nedge_thickness = {L1}\n'
-LIQ = "[liquid]\nviscosity = 0.1\nsurface_tension = 0.021\nbridge_volume_ratio = 1.1e-4\n"
+L1, L2, L3 = 3.3e-3, 5.1e-3, 10.5e-3           # the 420 mg tablet: TABLET_420MG
+TABLET = scene_toml(particles=TABLET_420MG)
+LIQ = scene_toml(liquid={"viscosity": 0.1, "surface_tension": 0.021, "bridge_volume_ratio": 1.1e-4})
 
 
-def liquid_text(viscosity, surface_tension, s_c=1e-3, extra=""):
-    return (f"[liquid]\nviscosity = {viscosity!r}\nsurface_tension = {surface_tension!r}\n"
-            f"bridge_volume_ratio = 1.1e-4\nlimiting_separation = {s_c!r}\n{extra}")
+def liquid(viscosity, surface_tension, s_c=1e-3, **keys):
+    """A [liquid] table with Table 4.4's bridge volume."""
+    return {"viscosity": viscosity, "surface_tension": surface_tension, "bridge_volume_ratio": 1.1e-4,
+            "limiting_separation": s_c} | keys
 
 
-def pair_scene(liquid="", dt='"auto"', z=L2 + 2e-5, v=(0.0, 0.0, -1.5), offset=0.0, material="",
-               gravity="[0, 0, -9.81]", floor=False, tilt=0.0):
-    text = (f"gravity = {gravity}\n[run]\nduration = 1.0\ndt = {dt}\noutput_interval = 0.01\n"
-            f"[material]\n{material}\n" + TABLET +
-            "[[body]]\nposition = [0, 0, 0]\nfixed = true\n"
-            f"[[body]]\nposition = [0, {offset!r}, {z!r}]\nvelocity = [{v[0]!r}, {v[1]!r}, {v[2]!r}]\n"
-            f"orientation = {{axis = [1, 0, 0], angle_deg = {tilt!r}}}\n")
-    if floor:
-        text += "[floor]\npoint = [0, 0, -0.01]\nnormal = [0, 0, 1]\n"
-    return load_scene(text + liquid)
+def pair_scene(wet=None, dt="auto", z=L2 + 2e-5, v=(0.0, 0.0, -1.5), offset=0.0, material=None,
+               gravity=(0, 0, -9.81), floor=False, tilt=0.0):
+    """A tablet over a fixed one (cap above cap), moving at v; ``wet`` a [liquid] table or None."""
+    return load_scene(scene_toml(
+        gravity=gravity, run={"duration": 1.0, "dt": dt, "output_interval": 0.01}, material=material or {},
+        particles=TABLET_420MG, floor={"point": [0, 0, -0.01], "normal": [0, 0, 1]} if floor else None,
+        liquid=wet,
+        bodies=[{"position": [0, 0, 0], "fixed": True},
+                {"position": [0, offset, z], "velocity": list(v), "orientation": {"axis": [1, 0, 0], "angle_deg": tilt}}]))
 
 
 # ------------------------------------------------------------------------ scene keys
@@ -77,7 +78,7 @@ def test_dry_scene_never_runs_or_allocates_the_liquid_stage():
     assert eng.bridge_count() == (0, 0) and eng.bridge_dissipation == 0.0
     assert eng.cutoff == pytest.approx(2 * sim.scene.particles.geometry.bounding_radius + sim.skin)
     assert "liquid bridges (no [liquid] table)" in sim.explain()
-    wet = Simulation(pair_scene(liquid_text(0.1, 0.021)))
+    wet = Simulation(pair_scene(liquid(0.1, 0.021)))
     wet.run(2000)
     assert wet.engine.liquid_on and wet.engine.liquid_stage_runs == 2000
     assert wet.engine.cutoff > eng.cutoff    # the list reaches the rupture gap
@@ -94,7 +95,7 @@ def test_zero_viscosity_and_surface_tension_is_the_dry_run_bit_for_bit(wet_walls
     impact with friction, tilted, then onto a floor."""
     kw = dict(v=(0.2, 0.1, -1.2), offset=2e-3, tilt=8.0, floor=True)
     dry = Simulation(pair_scene(**kw))
-    wet = Simulation(pair_scene(liquid_text(0.0, 0.0, extra=f"wet_walls = {str(wet_walls).lower()}\n"), **kw))
+    wet = Simulation(pair_scene(liquid(0.0, 0.0, wet_walls=wet_walls), **kw))
     for _ in range(30):
         dry.run(200)
         wet.run(200)
@@ -108,7 +109,7 @@ def test_zero_viscosity_and_surface_tension_is_the_dry_run_bit_for_bit(wet_walls
 # ------------------------------------------------------------------------ energy
 def test_bridge_dissipation_never_negative_and_closes_the_energy_balance():
     """Elastic (e = 1), frictionless tablets: all energy lost is the bridges'."""
-    sim = Simulation(pair_scene(liquid_text(0.05, 0.021, 1e-4), material="restitution = 1.0\nfriction = 0.0",
+    sim = Simulation(pair_scene(liquid(0.05, 0.021, 1e-4), material={"restitution": 1.0, "friction": 0.0},
                                 v=(0.0, 0.0, -0.8)))
     e0 = sum(sim.energy())
     last = 0.0
@@ -129,8 +130,8 @@ def test_bridge_dissipation_never_negative_and_closes_the_energy_balance():
 def _rupture_time(viscosity, s_c, g_up, dt):
     """Tablet resting on a fixed one (just touching) pulled off by an upward body force
     g_up: the bridge's viscous creep sets when it breaks."""
-    sim = Simulation(pair_scene(liquid_text(viscosity, 0.0, s_c), dt=dt, z=L2 - 1e-9, v=(0.0, 0.0, 0.0),
-                                gravity=f"[0, 0, {g_up!r}]"))
+    sim = Simulation(pair_scene(liquid(viscosity, 0.0, s_c), dt=dt, z=L2 - 1e-9, v=(0.0, 0.0, 0.0),
+                                gravity=[0, 0, g_up]))
     vmax, dmax = 0.0, 0.0
     chunk = 200
     while True:
@@ -163,8 +164,8 @@ def test_stiff_dashpot_creeps_at_the_true_rate_at_dt_auto(viscosity, g_up):
     breaks when the creep law says, at dt = auto and at dt/10 alike: a splitting that
     simply stopped the relative motion each step would creep c dt/m_eff times too fast."""
     s_c = 1e-5
-    probe = Simulation(pair_scene(liquid_text(viscosity, 0.0, s_c)))
-    t_auto, vmax, dmax, sim = _rupture_time(viscosity, s_c, g_up, '"auto"')
+    probe = Simulation(pair_scene(liquid(viscosity, 0.0, s_c)))
+    t_auto, vmax, dmax, sim = _rupture_time(viscosity, s_c, g_up, "auto")
     lam = 6 * math.pi * viscosity * (sim.scene.particles.geometry.cap_radius / 2) ** 2 / s_c * sim.dt \
         / sim.scene.particles.geometry.mass(1100.0)
     assert lam > (1.0 if viscosity < 10 else 20.0)
@@ -175,7 +176,7 @@ def test_stiff_dashpot_creeps_at_the_true_rate_at_dt_auto(viscosity, g_up):
     assert vmax < 1.05 * 0.348e-3 * g_up * sim.scene.particles.geometry.mass(1100.0) / (
         6 * math.pi * viscosity * (sim.scene.particles.geometry.cap_radius / 2) ** 2)
     if viscosity < 10:
-        t_fine, _, _, _ = _rupture_time(viscosity, s_c, g_up, repr(sim.dt / 10))
+        t_fine, _, _, _ = _rupture_time(viscosity, s_c, g_up, sim.dt / 10)
         assert t_auto == pytest.approx(t_fine, rel=0.02)
     assert probe.engine.liquid_on
 
@@ -184,7 +185,7 @@ def test_stiff_dashpot_creeps_at_the_true_rate_at_dt_auto(viscosity, g_up):
 def test_stiff_impact_sticks_for_the_right_reason_and_stays_bounded(viscosity):
     """A 12 cm drop with S_c = 10 um: the dashpot stops the approach within u m/c (a few um),
     the tablet stays bridged, nothing blows up, and energy only goes."""
-    sim = Simulation(pair_scene(liquid_text(viscosity, 0.00725, 1e-5), v=(0.0, 0.0, -1.534)))
+    sim = Simulation(pair_scene(liquid(viscosity, 0.00725, 1e-5), v=(0.0, 0.0, -1.534)))
     e0 = sum(sim.energy())
     for _ in range(100):
         sim.run(50)
@@ -201,11 +202,10 @@ def test_many_stiff_bridges_on_one_body_stay_stable():
     """A stack of three tablets on a wetted floor at 30,960 cP, S_c = 10 um: the middle
     and bottom tablets carry two bridges each (mass split), explicit steps would diverge
     40-fold; kinetic + potential energy may only fall."""
-    text = ("gravity = [0, 0, -9.81]\n[run]\nduration = 1.0\noutput_interval = 0.01\n" + TABLET +
-            "[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n" +
-            "".join(f"[[body]]\nposition = [0, 0, {L2 / 2 + k * (L2 + 1e-5) + 1e-6!r}]\n"
-                    f"velocity = [0, 0, {-0.3 * k!r}]\n" for k in range(3)) +
-            liquid_text(30.96, 0.021, 1e-5, "wet_walls = true\n"))
+    text = scene_toml(gravity=[0, 0, -9.81], run={"duration": 1.0, "output_interval": 0.01},
+                      particles=TABLET_420MG, floor=FLOOR, liquid=liquid(30.96, 0.021, 1e-5, wet_walls=True),
+                      bodies=[{"position": [0, 0, L2 / 2 + k * (L2 + 1e-5) + 1e-6], "velocity": [0, 0, -0.3 * k]}
+                              for k in range(3)])
     sim = Simulation(load_scene(text))
     e0 = sum(sim.energy())
     for _ in range(60):
@@ -221,10 +221,9 @@ def test_bridges_survive_neighbour_list_rebuilds_and_growth_bit_for_bit(monkeypa
     """Bridge state is carried across rebuilds like the dry history: forcing extra
     rebuilds, or starting with a list far too small (grown mid-run), must not change
     the trajectory of a wet, settling bed."""
-    text = ('[run]\nduration = 1.0\n[particles]\nshape = "tablet"\ndiameter = 0.008\n'
-            'center_thickness = 0.0051\nedge_thickness = 0.0032\ncount = 40\n'
-            '[drum]\ndiameter = 0.06\nwidth = 0.03\nspeed_rpm = 20\n' +
-            liquid_text(0.2, 0.021, 1e-4, "wet_walls = true\n"))
+    text = scene_toml(run={"duration": 1.0}, particles=TABLET_8MM | {"count": 40},
+                      drum={"diameter": 0.06, "width": 0.03, "speed_rpm": 20},
+                      liquid=liquid(0.2, 0.021, 1e-4, wet_walls=True))
 
     def run(extra_rebuilds=False):
         sim = Simulation(load_scene(text))
@@ -249,18 +248,17 @@ def test_bridges_survive_neighbour_list_rebuilds_and_growth_bit_for_bit(monkeypa
             assert np.array_equal(ref.state[k], sim.state[k]), k
 
 
-def _sphere_pair(liquid="", threads=1):
-    return load_scene(f'[run]\nduration = 1.0\nthreads = {threads}\n[particles]\nshape = "sphere"\ndiameter = 0.008\n'
-                      '[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n'
-                      '[[body]]\nposition = [0, 0, 0.0041]\nvelocity = [0, 0, -0.5]\n'
-                      '[[body]]\nposition = [0.001, 0, 0.0125]\nvelocity = [0, 0, -1.0]\n' + liquid)
+def _sphere_pair(wet=None, threads=1):
+    return load_scene(scene_toml(run={"duration": 1.0, "threads": threads}, particles=sphere(0.008), floor=FLOOR,
+                                 liquid=wet, bodies=[{"position": [0, 0, 0.0041], "velocity": [0, 0, -0.5]},
+                                                     {"position": [0.001, 0, 0.0125], "velocity": [0, 0, -1.0]}]))
 
 
 def test_spheres_zero_liquid_is_dry_and_threads_agree():
     dry = Simulation(_sphere_pair())
-    zero = Simulation(_sphere_pair(liquid_text(0.0, 0.0, 1e-4, "wet_walls = true\n")))
-    wet1 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n")))
-    wet2 = Simulation(_sphere_pair(liquid_text(0.1, 0.021, 1e-4, "wet_walls = true\n"), threads=2))
+    zero = Simulation(_sphere_pair(liquid(0.0, 0.0, 1e-4, wet_walls=True)))
+    wet1 = Simulation(_sphere_pair(liquid(0.1, 0.021, 1e-4, wet_walls=True)))
+    wet2 = Simulation(_sphere_pair(liquid(0.1, 0.021, 1e-4, wet_walls=True), threads=2))
     for sim in (dry, zero, wet1, wet2):
         sim.run(3000)
     for k in ("position", "velocity", "omega_world"):

@@ -8,36 +8,27 @@ import math
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, scene_toml, sphere
 from pancoat.core.multisphere import place, tablet_mass_properties
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.shapes import TabletGeometry
 from pancoat.core.simulation import Simulation, body_mass_properties
 from pancoat.core.stability import check_scene
 
-L1, L2, L3 = 3.3e-3, 5.1e-3, 10.5e-3
-TABLET = f"diameter = {L3!r}\ncenter_thickness = {L2!r}\nedge_thickness = {L1!r}"
+L1, L2, L3 = 3.3e-3, 5.1e-3, 10.5e-3           # the 420 mg tablet: TABLET_420MG
+TABLET_KEYS = {k: v for k, v in TABLET_420MG.items() if k != "shape"}
 
 
-def particles(n=10, extra=""):
-    return f'[particles]\nshape = "multisphere"\nspheres = {n}\n{TABLET}\n{extra}'
+def particles(n=10, **keys):
+    """A [particles] table of the 420 mg tablet as a clump of n spheres."""
+    return {"shape": "multisphere", "spheres": n} | TABLET_KEYS | keys
 
 
-def bodies_scene(n, bodies, *, gravity=(0, 0, 0), friction=0.4, floor=False, duration=3e-3, dt=1e-6,
-                 extra=""):
-    text = f"""gravity = {list(gravity)}
-[run]
-duration = {duration!r}
-dt = {dt if isinstance(dt, str) else repr(dt)}
-output_interval = {duration!r}
-[material]
-friction = {friction!r}
-{particles(n, extra)}
-"""
-    if floor:
-        text += "[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n"
-    for b in bodies:
-        text += "[[body]]\n" + "\n".join(f"{k} = {v}" for k, v in b.items()) + "\n"
-    return load_scene(text)
+def bodies_scene(n, bodies, *, gravity=(0, 0, 0), friction=0.4, floor=False, duration=3e-3, dt=1e-6, **keys):
+    return load_scene(scene_toml(gravity=list(gravity),
+                                 run={"duration": duration, "dt": dt, "output_interval": duration},
+                                 material={"friction": friction}, particles=particles(n, **keys),
+                                 floor=FLOOR if floor else None, bodies=bodies))
 
 
 def scene_error(text):
@@ -49,25 +40,25 @@ def scene_error(text):
 
 # ------------------------------------------------------------------------- scene keys
 def test_spheres_only_with_multisphere():
-    err = scene_error(f'[particles]\nshape = "tablet"\nspheres = 10\n{TABLET}\n')
+    err = scene_error(scene_toml(particles={"shape": "tablet", "spheres": 10} | TABLET_KEYS))
     assert err.key == "particles.spheres"
-    err = scene_error(f'[particles]\nshape = "sphere"\ndiameter = 0.005\nmass_properties = "members"\n')
+    err = scene_error(scene_toml(particles=sphere(0.005) | {"mass_properties": "members"}))
     assert err.key == "particles.mass_properties"
 
 
 def test_multisphere_needs_a_valid_sphere_count():
-    err = scene_error(f'[particles]\nshape = "multisphere"\n{TABLET}\n')
+    err = scene_error(scene_toml(particles={"shape": "multisphere"} | TABLET_KEYS))
     assert err.key == "particles.spheres" and "required" in str(err)
-    assert scene_error(particles(0)).key == "particles.spheres"
-    assert scene_error(particles(0).replace("spheres = 0", 'spheres = "ten"')).key == "particles.spheres"
-    assert scene_error(particles(10, 'mass_properties = "exact"')).key == "particles.mass_properties"
+    assert scene_error(scene_toml(particles=particles(0))).key == "particles.spheres"
+    assert scene_error(scene_toml(particles=particles("ten"))).key == "particles.spheres"
+    assert scene_error(scene_toml(particles=particles(10, mass_properties="exact"))).key == "particles.mass_properties"
 
 
 def test_multisphere_refuses_hertz_and_liquid():
-    assert scene_error(particles(10) + '[material]\nnormal_model = "hertz"\nyoungs_modulus = 1e7\n'
+    assert scene_error(scene_toml(particles=particles(10), material={"normal_model": "hertz", "youngs_modulus": 1e7})
                        ).key == "material.normal_model"
-    assert scene_error(particles(10) + "[liquid]\nviscosity = 0.05\nsurface_tension = 0.02\n"
-                       "bridge_volume_ratio = 0.01\n").key == "liquid"
+    assert scene_error(scene_toml(particles=particles(10), liquid={"viscosity": 0.05, "surface_tension": 0.02,
+                                                                   "bridge_volume_ratio": 0.01})).key == "liquid"
 
 
 def test_mass_properties_tablet_by_default_or_members():
@@ -76,7 +67,7 @@ def test_mass_properties_tablet_by_default_or_members():
     m, inertia = body_mass_properties(base)
     tm, ti = tablet_mass_properties(g, base.material.density)
     assert m == pytest.approx(tm) and inertia == pytest.approx(ti)
-    mem = bodies_scene(26, [dict(position=[0, 0, 0])], extra='mass_properties = "members"')
+    mem = bodies_scene(26, [dict(position=[0, 0, 0])], mass_properties="members")
     ms = place(g, 26)
     m2, i2 = body_mass_properties(mem)
     assert m2 == pytest.approx(ms.mass(1100.0)) and m2 < 0.5 * tm     # fill 0.35
@@ -88,8 +79,7 @@ def test_mass_properties_tablet_by_default_or_members():
 def test_check_counts_members_landing_together():
     # 66 members of the Table 4.1 tablet: two layers of 33; landing flat puts the 33
     # springs in parallel, so the critical step is sqrt(33) shorter, with no lever arm
-    sc = bodies_scene(66, [dict(position=[0, 0, 0.003], velocity=[0, 0, -1])], floor=True,
-                      extra="", dt=1e-6)
+    sc = bodies_scene(66, [dict(position=[0, 0, 0.003], velocity=[0, 0, -1])], floor=True, dt=1e-6)
     chk = check_scene(sc)
     flat = [lim for lim in chk.limits if "members at once" in lim.interaction]
     assert len(flat) == 1 and flat[0].interaction.startswith("multisphere-wall normal, 33 members")
@@ -98,7 +88,7 @@ def test_check_counts_members_landing_together():
     assert flat[0].dt_critical == pytest.approx(2 * math.sqrt(m / (33 * k2)))
     assert chk.binding is flat[0] and chk.stable
     # dt = "auto" stays well inside it
-    auto = check_scene(bodies_scene(66, [dict(position=[0, 0, 0.003])], floor=True, dt='"auto"'))
+    auto = check_scene(bodies_scene(66, [dict(position=[0, 0, 0.003])], floor=True, dt="auto"))
     assert auto.stable and auto.margin > 4
 
 
@@ -137,7 +127,7 @@ def test_free_clump_collision_conserves_momentum():
     # oblique, off-centre and with friction, so both bodies pick up spin
     bodies = [dict(position=[0, 0, 0], velocity=[0.5, 0, 0], angular_velocity=[0, 3, 0]),
               dict(position=[0.0105, 0.003, 0.002], velocity=[-0.4, 0.1, 0],
-                   orientation="{ axis = [1, 1, 0], angle_deg = 35 }")]
+                   orientation={"axis": [1, 1, 0], "angle_deg": 35})]
     sc = bodies_scene(26, bodies, duration=4e-3)
     sim = Simulation(sc)
     m = sim.state["mass"][:, None]
@@ -159,7 +149,7 @@ def test_case_a_centre_drop_gives_no_spin():
     ms = place(TabletGeometry(L1, L2, L3), 10)
     gap = 2.0 * (-float(ms.centres[:, 2].min()) + ms.radius) + 2e-5
     v = math.sqrt(2 * G * DROP)
-    sc = bodies_scene(10, [dict(position=[0, 0, 0], fixed="true"),
+    sc = bodies_scene(10, [dict(position=[0, 0, 0], fixed=True),
                            dict(position=[0, 0, gap], velocity=[0, 0, -v])],
                       gravity=(0, 0, -9.81), duration=2e-3)
     sim = Simulation(sc)
@@ -170,16 +160,9 @@ def test_case_a_centre_drop_gives_no_spin():
 
 
 def test_small_drum_run_stays_finite_without_interpenetration():
-    text = particles(10, "count = 30") + """
-[drum]
-diameter = 0.08
-width = 0.03
-speed_rpm = 30
-settle_time = 0.1
-[run]
-duration = 0.1
-output_interval = 0.01
-"""
+    text = scene_toml(particles=particles(10, count=30),
+                      drum={"diameter": 0.08, "width": 0.03, "speed_rpm": 30, "settle_time": 0.1},
+                      run={"duration": 0.1, "output_interval": 0.01})
     sim = Simulation(load_scene(text))
     sim.run(int(round(sim.total_duration / sim.dt)))          # raises NumericalFailure on trouble
     st = sim.state

@@ -1,35 +1,17 @@
 """Scene loading: schema, defaults, every validation rule (by key path), overrides, round trip."""
 
 import math
-from pathlib import Path
 
 import pytest
 
+from factories import SCENES, TABLET_8MM, scene_toml, sphere
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.shapes import SphereGeometry, TabletGeometry
 
-SCENES = Path(__file__).resolve().parents[2] / "resources" / "scenes"
-
-TABLET = """
-[particles]
-shape = "tablet"
-diameter = 0.008
-center_thickness = 0.0051
-edge_thickness = 0.0032
-"""
-
-SPHERE = """
-[particles]
-shape = "sphere"
-diameter = 0.00756
-"""
-
-DRUM = """
-[drum]
-diameter = 0.29
-width = 0.105
-speed_rpm = 6
-"""
+# the loader's own tests work on TOML text: these are its building blocks
+TABLET = scene_toml(particles=TABLET_8MM)
+SPHERE = scene_toml(particles=sphere(0.00756))
+DRUM = scene_toml(drum={"diameter": 0.29, "width": 0.105, "speed_rpm": 6})
 
 
 def fails(text, overrides=()):
