@@ -3,7 +3,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
@@ -105,9 +104,15 @@ def test_sigint_and_sigterm_leave_a_readable_file(small_scene, tmp_path):
                               "--set", "run.duration=100", "--set", "run.output_interval=0.001"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         # the first stderr line comes once the simulation is built and the file is open;
-        # (the HDF5 file is locked by the writer, so it is not polled from here)
+        # then a progress line after the first chunk (and every 5 s after, stderr not being
+        # a terminal) says how far the run got.  (The HDF5 file is locked by the writer,
+        # so it is not polled from here.)  Interrupted past t = 2.5 ms, 3 frames are written.
         assert p.stderr.readline().startswith("pancoat:")
-        time.sleep(1.5)
+        while True:
+            line = p.stderr.readline()
+            assert line, "the run ended before it was interrupted"
+            if line.startswith("t = ") and float(line.split()[2]) >= 0.0025:
+                break
         p.send_signal(sig)
         _, err = p.communicate(timeout=30)
         assert p.returncode == 130, err

@@ -224,6 +224,7 @@ def test_a_failing_case_is_recorded_and_the_others_finish(tmp_path):
         assert not bool(f.attrs["complete"]) and np.all(np.isfinite(f["frames/position"][()]))
 
 
+@pytest.mark.slow
 def test_sweep_survives_a_killed_worker(tmp_path):
     """A worker killed mid-case: Dask reruns that case elsewhere; the result is unchanged."""
     from distributed import Client, LocalCluster
@@ -269,6 +270,7 @@ def test_sweep_survives_a_killed_worker(tmp_path):
         assert np.array_equal(a["frames/position"][()], b["frames/position"][()])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["sigint-default", "sigint-ignored"])
 def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path, inherited):
     # sigint-ignored: started as `nohup pancoat sweep ... &` from a script (or a CI runner)

@@ -112,6 +112,7 @@ def elastic_tumbler(spin, angle_deg, floor=True):
 TUMBLES = [((7 + k, -3 + 0.5 * k, 11 - k), 40 + 3 * k) for k in range(0, 12, 2)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spin, angle_deg", TUMBLES)
 def test_energy_drift_elastic_frictionless_bounces(spin, angle_deg):
     """e = 1, mu = 0, dt = auto: a tumbling tablet bouncing on the floor keeps its energy."""
@@ -286,6 +287,7 @@ def test_tangential_law_cube_root_is_accurate():
     assert all(correctly_rounded_cbrt(float(v) ** 3) == v for v in c)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["tablet", "sphere"])
 def test_pairs_kept_apart_by_the_motion_budget_change_nothing(shape):
     """A dry pair proven apart is not evaluated again until the motion budget says it may

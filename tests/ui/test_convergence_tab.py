@@ -1,16 +1,15 @@
 """The "Error vs run time" tab: a study of the form's scene, run in the background, shown
 as a table and a log-log plot; bad fields are named; Cancel stops between chunks."""
 import math
-import os
 
 import pytest
 from PySide6.QtCore import Qt
 
+from factories import scene_path
 from pancoat.core.scene import load_scene
 from pancoat.ui.convergence_tab import SHORT_COUNT, SHORT_DURATION, short_scene
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-TWO_TABLETS = os.path.join(REPO, "resources", "scenes", "two_tablets_table43.toml")
+TWO_TABLETS = scene_path("two_tablets_table43.toml")
 
 
 def two_tablet_file(tmp_path, duration):

@@ -9,9 +9,6 @@ from PySide6.QtCore import Qt
 
 from pancoat.core.io import read_run
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SCREENSHOTS = os.path.join(REPO, "out", "screenshots")
-
 
 def fill_sphere_form(qtbot, win, duration=30.0):
     """Type the sphere test scene into the form, field by field, in the shown units."""
@@ -36,7 +33,7 @@ def fill_sphere_form(qtbot, win, duration=30.0):
     assert f.scene.material.loading_stiffness == 2000.0
 
 
-def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
+def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window, tmp_path):
     win = window
     fill_sphere_form(qtbot, win)
     assert win.run_btn.isEnabled()
@@ -64,16 +61,18 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
     assert 0 < win.progress.value() < 1000
     img = win.view.image
     assert img.shape[0] == win.view.height() and img.shape[1] == win.view.width()
-    os.makedirs(SCREENSHOTS, exist_ok=True)
-    shot = os.path.join(SCREENSHOTS, "main_window.png")
-    assert win.grab().save(shot, "PNG") and os.path.getsize(shot) > 10_000
-    # Pause holds the simulated time between chunks; Resume goes on
+    shot = tmp_path / "main_window.png"
+    assert win.grab().save(str(shot), "PNG") and shot.stat().st_size > 10_000
+    # Pause holds the simulated time between chunks; Resume goes on.  A pause is the
+    # absence of progress, so it is watched over a window: running, a chunk (~0.2 s of
+    # wall time) would add a point about five times a second; paused, only the chunk
+    # under way (and one already queued to the GUI) may still arrive.
+    n0 = len(win.plots.t_ke)
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     assert win.run_state == "paused" and win.pause_btn.text() == "Resume"
-    qtbot.wait(400)                                  # the chunk under way ends
+    qtbot.wait(1500)
+    assert len(win.plots.t_ke) <= n0 + 2
     t_paused = win.plots.t_ke[-1]
-    qtbot.wait(400)
-    assert win.plots.t_ke[-1] == t_paused
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     qtbot.waitUntil(lambda: win.plots.t_ke[-1] > t_paused, timeout=5000)
     # Stop takes effect within half a second (one chunk is ~0.2 s)

@@ -97,7 +97,10 @@ def test_rendering_releases_the_gil(tablet_renderer):
 
     th = threading.Thread(target=spin)
     th.start()
-    time.sleep(0.2)
+    deadline = time.perf_counter() + 10.0
+    while ticks[0] < 20 and time.perf_counter() < deadline:      # until the ticker is going
+        time.sleep(0.001)
+    assert ticks[0] >= 20, "the ticker thread never ran"
     t0, c0 = time.perf_counter(), ticks[0]
     n = 0
     while time.perf_counter() - t0 < 0.5 or n == 0:
