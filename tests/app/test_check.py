@@ -85,7 +85,7 @@ def test_check_json_and_drum_froude(make_scene):
     d = json.loads(r.stdout)
     assert d["froude"] == pytest.approx((2 * math.pi) ** 2 * 0.145 / 9.81)
     # 60 rpm is 76 % of this drum's critical speed 78.55 rpm: fast cataracting, not yet
-    # centrifuging by the Froude criterion (Fr >= 1, physics.md §6)
+    # centrifuging by the Froude criterion (Fr >= 1, docs/physics.md)
     assert d["regime"].startswith("cataracting") and "78.55 rpm" in d["regime"]
     r = pancoat("check", str(scene), "--json", "--set", "drum.speed_rpm=90")
     assert json.loads(r.stdout)["regime"].startswith("centrifuging")

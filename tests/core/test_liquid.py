@@ -1,4 +1,4 @@
-"""Liquid bridges (physics.md §4): what the model and its integration guarantee."""
+"""Liquid bridges (docs/physics.md): what the model and its integration guarantee."""
 import math
 
 import numpy as np
@@ -77,12 +77,13 @@ def test_dry_scene_never_runs_or_allocates_the_liquid_stage():
     assert not eng.liquid_on and eng.liquid_stage_runs == 0 and eng.liquid_capacity == 0
     assert eng.bridge_count() == (0, 0) and eng.bridge_dissipation == 0.0
     assert eng.cutoff == pytest.approx(2 * sim.scene.particles.geometry.bounding_radius + sim.skin)
-    assert "liquid bridges (no [liquid] table)" in sim.explain()
+    assert "liquid bridges" in sim.explain().split("not run:")[1]
     wet = Simulation(pair_scene(liquid(0.1, 0.021)))
     wet.run(2000)
     assert wet.engine.liquid_on and wet.engine.liquid_stage_runs == 2000
     assert wet.engine.cutoff > eng.cutoff    # the list reaches the rupture gap
-    assert "3b liquid bridges" in wet.explain()
+    stages, not_run = wet.explain().split("not run:")
+    assert "liquid bridges" in stages and "liquid" not in not_run
 
 
 def _state(sim):

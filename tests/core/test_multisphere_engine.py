@@ -110,7 +110,7 @@ def test_member_list_leaves_out_own_body_and_matches_brute_force():
 @pytest.mark.parametrize("n", [10, 66])
 def test_flat_drop_rebounds_with_the_law_restitution_and_no_spin(n):
     # members of the bottom layer land together: the clump rebounds like one contact
-    # with k1 and k2 = k1/e^2 (physics.md §5), so v_out/v_in = e = 0.707
+    # with k1 and k2 = k1/e^2 (docs/physics.md, multi-sphere tablets), so v_out/v_in = e = 0.707
     ms = place(TabletGeometry(L1, L2, L3), n)
     z0 = -float(ms.centres[:, 2].min()) + ms.radius + 1e-5
     sc = bodies_scene(n, [dict(position=[0, 0, z0], velocity=[0, 0, -1.0])], floor=True)
