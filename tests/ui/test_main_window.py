@@ -63,16 +63,19 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window, tmp_
     assert img.shape[0] == win.view.height() and img.shape[1] == win.view.width()
     shot = tmp_path / "main_window.png"
     assert win.grab().save(str(shot), "PNG") and shot.stat().st_size > 10_000
-    # Pause holds the simulated time between chunks; Resume goes on.  A pause is the
-    # absence of progress, so it is watched over a window: running, a chunk (~0.2 s of
-    # wall time) would add a point about five times a second; paused, only the chunk
-    # under way (and one already queued to the GUI) may still arrive.
-    n0 = len(win.plots.t_ke)
+    # Pause holds the simulated time between chunks; Resume goes on.  Once the GUI has
+    # drawn every chunk the worker finished, only the chunk under way may still come; a
+    # pause is the absence of progress, so it is then watched over a window in which a
+    # running drum would add a point every ~0.2 s (a chunk's wall time).
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     assert win.run_state == "paused" and win.pause_btn.text() == "Resume"
+    sim = win.worker.sim
+    qtbot.waitUntil(lambda: win.plots.t_ke[-1] == sim.time, timeout=5000)
+    n1 = len(win.plots.t_ke)
     qtbot.wait(1500)
-    assert len(win.plots.t_ke) <= n0 + 2
+    assert len(win.plots.t_ke) <= n1 + 1
     t_paused = win.plots.t_ke[-1]
+    assert sim.time == t_paused                      # the simulation stood still
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     qtbot.waitUntil(lambda: win.plots.t_ke[-1] > t_paused, timeout=5000)
     # Stop takes effect within half a second (one chunk is ~0.2 s)
