@@ -158,7 +158,8 @@ def _creep_closed_form(sim, viscosity, s_c, g_up):
     return tau * (1 + math.log(s_r / s_c))
 
 
-@pytest.mark.parametrize("viscosity, g_up", [(2.0, 16 * 9.81), (30.96, 100 * 9.81)])
+# (2000 cP also runs at dt/10: ~30 s)
+@pytest.mark.parametrize("viscosity, g_up", [pytest.param(2.0, 16 * 9.81, marks=pytest.mark.slow), (30.96, 100 * 9.81)])
 def test_stiff_dashpot_creeps_at_the_true_rate_at_dt_auto(viscosity, g_up):
     """2000 cP and Fig. 4.26's 30,960 cP at S_c = 10 um: c dt/m_eff at dt = auto is ~1.4 and ~20
     (explicit steps diverge above 2).  The run stays finite and bounded and the bridge
