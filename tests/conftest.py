@@ -13,8 +13,8 @@ UI = Path(__file__).resolve().parent / "ui"
 
 
 def pytest_configure(config):
-    """A missing or stale compiled core stops the run with one clear line, rather than
-    failing (or skipping) test by test."""
+    """A compiled core that is missing (or does not load) stops the run with one clear
+    line, rather than failing (or skipping) test by test."""
     for name in COMPILED:
         try:
             importlib.import_module(name)

@@ -70,10 +70,8 @@ def scene_toml(*, gravity=None, bodies=(), **tables):
 
 
 def write_scene(path, **kw):
-    """Write ``scene_toml(**kw)`` to ``path`` (a file, or a directory to hold scene.toml)."""
+    """Write ``scene_toml(**kw)`` to the file ``path``; return it as a Path."""
     path = Path(path)
-    if path.is_dir():
-        path = path / "scene.toml"
     path.write_text(scene_toml(**kw))
     return path
 

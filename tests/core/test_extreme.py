@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
-from factories import FLOOR, TABLET_420MG, TABLET_8MM, pancoat, scene_path, scene_toml, sphere, write_scene
+from factories import FLOOR, TABLET_420MG, TABLET_8MM, pancoat, scene_path, scene_toml, sphere
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.core.shapes import TabletGeometry
 from pancoat.core.simulation import Simulation
@@ -181,9 +181,9 @@ def test_60_rpm_in_a_29_cm_drum_froude_report_and_bounded_run():
     assert np.max(np.linalg.norm(sim.state["velocity"], axis=1)) < 3 * 2 * math.pi * 0.145
 
 
-def test_one_and_zero_particles_run_to_completion(tmp_path):
-    scene = write_scene(tmp_path / "few.toml", run={"duration": 0.01, "output_interval": 0.005},
-                        particles=TABLET_8MM | {"count": 1}, drum=DRUM_29 | {"settle_time": 0.0})
+def test_one_and_zero_particles_run_to_completion(make_scene, tmp_path):
+    scene = make_scene("few.toml", run={"duration": 0.01, "output_interval": 0.005},
+                       particles=TABLET_8MM | {"count": 1}, drum=DRUM_29 | {"settle_time": 0.0})
     for count in (1, 0):
         out = tmp_path / f"n{count}.h5"
         r = pancoat("run", str(scene), "-o", str(out), "--quiet", "--set", f"particles.count={count}")
