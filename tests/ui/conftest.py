@@ -19,6 +19,7 @@ from pancoat.core.runner import run_chunks  # noqa: E402
 from pancoat.core.scene import load_scene  # noqa: E402
 from pancoat.core.simulation import Simulation  # noqa: E402
 
+
 def spheres(duration):
     """70 soft 8 mm spheres in a 12 cm drum: a free surface the analysis can fit (it needs
     >= 50 particles) at ~0.4 s simulated per wall second on a shared machine."""
