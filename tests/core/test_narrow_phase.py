@@ -190,6 +190,7 @@ def with_L(sh, name):
 N_TT = int(os.environ.get("PANCOAT_NP_POSES", 17000))  # per shape; 6 shapes -> 1.02e5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SHAPES))
 def test_tablet_tablet_matches_oracle(name):
     rng = np.random.default_rng(zlib.crc32(name.encode()))
@@ -463,6 +464,7 @@ def oracle_drum(so, x, a, Rd, K=4001):
     return best - Rd
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(SHAPES))
 def test_tablet_drum_matches_oracle(name):
     rng = np.random.default_rng(11)
