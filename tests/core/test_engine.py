@@ -4,20 +4,16 @@ import math
 import numpy as np
 import pytest
 
+from factories import FLOOR, TABLET_420MG, scene_path, scene_toml, sphere
+from pancoat.core.contact import _probe
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import NumericalFailure, Simulation
 
-TABLET_420 = 'shape = "tablet"\ndiameter = 0.0105\ncenter_thickness = 0.0051\nedge_thickness = 0.0033'
-
-
-def scene(bodies, particles=TABLET_420, floor=True, material="", run="", gravity="[0, 0, -9.81]", extra=""):
-    text = f"gravity = {gravity}\n[run]\nduration = 1.0\n{run}\n[material]\n{material}\n[particles]\n{particles}\n"
-    if floor:
-        text += "[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n"
-    text += extra
-    for b in bodies:
-        text += "[[body]]\n" + "\n".join(f"{k} = {v}" for k, v in b.items()) + "\n"
-    return load_scene(text)
+def scene(bodies, particles=TABLET_420MG, floor=True, material=None, run=None, gravity=(0, 0, -9.81), drum=None):
+    """Bodies (dicts of [[body]] keys) over a floor at z = 0 (or none), run for 1 s."""
+    return load_scene(scene_toml(gravity=gravity, run={"duration": 1.0} | (run or {}), material=material or {},
+                                 particles=particles, floor=FLOOR if floor else None, drum=drum,
+                                 bodies=bodies))
 
 
 def touching(sim):
@@ -25,8 +21,8 @@ def touching(sim):
 
 
 def test_free_fall_matches_g_t2_over_2():
-    sim = Simulation(scene([{"position": "[0, 0, 1.0]", "velocity": "[0.3, 0, 0.5]"}], floor=False,
-                           run="dt = 1e-4"))
+    sim = Simulation(scene([{"position": [0, 0, 1.0], "velocity": [0.3, 0, 0.5]}], floor=False,
+                           run={"dt": 1e-4}))
     sim.run(2000)
     t = sim.time
     x = sim.state["position"][0]
@@ -35,12 +31,11 @@ def test_free_fall_matches_g_t2_over_2():
     assert x[2] == pytest.approx(1.0 + 0.5 * t - 0.5 * 9.81 * t * t, rel=1e-12)
 
 
-def drop_flat(dt="1e-6", restitution=0.707, friction=0.4):
+def drop_flat(dt=1e-6, restitution=0.707, friction=0.4):
     """A 420 mg tablet falls flat onto the floor; returns (v_in, v_out, contact_time, sim)."""
     half = 0.0051 / 2
-    sim = Simulation(scene([{"position": f"[0, 0, {half + 1e-4}]", "velocity": "[0, 0, -1.0]"}],
-                           material=f"restitution = {restitution}\nfriction = {friction}",
-                           run=f"dt = {dt}"))
+    sim = Simulation(scene([{"position": [0, 0, half + 1e-4], "velocity": [0, 0, -1.0]}],
+                           material={"restitution": restitution, "friction": friction}, run={"dt": dt}))
     def pushed():
         return abs(sim.state["force_torque"][0, 2]) > 0.0
 
@@ -79,11 +74,11 @@ def test_elastic_drop_restitution_one():
 def test_momentum_conserved_in_free_collision():
     # two tablets, no gravity, no walls, oblique impact with spin and friction
     sim = Simulation(scene([
-        {"position": "[0, 0, 0]", "velocity": "[0.2, 0, 0]", "angular_velocity": "[0, 5, 1]",
-         "orientation": "{axis = [1, 1, 0], angle_deg = 30}"},
-        {"position": "[0.0115, 0.002, 0.001]", "velocity": "[-0.3, 0.05, 0]",
-         "orientation": "{axis = [0, 1, 0], angle_deg = 70}"}],
-        floor=False, gravity="[0, 0, 0]", run="dt = 2e-6"))
+        {"position": [0, 0, 0], "velocity": [0.2, 0, 0], "angular_velocity": [0, 5, 1],
+         "orientation": {"axis": [1, 1, 0], "angle_deg": 30}},
+        {"position": [0.0115, 0.002, 0.001], "velocity": [-0.3, 0.05, 0],
+         "orientation": {"axis": [0, 1, 0], "angle_deg": 70}}],
+        floor=False, gravity=[0, 0, 0], run={"dt": 2e-6}))
     m = sim.state["mass"]
     p0 = (m[:, None] * sim.state["velocity"]).sum(axis=0)
     hit = False
@@ -100,12 +95,14 @@ def test_momentum_conserved_in_free_collision():
     assert abs(sim.state["velocity"][0, 0] - 0.2) > 1e-3
 
 
-def elastic_tumbler(spin, angle_deg, floor=True, gravity="[0, 0, -9.81]"):
-    return Simulation(scene([{"position": "[0, 0, 0.012]", "velocity": "[0.05, 0.02, 0]",
-                              "angular_velocity": f"[{spin[0]}, {spin[1]}, {spin[2]}]",
-                              "orientation": f"{{axis = [1, 0.3, 0], angle_deg = {angle_deg}}}"}],
-                            material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0",
-                            floor=floor, gravity=gravity))
+ELASTIC = {"restitution": 1.0, "friction": 0.0, "wall_friction": 0.0}
+
+
+def elastic_tumbler(spin, angle_deg, floor=True):
+    return Simulation(scene([{"position": [0, 0, 0.012], "velocity": [0.05, 0.02, 0],
+                              "angular_velocity": list(spin),
+                              "orientation": {"axis": [1, 0.3, 0], "angle_deg": angle_deg}}],
+                            material=ELASTIC, floor=floor))
 
 
 # Six tumbling starts.  Each bounce's error is of either sign (a contact starts and ends
@@ -115,6 +112,7 @@ def elastic_tumbler(spin, angle_deg, floor=True, gravity="[0, 0, -9.81]"):
 TUMBLES = [((7 + k, -3 + 0.5 * k, 11 - k), 40 + 3 * k) for k in range(0, 12, 2)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spin, angle_deg", TUMBLES)
 def test_energy_drift_elastic_frictionless_bounces(spin, angle_deg):
     """e = 1, mu = 0, dt = auto: a tumbling tablet bouncing on the floor keeps its energy."""
@@ -149,9 +147,8 @@ def test_dt_auto_resolves_a_rim_landing():
     one: its lever arm lowers the effective mass (126 mg against the 420 mg tablet's
     421.6 mg), so it lasts 0.55 of the time.  Tilted 30 degrees, a tablet lands on its rim
     (taken from the mass alone, dt = auto gave this landing 31 steps)."""
-    sim = Simulation(scene([{"position": "[0, 0, 0.0075]", "velocity": "[0, 0, -0.3]",
-                             "orientation": "{axis = [1, 0, 0], angle_deg = 30}"}],
-                           material="restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0"))
+    sim = Simulation(scene([{"position": [0, 0, 0.0075], "velocity": [0, 0, -0.3],
+                             "orientation": {"axis": [1, 0, 0], "angle_deg": 30}}], material=ELASTIC))
     rim_column = list(sim.count_columns).index("particle-wall rim")
     steps, on_rim, was = 0, 0, False
     while True:
@@ -167,7 +164,7 @@ def test_dt_auto_resolves_a_rim_landing():
 
 
 def test_same_seed_one_thread_bit_identical():
-    text = open("resources/scenes/default.toml").read()
+    text = open(scene_path("default.toml")).read()
 
     def go():
         sim = Simulation(load_scene(text, overrides=["particles.count=60", "run.threads=1"]))
@@ -182,8 +179,7 @@ def test_same_seed_one_thread_bit_identical():
 def test_huge_dt_is_caught_with_a_clear_failure():
     # leapfrog on a linear spring is stable only for dt < 2 sqrt(m/k1) = 2.4e-4 s here;
     # 1e-3 s drives the tablet 40 % of its size into the floor in one step
-    sim = Simulation(scene([{"position": "[0, 0, 0.003]", "velocity": "[0, 0, -2]"}],
-                           run="dt = 1e-3"))
+    sim = Simulation(scene([{"position": [0, 0, 0.003], "velocity": [0, 0, -2]}], run={"dt": 1e-3}))
     with pytest.raises(NumericalFailure) as err:
         sim.run(400)
     assert "run.dt" in str(err.value)
@@ -197,23 +193,13 @@ def test_sphere_drum_carries_bed_up_the_rising_wall():
     omega = +y: the wall velocity omega e_y x p is -omega R e_x at the bottom, so the bed's
     centre of mass moves to x < 0; in a drum at rest it stays centred.
     """
-    text = """
-[run]
-dt = 2e-5
-[material]
-friction = 0.5
-[particles]
-shape = "sphere"
-diameter = 0.008
-count = 60
-[drum]
-diameter = 0.2
-width = 0.03
-speed_rpm = {rpm}
-"""
+    def drum(rpm):
+        return scene_toml(run={"dt": 2e-5}, material={"friction": 0.5}, particles=sphere(0.008) | {"count": 60},
+                          drum={"diameter": 0.2, "width": 0.03, "speed_rpm": rpm})
+
     com = {}
     for rpm in (0, 20):
-        sim = Simulation(load_scene(text.format(rpm=rpm)))
+        sim = Simulation(load_scene(drum(rpm)))
         sim.run(int(1.0 / 2e-5))
         com[rpm] = sim.state["position"][:, 0].mean()
     assert abs(com[0]) < 2e-3
@@ -225,25 +211,22 @@ def test_energy_growth_without_a_source_is_caught():
     limit 2 sqrt(m/k1) = 2.4e-4 s: the oscillation grows from nothing, and the energy
     check trips long before the overlap is large or anything is non-finite."""
     half = 0.0051 / 2
-    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
-                           material="restitution = 1.0", run="dt = 3e-4"))
+    sim = Simulation(scene([{"position": [0, 0, half - 1.4e-7]}], material={"restitution": 1.0}, run={"dt": 3e-4}))
     with pytest.raises(NumericalFailure) as err:
         for _ in range(2000):
             sim.run(1)
     assert "energy grew" in str(err.value)
     assert np.all(np.isfinite(sim.state["position"]))
     # and the same tablet at a stable dt rests quietly
-    sim = Simulation(scene([{"position": f"[0, 0, {half - 1.4e-7}]"}],
-                           material="restitution = 1.0", run="dt = 1e-5"))
+    sim = Simulation(scene([{"position": [0, 0, half - 1.4e-7]}], material={"restitution": 1.0}, run={"dt": 1e-5}))
     for _ in range(200):
         sim.run(10)
 
 
 def test_free_sphere_spin_turns_orientation_by_omega_t():
     w = np.array([3.0, -4.0, 12.0])            # |w| = 13 rad/s
-    sim = Simulation(scene([{"position": "[0, 0, 0]", "angular_velocity": "[3.0, -4.0, 12.0]"}],
-                           particles='shape = "sphere"\ndiameter = 0.01', floor=False,
-                           gravity="[0, 0, 0]", run="dt = 1e-4"))
+    sim = Simulation(scene([{"position": [0, 0, 0], "angular_velocity": [3.0, -4.0, 12.0]}],
+                           particles=sphere(0.01), floor=False, gravity=[0, 0, 0], run={"dt": 1e-4}))
     sim.run(1000)                                # t = 0.1 s: 1.3 rad about w/|w|
     q = sim.state["orientation"][0]
     angle = 13.0 * sim.time
@@ -253,21 +236,58 @@ def test_free_sphere_spin_turns_orientation_by_omega_t():
     assert np.allclose(sim.state["omega_world"][0], w, rtol=0, atol=1e-12)
 
 
+def correctly_rounded_cbrt(x: float) -> float:
+    """The double nearest to x^(1/3) (x >= 0), by exact integer arithmetic: a first guess
+    moves one double at a time until x lies between the cubes of the midpoints to its two
+    neighbours.  A midpoint has an odd significand of 54 bits, so its cube is never a
+    double: there are no ties.  The guess (libm's pow) only sets where the walk starts."""
+    if x == 0.0:
+        return 0.0
+    p, q = x.as_integer_ratio()
+
+    def cube_below_x(c, d):                  # ((c + d) / 2)^3 < x, exactly
+        (a, b), (u, v) = c.as_integer_ratio(), d.as_integer_ratio()
+        return (a * v + u * b) ** 3 * q < p * (2 * b * v) ** 3
+
+    c = x ** (1.0 / 3.0)
+    while True:
+        up, down = math.nextafter(c, math.inf), math.nextafter(c, 0.0)
+        if cube_below_x(c, up):
+            c = up
+        elif not cube_below_x(c, down):
+            c = down
+        else:
+            return c
+
+
 def test_tangential_law_cube_root_is_accurate():
-    """The friction law's own cube root (faster than libm's) agrees with numpy's to an
-    ulp over [0, 1], including 0, 1 and the tiny values it hands to cbrt."""
-    P = pytest.importorskip("pancoat.core.contact._probe")
+    """The friction law's own cube root (core/_laws.pxd: faster than libm's) is within one
+    ulp of the correctly rounded root over [1e-30, 1], and exact at 0 and 1.
+
+    The bound is the algorithm's, not one machine's: after the Halley steps y is ~30 ulps
+    from the root, the Newton step squares that away, and what is left is rounding: y*y*y
+    (2 roundings, ~2/3 ulp of the root once divided by 3y^2) and the last subtraction
+    (1/2 ulp), so |y - root| < 1.2 ulp and |y - correctly rounded| < 1.7 ulp: at most one
+    double apart.  A fused y*y*y - x (an FMA build) only rounds less.  Below 1e-30 (where
+    the stiffness is nil) the law hands x to libm's cbrt, which is not correctly rounded
+    either (3 ulps here, glibc on x86-64): that branch is held to 4 ulps."""
+    P = _probe
     rng = np.random.default_rng(5)
     x = np.concatenate([rng.random(200000), 10.0 ** rng.uniform(-40, 0, 20000),
                         [0.0, 1.0, 0.5, 1e-30, 1e-31, np.nextafter(1.0, 0.0)]])
     y = P.cube_root_unit(x)
-    ref = np.cbrt(x)
-    ours = x >= 1e-30           # below that it is libm's cbrt, a few ulps from numpy's
+    ref = np.array([correctly_rounded_cbrt(float(v)) for v in x])
+    ours = x >= 1e-30
     assert np.all(np.abs(y - ref)[ours] <= np.spacing(ref[ours]))
-    np.testing.assert_allclose(y[~ours], ref[~ours], rtol=1e-15, atol=0)
+    assert np.all(np.abs(y - ref)[~ours] <= 4 * np.spacing(ref[~ours]))
     assert y[x == 0.0][0] == 0.0 and y[x == 1.0][0] == 1.0
+    # the reference itself gives back c from c^3 where that cube is a double (c with a
+    # 17-bit significand: c^3 has at most 51 bits)
+    c = rng.integers(1, 2 ** 17, 200) * 2.0 ** -17
+    assert all(correctly_rounded_cbrt(float(v) ** 3) == v for v in c)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", ["tablet", "sphere"])
 def test_pairs_kept_apart_by_the_motion_budget_change_nothing(shape):
     """A dry pair proven apart is not evaluated again until the motion budget says it may
@@ -324,12 +344,11 @@ def test_hertz_sphere_against_the_drum_wall_takes_the_concave_radius():
     the contact lasts 2.9432 delta_max / v0 (Hertz), with the stiffness of the concave
     contact, 1/R* = 1/r - 1/R_drum.  With R* = r it would last 1.7 % longer."""
     r, E, nu, rho, v0, R = 0.004, 1e7, 0.3, 1200.0, 0.5, 0.05
-    sim = Simulation(scene([{"position": f"[{R - r - 1e-5}, 0, 0]", "velocity": f"[{v0}, 0, 0]"}],
-                           floor=False, particles=f'shape = "sphere"\ndiameter = {2 * r}',
-                           gravity="[0, 0, 0]", run="dt = 1e-7",
-                           material=f'normal_model = "hertz"\nyoungs_modulus = {E}\npoisson_ratio = {nu}\n'
-                                    f'restitution = 1.0\nfriction = 0.0\nwall_friction = 0.0\ndensity = {rho}',
-                           extra=f"[drum]\ndiameter = {2 * R}\nwidth = 0.1\nspeed_rpm = 0.0\n"))
+    sim = Simulation(scene([{"position": [R - r - 1e-5, 0, 0], "velocity": [v0, 0, 0]}],
+                           floor=False, particles=sphere(2 * r), gravity=[0, 0, 0], run={"dt": 1e-7},
+                           material={"normal_model": "hertz", "youngs_modulus": E, "poisson_ratio": nu,
+                                     "restitution": 1.0, "friction": 0.0, "wall_friction": 0.0, "density": rho},
+                           drum={"diameter": 2 * R, "width": 0.1, "speed_rpm": 0.0}))
     steps, started = 0, False
     while steps < 100000:
         sim.run(1)

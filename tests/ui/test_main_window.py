@@ -9,9 +9,6 @@ from PySide6.QtCore import Qt
 
 from pancoat.core.io import read_run
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-SCREENSHOTS = os.path.join(REPO, "out", "screenshots")
-
 
 def fill_sphere_form(qtbot, win, duration=30.0):
     """Type the sphere test scene into the form, field by field, in the shown units."""
@@ -36,7 +33,7 @@ def fill_sphere_form(qtbot, win, duration=30.0):
     assert f.scene.material.loading_stiffness == 2000.0
 
 
-def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
+def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window, tmp_path):
     win = window
     fill_sphere_form(qtbot, win)
     assert win.run_btn.isEnabled()
@@ -64,16 +61,21 @@ def test_run_live_then_stop_keeps_a_readable_incomplete_file(qtbot, window):
     assert 0 < win.progress.value() < 1000
     img = win.view.image
     assert img.shape[0] == win.view.height() and img.shape[1] == win.view.width()
-    os.makedirs(SCREENSHOTS, exist_ok=True)
-    shot = os.path.join(SCREENSHOTS, "main_window.png")
-    assert win.grab().save(shot, "PNG") and os.path.getsize(shot) > 10_000
-    # Pause holds the simulated time between chunks; Resume goes on
+    shot = tmp_path / "main_window.png"
+    assert win.grab().save(str(shot), "PNG") and shot.stat().st_size > 10_000
+    # Pause holds the simulated time between chunks; Resume goes on.  Once the GUI has
+    # drawn every chunk the worker finished, only the chunk under way may still come; a
+    # pause is the absence of progress, so it is then watched over a window in which a
+    # running drum would add a point every ~0.2 s (a chunk's wall time).
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     assert win.run_state == "paused" and win.pause_btn.text() == "Resume"
-    qtbot.wait(400)                                  # the chunk under way ends
+    sim = win.worker.sim
+    qtbot.waitUntil(lambda: win.plots.t_ke[-1] == sim.time, timeout=5000)
+    n1 = len(win.plots.t_ke)
+    qtbot.wait(1500)
+    assert len(win.plots.t_ke) <= n1 + 1
     t_paused = win.plots.t_ke[-1]
-    qtbot.wait(400)
-    assert win.plots.t_ke[-1] == t_paused
+    assert sim.time == t_paused                      # the simulation stood still
     qtbot.mouseClick(win.pause_btn, Qt.LeftButton)
     qtbot.waitUntil(lambda: win.plots.t_ke[-1] > t_paused, timeout=5000)
     # Stop takes effect within half a second (one chunk is ~0.2 s)
