@@ -9,24 +9,18 @@ from pancoat.core.runner import DONE, FAILED, INTERRUPTED, Progress, run_to_file
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import NumericalFailure, Simulation
 
-DRUM = """
-[run]
-duration = 0.04
-output_interval = 0.005
-[particles]
-shape = "sphere"
-diameter = 0.006
-count = 20
-[drum]
-diameter = 0.06
-width = 0.02
-speed_rpm = 10
-settle_time = 0.0
-"""
+from factories import scene_toml, sphere
+
+
+def drum(speed_rpm=10):
+    """20 spheres in a 6 cm drum, 0.04 s with a frame every 5 ms (9 frames)."""
+    return scene_toml(run={"duration": 0.04, "output_interval": 0.005},
+                      particles=sphere(0.006) | {"count": 20},
+                      drum={"diameter": 0.06, "width": 0.02, "speed_rpm": speed_rpm, "settle_time": 0.0})
 
 
 def sim_of(*overrides):
-    return Simulation(load_scene(DRUM, overrides=overrides))
+    return Simulation(load_scene(drum(), overrides=overrides))
 
 
 def attrs_and_frames(path):
@@ -111,8 +105,8 @@ def test_the_study_runs_its_cases_through_the_sweeps_batch_driver(tmp_path, monk
     from pancoat import study
     scenes = tmp_path / "scenes"
     scenes.mkdir()
-    (scenes / "a.toml").write_text(DRUM)
-    (scenes / "b.toml").write_text(DRUM.replace("speed_rpm = 10", "speed_rpm = 20"))
+    (scenes / "a.toml").write_text(drum())
+    (scenes / "b.toml").write_text(drum(speed_rpm=20))
     monkeypatch.setattr(study, "SCENES", scenes)
     monkeypatch.setattr(study, "CASES", (study.Case("a", "a.toml", True), study.Case("b", "b.toml", True)))
     out = tmp_path / "out"
