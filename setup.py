@@ -60,8 +60,8 @@ def _arch_flags():
     it was built, and there the three-operand forms take 9 % of the instructions of a
     tablet step.  Fused multiply-adds are left out: without them this build gives the
     baseline build's numbers bit for bit.  With them what GCC fuses follows what it
-    inlines, so the profile-guided and plain builds would part in the last bits (README,
-    Speed, ninth sitting: 5-6 % faster tablets, not kept).  PANCOAT_ARCH=portable keeps
+    inlines, so the profile-guided and plain builds would part in the last bits (they
+    made tablets 5-6 % faster; docs/developing.md, arch flags).  PANCOAT_ARCH=portable keeps
     the baseline, for a wheel or a bundle that will run on other machines; any other
     value is passed as -march=VALUE (still without FMA)."""
     want = os.environ.get("PANCOAT_ARCH", "auto").strip() or "auto"
@@ -121,32 +121,59 @@ def _pgo_mode():
     return "" if mode == "off" else mode
 
 
+#: PANCOAT_VARIANT: the engine's compile-time options (core/_engine.pyx) to leave out,
+#: comma-separated, for measuring what a part of the step costs.  Each name sets its
+#: macros to 0; "plain" sets none (the product's engine under another name, to compare
+#: a profile-guided build with).
+VARIANTS = {"nooverlapguard": ("PANCOAT_GUARD_OVERLAP",), "nospeedguard": ("PANCOAT_GUARD_SPEED",),
+            "noguard": ("PANCOAT_GUARD_OVERLAP", "PANCOAT_GUARD_SPEED"),
+            "noliquid": ("PANCOAT_LIQUID",), "plain": ()}
+
+
+def _variant():
+    """(name, macros) of PANCOAT_VARIANT, or (None, []) for the product.  A variant
+    builds only the engine, as the module pancoat.core._engine_<name>, its C file under
+    build/variants/<name>/ (core/_engine.c stays the product's), plain (no PGO)."""
+    names = sorted({v.strip() for v in os.environ.get("PANCOAT_VARIANT", "").split(",") if v.strip()})
+    if not names:
+        return None, []
+    bad = [v for v in names if v not in VARIANTS]
+    if bad:
+        sys.exit(f"setup.py: PANCOAT_VARIANT={','.join(bad)}: allowed are {', '.join(VARIANTS)}")
+    return "_".join(names), sorted({(m, "0") for v in names for m in VARIANTS[v]})
+
+
 _shadow_include_tree()
 omp = _openmp_flags()
 arch = _arch_flags()
-pgo_compile, pgo_link = _pgo_flags()
+variant, variant_macros = _variant()
+pgo_compile, pgo_link = _pgo_flags() if variant is None else ([], [])
 compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + arch + omp
 if os.environ.get("PANCOAT_PROFILE_BUILD"):
     compile_args.append("-g")
 
 
-def ext(name, source, extra=(), link=()):
+def ext(name, source, extra=(), link=(), macros=()):
     return Extension(name, [source], include_dirs=[numpy.get_include()],
                      extra_compile_args=compile_args + list(extra), extra_link_args=omp + list(link),
                      define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION"),
-                                    # the engine reports them (bench variants reuse them)
+                                    # the engine reports them (a variant build reuses them)
                                     ("PANCOAT_ARCH_FLAGS", '"%s"' % " ".join(arch)),
-                                    ("PANCOAT_PGO", '"%s"' % _pgo_mode())])
+                                    ("PANCOAT_PGO", '"%s"' % ("" if variant else _pgo_mode()))]
+                     + list(macros))
 
 
-extensions = [
-    ext("pancoat.core._engine", "core/_engine.pyx", pgo_compile, pgo_link),
-    ext("pancoat.core.contact._probe", "core/contact/_probe.pyx"),
-]
-# PANCOAT_ONLY=_probe builds only the extensions whose name contains that text (handy
-# while one kernel is being written); the default builds all.
-if os.environ.get("PANCOAT_ONLY"):
-    extensions = [e for e in extensions if os.environ["PANCOAT_ONLY"] in e.name]
+if variant is None:
+    extensions = [
+        ext("pancoat.core._engine", "core/_engine.pyx", pgo_compile, pgo_link),
+        ext("pancoat.core.contact._probe", "core/contact/_probe.pyx"),
+    ]
+    # PANCOAT_ONLY=_probe builds only the extensions whose name contains that text (handy
+    # while one kernel is being written); the default builds all.
+    if os.environ.get("PANCOAT_ONLY"):
+        extensions = [e for e in extensions if os.environ["PANCOAT_ONLY"] in e.name]
+else:
+    extensions = [ext(f"pancoat.core._engine_{variant}", "core/_engine.pyx", macros=variant_macros)]
 
 setup(
     package_dir={"pancoat": "app", "pancoat.core": "core",
@@ -163,6 +190,8 @@ setup(
     # to .pyx/.pxd lines (same optimisation level)
     ext_modules=cythonize(extensions, language_level=3, include_path=[INCLUDE],
                           emit_linenums=bool(os.environ.get("PANCOAT_PROFILE_BUILD")),
+                          build_dir=None if variant is None else os.path.join(HERE, "build", "variants", variant),
+                          force=variant is not None,
                           compiler_directives={"boundscheck": False, "wraparound": False,
                                                "cdivision": True, "initializedcheck": False}),
     zip_safe=False,

@@ -43,21 +43,43 @@ cdef extern from *:
     #ifndef PANCOAT_PGO
     #define PANCOAT_PGO ""
     #endif
+    /* Compile-time options: setup.py's PANCOAT_VARIANT sets them to 0 for the builds
+       that measure what a part of the step costs; the product keeps all at 1.  Each
+       guards a branch by a constant, so with 0 the C compiler drops the branch and with
+       1 it drops the test: the product's step is the one written out below. */
+    #ifndef PANCOAT_GUARD_OVERLAP
+    #define PANCOAT_GUARD_OVERLAP 1
+    #endif
+    #ifndef PANCOAT_GUARD_SPEED
+    #define PANCOAT_GUARD_SPEED 1
+    #endif
+    #ifndef PANCOAT_LIQUID
+    #define PANCOAT_LIQUID 1
+    #endif
     """
     int pancoat_team_size() noexcept nogil
     const char* PANCOAT_INSTRUCTION_SET
     const char* PANCOAT_ARCH_FLAGS
     const char* PANCOAT_PGO
+    enum:
+        PANCOAT_GUARD_OVERLAP    # the run-time guard's deepest-overlap tracking and check
+        PANCOAT_GUARD_SPEED      # the run-time guard's speed bound (and non-finite check)
+        PANCOAT_LIQUID           # the liquid-bridge branches of the step
 
 import numpy as np
 
 #: what setup.py compiled the core for (PANCOAT_ARCH): figures quote it
 INSTRUCTION_SET = PANCOAT_INSTRUCTION_SET.decode()
-#: and with which instruction-set flags (bench variants are built with the same)
+#: and with which instruction-set flags (a variant build for comparison uses the same)
 ARCH_FLAGS = PANCOAT_ARCH_FLAGS.decode()
 #: setup.py's PANCOAT_PGO: "use" for make's profile-guided build, "generate" for the
-#: counting build that trains it, "" for a plain build (pip, the wheel, bench variants)
+#: counting build that trains it, "" for a plain build (pip, the wheel, variant builds)
 PGO = PANCOAT_PGO.decode()
+#: the compile-time options left out of this build: "" for the product, else the names
+#: of setup.py's PANCOAT_VARIANT (nooverlapguard, nospeedguard, noliquid), comma-separated
+VARIANT = ",".join(name for name, on in (("nooverlapguard", PANCOAT_GUARD_OVERLAP),
+                                          ("nospeedguard", PANCOAT_GUARD_SPEED),
+                                          ("noliquid", PANCOAT_LIQUID)) if not on)
 
 from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish
@@ -78,17 +100,13 @@ cdef enum:
 cdef enum:
     RENORM_EVERY = 64    # steps between quaternion renormalisations (a power of two)
 
-# Status codes of advance(); the Python layer turns them into messages.
-STATUS_OK = 0
-STATUS_NONFINITE = 1
-STATUS_OVERLAP = 2
-STATUS_SPEED = 3
-cdef enum:
-    ST_OK = 0
-    ST_NONFINITE = 1
-    ST_OVERLAP = 2
-    ST_SPEED = 3
-    ST_GROW = 4        # neighbour list full: Python grows it and calls again
+# Status codes of advance() (Python ints too: the Python layer turns them into messages).
+cpdef enum:
+    STATUS_OK = 0
+    STATUS_NONFINITE = 1
+    STATUS_OVERLAP = 2
+    STATUS_SPEED = 3
+    STATUS_GROW = 4    # neighbour list full: advance() grows it and goes on (never returned)
 
 # /contacts/counts columns, in this order.
 COUNT_COLUMNS = ("particle-particle patch-patch", "particle-particle rim-patch",
@@ -304,6 +322,8 @@ cdef class Engine:
             self.bp_n = self.n; self.bp_radius = self.bound_radius
             self.bp_pos = self.pos; self.bp_built = self.pos_built; self.bp_fixed = self.fixed
         self.liquid_on = p.get("liquid") is not None
+        if self.liquid_on and not PANCOAT_LIQUID:
+            raise ValueError("this engine was built without the liquid model (PANCOAT_VARIANT=noliquid)")
         self.liquid_walls = 0
         self.liquid_reach = 0.0
         self.liquid_capacity = 0
@@ -409,7 +429,7 @@ cdef class Engine:
                         self.o_cert[p, k] = self.h_cert[p, k]
                     for k in range(TT_PIECE_ROW):
                         self.o_plb[p, k] = self.h_plb[p, k]
-            if self.liquid_on:
+            if PANCOAT_LIQUID and self.liquid_on:
                 for p in range(count):
                     self.lo_on[p] = self.l_on[p]
                     for k in range(3):
@@ -427,7 +447,7 @@ cdef class Engine:
                         self.h_cert[p, k] = self.o_cert[p, k]
                     for k in range(TT_PIECE_ROW):
                         self.h_plb[p, k] = self.o_plb[p, k]
-            if self.liquid_on:
+            if PANCOAT_LIQUID and self.liquid_on:
                 for p in range(count):
                     self.l_on[p] = self.lo_on[p]
                     for k in range(3):
@@ -508,7 +528,7 @@ cdef class Engine:
                                         # restore the old list so history is not lost
                                         self._keep_pairs(old_n, False)
                                         self.npairs = old_n
-                                        return ST_GROW
+                                        return STATUS_GROW
                                     self.pair_i[m] = i
                                     self.pair_j[m] = j
                                     m += 1
@@ -536,7 +556,7 @@ cdef class Engine:
                             self.h_cert[a, k] = self.o_cert[q, k]
                         for k in range(TT_PIECE_ROW):
                             self.h_plb[a, k] = self.o_plb[q, k]
-                    if self.liquid_on:
+                    if PANCOAT_LIQUID and self.liquid_on:
                         self.l_on[a] = self.lo_on[q]
                         for k in range(3):
                             self.l_hint[a, k] = self.lo_hint[q, k]
@@ -546,7 +566,7 @@ cdef class Engine:
                         self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
                     if self.shape_kind == SHAPE_TABLET:
                         self.h_cert[a, 0] = 0.0
-                    if self.liquid_on:
+                    if PANCOAT_LIQUID and self.liquid_on:
                         self.l_on[a] = 0
                         for k in range(3):
                             self.l_hint[a, k] = 0.0
@@ -560,7 +580,7 @@ cdef class Engine:
         self._near_walls()
         self._split_pairs()
         self.rebuilds += 1
-        return ST_OK
+        return STATUS_OK
 
     cdef void _split_pairs(self) noexcept nogil:
         """Where each thread's contiguous share of the pair list starts (pair_split[t]),
@@ -738,7 +758,7 @@ cdef class Engine:
         if not touching:
             self._clear_pair_history(k)
             return
-        if c.depth > self.maxdepth_t[tid, 0]:
+        if PANCOAT_GUARD_OVERLAP and c.depth > self.maxdepth_t[tid, 0]:
             self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, c.pair_class] += 1
         # (one call site, so the compiler can take the force law in line)
@@ -750,8 +770,8 @@ cdef class Engine:
 
     # The step runs _pair_sphere or the tablet pairs and _walls (dry) or _pair_wet/_walls_wet
     # (the scene has [liquid]), chosen once per step: a call into the liquid code, even one
-    # never taken, keeps each Contact in memory and cost a dry sphere step 2.5 % (pancoat
-    # bench --lean).
+    # never taken, keeps each Contact in memory and cost a dry sphere step 2.5 % (against
+    # the liquid-free build, PANCOAT_VARIANT=noliquid).
     # The dry pairs of each shape have a function of their own: sharing one, the spheres
     # paid for the tablet kernel's registers and stack (3 % of a sphere step).
     cdef void _pair_sphere(self, int k, int tid) noexcept nogil:
@@ -846,7 +866,7 @@ cdef class Engine:
         if not touching:
             self._clear_wall_history(i, w)
             return
-        if c.depth > self.maxdepth_t[tid, 0]:
+        if PANCOAT_GUARD_OVERLAP and c.depth > self.maxdepth_t[tid, 0]:
             self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, 3 + (1 if c.pair_class != PAIR_PATCH_PATCH else 0)] += 1
         self._wall_force(i, w, tid, i, c, r_star)
@@ -917,7 +937,7 @@ cdef class Engine:
         if not sphere_sphere(self.sphere_radius, &self.mpos[a, 0], self.sphere_radius, &self.mpos[b, 0], &c):
             self._clear_pair_history(k)
             return
-        if c.depth > self.maxdepth_t[tid, 0]:
+        if PANCOAT_GUARD_OVERLAP and c.depth > self.maxdepth_t[tid, 0]:
             self.maxdepth_t[tid, 0] = c.depth
         self.counts_t[tid, PAIR_PATCH_PATCH] += 1
         self._pair_force(k, tid, self.mbody[a], self.mbody[b], &c, 0.0, 0.0)
@@ -944,7 +964,7 @@ cdef class Engine:
             if not touching:
                 self._clear_wall_history(a, w)
                 continue
-            if c.depth > self.maxdepth_t[tid, 0]:
+            if PANCOAT_GUARD_OVERLAP and c.depth > self.maxdepth_t[tid, 0]:
                 self.maxdepth_t[tid, 0] = c.depth
             self.counts_t[tid, 3] += 1
             self._wall_force(a, w, tid, i, &c, 0.0)
@@ -1251,6 +1271,10 @@ cdef class Engine:
                 if wt > 0.0:
                     jt = dashpot_impulse(nrm, at, c_t, wt, dt, &u_end)
                     self.lq_diss_t[tid, 0] += jt * 0.5 * (nrm + u_end)
+        else:
+            # no tangential dashpot: jt = 0, but f below takes jt * t, and 0 times an
+            # unset t could be NaN
+            t[0] = 0.0; t[1] = 0.0; t[2] = 0.0
         if jn == 0.0 and jt == 0.0:
             return
         # impulse J along n and t on A (toward B's motion), -J on B, as forces over dt
@@ -1430,7 +1454,7 @@ cdef class Engine:
         Simulation's energy check after every chunk, before any frame is written.
         The largest |v|^2 and |omega|^2 feed the motion budget of the pairs kept apart."""
         cdef double dx, dy, dz, dd
-        if not (v2 <= self.speed_limit2):
+        if PANCOAT_GUARD_SPEED and not (v2 <= self.speed_limit2):
             if self.bad_t[tid, 0] < 0:
                 self.bad_t[tid, 0] = i
         dx = self.pos[i, 0] - self.pos_built[i, 0]
@@ -1467,7 +1491,9 @@ cdef class Engine:
         evaluates them, then takes its share of the bodies' walls.  Only thread 0 writes
         ft (the others have ft_extra), so it zeroes ft first itself."""
         cdef int nth = self.nthreads, n = self.n, npairs = self.npairs
-        cdef int tid, team, lo, hi, mm, kp, ip, k, nt
+        # (set here although each thread sets its own: Cython passes the variables of a
+        # parallel block in as firstprivate, and GCC warns of copying uninitialised ones)
+        cdef int tid = 0, team = 1, lo = 0, hi = 0, mm = 0, kp = 0, ip = 0, k = 0, nt = 0
         cdef double budget = self.motion
         with parallel(num_threads=nth):
             tid = threadid()
@@ -1522,7 +1548,7 @@ cdef class Engine:
                     self.need_rebuild = 1
             if self.need_rebuild:
                 st = self._rebuild()
-                if st != ST_OK:
+                if st != STATUS_OK:
                     return st
                 self.need_rebuild = 0
             for t in range(nth):
@@ -1538,7 +1564,7 @@ cdef class Engine:
                     self._member_pair(kp, threadid())
                 for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
                     self._member_walls(ip, threadid())
-            elif self.liquid_on:
+            elif PANCOAT_LIQUID and self.liquid_on:
                 self._zero_ft()
                 for kp in prange(self.npairs, num_threads=nth, schedule="static"):
                     self._pair_wet(kp, threadid())
@@ -1546,15 +1572,16 @@ cdef class Engine:
                     self._walls_wet(ip, threadid())
             else:
                 self._dry_contacts()     # zeroes ft itself, in the parallel region
-            md = 0.0
-            for t in range(nth):
-                if self.maxdepth_t[t, 0] > md:
-                    md = self.maxdepth_t[t, 0]
-            if not (md <= self.depth_limit):
-                self.fail_status = ST_OVERLAP
-                self.fail_value = md
-                return ST_OVERLAP
-            if self.liquid_on:
+            if PANCOAT_GUARD_OVERLAP:
+                md = 0.0
+                for t in range(nth):
+                    if self.maxdepth_t[t, 0] > md:
+                        md = self.maxdepth_t[t, 0]
+                if not (md <= self.depth_limit):
+                    self.fail_status = STATUS_OVERLAP
+                    self.fail_value = md
+                    return STATUS_OVERLAP
+            if PANCOAT_LIQUID and self.liquid_on:
                 self._liquid_dashpots()
             for ip in prange(n, num_threads=nth, schedule="static"):
                 self._integrate(ip, threadid())
@@ -1581,15 +1608,15 @@ cdef class Engine:
                     mx = self.maxdisp_t[t, 0]
             if bad >= 0:
                 self.fail_particle = bad
-                self.fail_status = ST_NONFINITE
+                self.fail_status = STATUS_NONFINITE
                 for k in range(3):
                     if not (self.pos[bad, k] == self.pos[bad, k]) or not (self.vel[bad, k] == self.vel[bad, k]):
-                        return ST_NONFINITE
-                self.fail_status = ST_SPEED
-                return ST_SPEED
+                        return STATUS_NONFINITE
+                self.fail_status = STATUS_SPEED
+                return STATUS_SPEED
             if mx > half_skin2 and self.shape_kind != SHAPE_CLUMP:
                 self.need_rebuild = 1
-        return ST_OK
+        return STATUS_OK
 
     def advance(self, long long nsteps):
         """Run nsteps with the GIL released; returns (status, steps_done)."""
@@ -1603,7 +1630,7 @@ cdef class Engine:
             with nogil:
                 st = self._advance(nsteps - total, &done)
             total += done
-            if st == ST_GROW:
+            if st == STATUS_GROW:
                 self._allocate_pairs(2 * self.capacity)
                 continue
             return st, total
@@ -1665,7 +1692,7 @@ cdef class Engine:
         while True:
             with nogil:
                 st = self._rebuild()
-            if st == ST_GROW:
+            if st == STATUS_GROW:
                 self._allocate_pairs(2 * self.capacity)
                 continue
             break

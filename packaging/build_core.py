@@ -3,6 +3,7 @@
     python packaging/build_core.py            # what `make run` and `make test` call
     python packaging/build_core.py --plain    # setup.py build_ext --inplace, nothing more
     python packaging/build_core.py --train    # (internal) the training workload
+    python packaging/build_core.py --variant noguard   # an engine variant, beside the product
 
 A profile-guided build compiles the engine three ways in one go:
 
@@ -15,7 +16,7 @@ A profile-guided build compiles the engine three ways in one go:
 
 The arithmetic is not touched (no fast-math, no FMA): the results are bit for bit those
 of a plain build, which ``tests/core/test_build.py`` checks.  On this project's drum bench
-the profile-guided engine ran tablets and spheres about 5 % faster (README, "Speed").
+the profile-guided engine ran tablets and spheres about 5 % faster (docs/performance.md).
 
 The build is skipped when the engine in ``core/`` was made from the same sources, flags
 and compiler (a key in ``build/pgo/key``), so ``make test`` after ``make run`` costs
@@ -225,12 +226,64 @@ def build() -> int:
     return 0
 
 
+def variant_arch(arch_flags: str) -> str:
+    """setup.py's PANCOAT_ARCH that gives these ARCH_FLAGS (an installed engine's)."""
+    march = [f.split("=", 1)[1] for f in arch_flags.split() if f.startswith("-march=")]
+    return march[0] if march else "portable"
+
+
+def build_variant(variant: str, log=sys.stderr) -> tuple[str, str]:
+    """(path of the .so, module name) of the engine built with setup.py's
+    PANCOAT_VARIANT=``variant`` (e.g. "noguard", "noliquid", "plain"), plain, for the
+    installed engine's instruction set, so it differs from a plain build of the product
+    by the options left out alone.  Built on first use (about a minute) under
+    build/variants/<name>/<key>/ and kept there, keyed by the sources and flags; the
+    source tree is never written."""
+    from pancoat.core import _engine
+    names = sorted({v.strip() for v in variant.split(",") if v.strip()})
+    if not names:
+        raise ValueError("build_variant: no variant named")
+    name = "_".join(names)
+    module = f"pancoat.core._engine_{name}"
+    env = {k: v for k, v in os.environ.items() if k not in ("PANCOAT_PGO", "PANCOAT_ONLY")}
+    env.update(PANCOAT_VARIANT=",".join(names), PANCOAT_ARCH=variant_arch(_engine.ARCH_FLAGS))
+    key = hashlib.sha256(f"{_key(_gcc_version() or '')}|{name}|{env['PANCOAT_ARCH']}".encode()).hexdigest()[:12]
+    out = os.path.join(ROOT, "build", "variants", name, key)
+    found = glob.glob(os.path.join(out, "pancoat", "core", f"_engine_{name}.*.so"))
+    if found:
+        return found[0], module
+    print(f"pancoat build: the {name} engine in {os.path.relpath(out, ROOT)} (once; about a minute)",
+          file=log, flush=True)
+    r = subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--build-lib", out,
+                        "--build-temp", os.path.join(out, "tmp")], cwd=ROOT, env=env,
+                       capture_output=True, text=True)
+    found = glob.glob(os.path.join(out, "pancoat", "core", f"_engine_{name}.*.so"))
+    if r.returncode != 0 or not found:
+        raise RuntimeError(f"building the {name} engine failed:\n{r.stderr[-3000:]}")
+    return found[0], module
+
+
+def load_engine_class(path: str, module: str):
+    """The Engine class of the extension module at ``path`` (a variant build), loaded
+    beside the installed engine."""
+    import importlib.machinery
+    import importlib.util
+    loader = importlib.machinery.ExtensionFileLoader(module, path)
+    spec = importlib.util.spec_from_file_location(module, path, loader=loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod.Engine
+
+
 def main(argv: list[str]) -> int:
     if argv[1:] == ["--train"]:
         _train()
         return 0
     if argv[1:] == ["--plain"]:
         _setup(None)
+        return 0
+    if len(argv) == 3 and argv[1] == "--variant":
+        print(build_variant(argv[2])[0])
         return 0
     if argv[1:]:
         print(__doc__, file=sys.stderr)
