@@ -277,27 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--threads", default="1,2", help="thread counts to time")
     b.add_argument("--settle", type=float, default=0.3, help="untimed settling time [s]")
     b.add_argument("--spin", type=float, default=1.0,
-                   help="untimed rotation before timing [s] (default 1.0: the peer decks' "
-                        "preparation, ../shared/peer-bench, a bed already flowing)")
+                   help="untimed rotation before timing [s] (default 1.0: as the LIGGGHTS and "
+                        "Yade decks of the same drum prepare theirs, a bed already flowing)")
     b.add_argument("--count", type=int, default=1500)
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
-    b.add_argument("--guard", action="store_true",
-                   help="time the run-time guard: the same steps with it and with a guard-free engine build")
-    b.add_argument("--guard-parts", metavar="PART,...",
-                   help='with --guard: delete only these parts ("speed bound", "overlap check", '
-                        '"pair overlap tracking", "wall overlap tracking", "clump overlap tracking", '
-                        '"clump wall overlap tracking")')
-    b.add_argument("--lean", action="store_true",
-                   help="time the dry beds with the normal engine and a liquid-free engine build "
-                        "(is physics that is off free?)")
-    b.add_argument("--rounds", type=int, default=31,
-                   help="with --guard/--lean: alternating timing rounds (default 31)")
-    b.add_argument("--callgrind-steps", type=int, default=300, metavar="N",
-                   help="with --guard/--lean: steps counted under callgrind per engine (0: no "
-                        "instruction counts; default 300)")
-    b.add_argument("--callgrind-jobs", type=int, default=1, metavar="J",
-                   help="callgrind runs at once (default 1)")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
     a.add_argument("file", help="output file of pancoat run (.h5)")

@@ -31,15 +31,26 @@ def _fake(rate, contacts):
     return dict(threads=1, particle_steps_per_second=rate, mean_contacts=contacts)
 
 
-def test_targets_are_said_met_or_not_and_the_ratio_is_taken_apart():
-    lines = bench.target_lines(_fake(8.8e6, 2300.0), _fake(3.1e6, 3450.0))
-    assert lines[0].startswith("spheres") and lines[0].endswith(": met")
-    assert lines[1].startswith("tablets") and lines[1].endswith(": met")
-    # 8.8 / 3.1 = 2.84: not met; 1.5 x the contacts, so 1.89 x the cost of each
-    assert "2.84 against <= 2: NOT met" in lines[2]
-    assert "1.50 x the contacts" in lines[2] and "x 1.89 the cost of each" in lines[2]
-    lines = bench.target_lines(_fake(5.9e6, 2300.0), _fake(2.99e6, 2300.0))
-    assert lines[0].endswith("NOT met") and lines[1].endswith("NOT met")
-    assert "1.97 against <= 2: met" in lines[2]
-    # one shape timed: its line only
-    assert len(bench.target_lines(None, _fake(3.1e6, 3450.0))) == 1
+def test_the_cost_ratio_is_taken_apart_into_contacts_and_cost_per_contact():
+    # 8.8 / 3.1 = 2.84 = 1.5 x the contacts x 1.89 the cost of each
+    line = bench.ratio_line(_fake(8.8e6, 2300.0), _fake(3.1e6, 3450.0))
+    assert line.startswith("2.84 = 1.50 x the contacts (3450 against 2300")
+    assert line.endswith("x 1.89 the cost of each")
+    # as many contacts: the whole ratio is the cost of each
+    line = bench.ratio_line(_fake(5.9e6, 2300.0), _fake(2.95e6, 2300.0))
+    assert line.startswith("2.00 = 1.00 x the contacts") and line.endswith("x 2.00 the cost of each")
+
+
+def test_bench_prints_only_what_it_measured(capsys):
+    """A tiny bench end to end; it prints no figure of another code (it did not measure
+    them here)."""
+    import argparse
+    args = argparse.Namespace(threads="1", steps=20, settle=0.0, spin=0.0, count=30,
+                              shapes="sphere,tablet", json=None)
+    assert bench.main(args) == 0
+    out = capsys.readouterr().out
+    assert "particle-steps/s" in out and "tablet/sphere cost ratio on 1 thread(s)" in out
+    assert "the cost of each" in out
+    # the peers are only pointed to: no line that names them carries a figure
+    peer_lines = [line for line in out.splitlines() if "LIGGGHTS" in line or "Yade" in line]
+    assert peer_lines and not any(ch.isdigit() for line in peer_lines for ch in line), peer_lines

@@ -70,22 +70,29 @@ DRUMS["sphere"] = DRUMS["tablet"].replace(
 def test_profile_guided_engine_gives_the_plain_builds_results_bit_for_bit(shape):
     """make builds the engine profile-guided (packaging/build_core.py): GCC lays the code
     out by the training's branch counts but may not change the arithmetic.  The plain
-    build of the same source (bench_variants' reference, the way pip builds it) must give
+    build of the same source (PANCOAT_VARIANT=plain, the way pip builds it) must give
     the same trajectory to the last bit: 120 bodies falling into a turning drum and
     piling up, 0.18 s (contacts, history, certificates, walls)."""
     if _engine.PGO != "use":
         pytest.skip("the installed engine is a plain build (not make's profile-guided one)")
     import numpy as np
-    from pancoat import bench_variants
+    from pancoat.core import simulation
     from pancoat.core.scene import load_scene
-    from pancoat.core.simulation import Simulation
-    path, module = bench_variants.baseline_engine()
-    plain = bench_variants.load_engine_class(path, module)
+    bc = _build_core_module()
+    plain = bc.load_engine_class(*bc.build_variant("plain"))
     scene = load_scene(DRUMS[shape])
-    a = Simulation(scene)
-    b = bench_variants.twin(a, plain)
-    a.engine.set_threads(1)
+    a = simulation.Simulation(scene)
+    orig = simulation.Engine
+    simulation.Engine = plain
+    try:
+        b = simulation.Simulation(scene)
+    finally:
+        simulation.Engine = orig
     assert type(b.engine) is plain and type(a.engine) is not plain
+    for k, v in a.state.items():
+        assert np.array_equal(v, b.state[k]), k           # the same start
+    a.engine.set_threads(1)
+    b.engine.set_threads(1)
     for _ in range(4):
         assert a.engine.advance(3000) == (0, 3000) and b.engine.advance(3000) == (0, 3000)
     assert sum(a.counts()) > 120, a.counts()          # a heap by now

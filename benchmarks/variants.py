@@ -1,25 +1,28 @@
-"""Engine variants built from text patches of core/_engine.pyx, and how to compare them.
+"""Engine variants built with compile-time options, and how to compare them.
 
-`pancoat bench --guard` (app/bench_guard.py) and `pancoat bench --lean`
-(app/bench_lean.py) each answer "what does this code cost?" by building, once, a copy
-of the engine with exactly that code deleted, and running the same prepared bed with
+benchmarks/guard.py and benchmarks/lean.py each answer "what does this code cost?" by
+building, once, the engine with exactly that code compiled out (setup.py's
+PANCOAT_VARIANT: the macros of core/_engine.pyx set to 0; packaging/build_core.py
+``build_variant``, cached under build/variants/) and running the same prepared bed with
 both engines.  This module holds what the two share:
 
-- `patched_source`: apply (what, old text, new text) patches; each old text must occur
-  exactly once, so an edit of the engine makes the build fail loudly instead of
-  silently measuring something else;
-- `build_variant`: compile the patched source with the flags of setup.py, cached under
-  build/<kind>/<hash of the patched source>/;
+- `variant_engine`: the Engine class of a variant build;
+- `baseline`: what a variant is compared with (the installed engine, or its plain build
+  when the installed one is profile-guided);
 - `paired_times` / `timing_summary`: CPU time of the two engines in alternating rounds;
 - `callgrind_counts`: instructions executed inside `Engine._advance` (callgrind,
   toggled on that one function), which do not depend on the machine's load;
 - `prepared_bed`: the settled and turning drum bed, cached under build/bench-beds/ by
-  the scene, the preparation and the engine build, because preparing it costs minutes.
+  the scene, the preparation and the engine build, because preparing it costs minutes;
+- `comparison_args` / `print_comparison`: the options and the tables both drivers share.
+
+Run from the repository root with the project's Python (``.venv/bin/python``), after
+``make build``; nothing here is part of the installed package.
 """
 from __future__ import annotations
 
+import argparse
 import hashlib
-import importlib.machinery
 import importlib.util
 import json
 import os
@@ -34,7 +37,6 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-ENGINE_PYX = os.path.join(ROOT, "core", "_engine.pyx")
 
 #: callgrind collects only inside this function (and what it calls: the OpenMP
 #: regions, the kernels); the pattern must not match the ``._omp_fn.N`` children, or
@@ -42,107 +44,33 @@ ENGINE_PYX = os.path.join(ROOT, "core", "_engine.pyx")
 ADVANCE_SYMBOL = "*Engine__advance"
 
 
-class PatchError(RuntimeError):
-    """A patch's text is not in core/_engine.pyx exactly once: the engine was edited."""
+def build_core():
+    """packaging/build_core.py as a module (it builds the variants)."""
+    spec = importlib.util.spec_from_file_location("pancoat_build_core",
+                                                  os.path.join(ROOT, "packaging", "build_core.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
-def engine_source() -> str:
-    with open(ENGINE_PYX) as f:
-        return f.read()
+def variant_engine(variant: str, log=sys.stderr):
+    """((path, module), Engine class) of the engine built with PANCOAT_VARIANT=variant."""
+    bc = build_core()
+    path, module = bc.build_variant(variant, log=log)
+    return (path, module), bc.load_engine_class(path, module)
 
 
-def patched_source(patches, parts=None, src: str | None = None, variant: str = "variant",
-                   where: str = "the patches") -> str:
-    """``src`` (default core/_engine.pyx) with ``patches`` applied: (what, old, new)
-    triples, all of them or those whose ``what`` is in ``parts``.  Each ``old`` must occur
-    exactly once, else PatchError names the patch."""
-    src = engine_source() if src is None else src
-    for what, old, new in patches:
-        if parts is not None and what not in parts:
-            continue
-        count = src.count(old)
-        if count != 1:
-            raise PatchError(f"cannot build the {variant} engine: the {what} text is not in "
-                             f"core/_engine.pyx as expected (found {count} times); update {where}")
-        src = src.replace(old, new)
-    return src
-
-
-def _find_so(out: str, module: str) -> str | None:
-    stem = module.rsplit(".", 1)[-1]
-    for dirpath, _, files in os.walk(out):
-        for f in files:
-            if f.startswith(stem + ".") and f.endswith(".so"):
-                return os.path.join(dirpath, f)
-    return None
-
-
-def build_variant(src: str, kind: str, module: str, log=sys.stderr, profile: bool = False) -> str:
-    """Path of the extension compiled from ``src`` as ``module`` (its last part names the
-    .pyx), built on first use (about a minute) under build/<kind>/<hash>/ with the
-    compiler flags of setup.py, so it differs from the installed engine only by the
-    patches.  ``profile``: also -g and #line directives (as PANCOAT_PROFILE_BUILD=1 in
-    setup.py), so callgrind_annotate attributes instructions to .pyx lines."""
-    # the installed core's instruction set (setup.py's PANCOAT_ARCH), so the variant
-    # differs from it only by the patches
-    from pancoat.core import _engine
-    arch = _engine.ARCH_FLAGS.split()
-    key = hashlib.sha256((src + ("|profile" if profile else "") + "|".join(arch)).encode()).hexdigest()[:12]
-    out = os.path.join(ROOT, "build", kind, key)
-    os.makedirs(out, exist_ok=True)
-    found = _find_so(out, module)
-    if found:
-        return found
-    stem = module.rsplit(".", 1)[-1]
-    pyx = os.path.join(out, stem + ".pyx")
-    with open(pyx, "w") as f:
-        f.write(src)
-    print(f"  building the {kind} engine variant in {out} (once; about a minute)", file=log)
-    code = f"""
-import numpy, sys
-from Cython.Build import cythonize
-from setuptools import Extension, setup
-omp = ["-fopenmp"]
-ext = Extension({module!r}, [{pyx!r}], include_dirs=[numpy.get_include()],
-                extra_compile_args=["-O3", "-fno-math-errno", "-Wno-unused-function"] + {arch!r} + omp + {["-g"] if profile else []!r},
-                extra_link_args=omp, define_macros=[("NPY_NO_DEPRECATED_API", "NPY_1_7_API_VERSION")])
-setup(name={kind!r}, ext_modules=cythonize([ext], language_level=3,
-      include_path=[{os.path.join(ROOT, 'build', 'cython-include')!r}], quiet=True, emit_linenums={profile!r},
-      compiler_directives={{"boundscheck": False, "wraparound": False, "cdivision": True,
-                            "initializedcheck": False}}),
-      script_args=["build_ext", "--build-lib", {out!r}, "--build-temp", {os.path.join(out, 'tmp')!r}])
-"""
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=out)
-    if r.returncode != 0:
-        raise RuntimeError(f"building the {kind} engine failed:\n" + r.stderr[-2000:])
-    found = _find_so(out, module)
-    if not found:
-        raise RuntimeError(f"the {kind} engine was built but no .so is in {out}")
-    return found
-
-
-#: the module name of the plain build of the unpatched engine (see baseline_engine)
-REFERENCE_MODULE = "pancoat.core._engine_reference"
-
-
-def baseline_engine(log=sys.stderr):
-    """(path, module) of the engine a variant is compared with: None for the installed
-    one, unless that one was built profile-guided (make's build, setup.py PANCOAT_PGO=use).
-    The variants are plain builds, so against a profile-guided engine they would be
-    charged with the profile's layout too; the unpatched source built the variants' way
-    differs from them by the patches alone."""
+def baseline(log=sys.stderr):
+    """((path, module) or None, Engine class or None) of what a variant is compared with:
+    (None, None) for the installed engine, or its plain build when that one is
+    profile-guided (make's build): the variants are plain builds, so against a
+    profile-guided engine they would be charged with the profile's layout too."""
     from pancoat.core import _engine
     if _engine.PGO != "use":
-        return None
-    return build_variant(engine_source(), "reference", REFERENCE_MODULE, log=log), REFERENCE_MODULE
-
-
-def load_engine_class(path: str, module: str):
-    loader = importlib.machinery.ExtensionFileLoader(module, path)
-    spec = importlib.util.spec_from_file_location(module, path, loader=loader)
-    mod = importlib.util.module_from_spec(spec)
-    loader.exec_module(mod)
-    return mod.Engine
+        return None, None
+    print("  the installed engine is profile-guided; the variants are compared with its plain "
+          "build (same source and flags)", file=log)
+    return variant_engine("plain", log=log)
 
 
 # ---------------------------------------------------------------------- the bed
@@ -179,7 +107,7 @@ def _engine_so_hash() -> str:
 
 def prepared_bed(shape: str, count: int, settle: float, spin: float, log=sys.stderr):
     """The bench's drum bed after ``settle`` s at rest and ``spin`` s turning
-    (app/bench.py prepare), from build/bench-beds/ when this engine build prepared it
+    (pancoat.bench.prepare), from build/bench-beds/ when this engine build prepared it
     before.  Returns (simulation, state dict with _omega and _step)."""
     from pancoat import bench
     from pancoat.core.scene import load_scene
@@ -267,7 +195,7 @@ def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=
             out = os.path.join(tmp, f"engine{idx}.callgrind")
             cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--collect-atstart=no",
                    f"--toggle-collect={ADVANCE_SYMBOL}", "--dump-instr=no", *extra_args,
-                   sys.executable, "-m", "pancoat.bench_variants", "callgrind-child", sp]
+                   sys.executable, os.path.abspath(__file__), "callgrind-child", sp]
             procs[label] = (cmd, out)
         results = {}
         labels = list(procs)
@@ -313,7 +241,7 @@ def _callgrind_child(spec_path: str) -> int:
         scene = load_scene(f.read())
     with np.load(spec["state"]) as z:
         state = {k: z[k] for k in z.files}
-    cls = load_engine_class(*spec["engine"]) if spec["engine"] else None
+    cls = build_core().load_engine_class(*spec["engine"]) if spec["engine"] else None
     sim = twin(scene, cls, state)
     r0 = sim.engine.rebuilds
     status, done = sim.engine.advance(int(spec["steps"]))
@@ -324,7 +252,85 @@ def _callgrind_child(spec_path: str) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- the drivers' shared part
+def comparison_args(description: str) -> argparse.ArgumentParser:
+    """The options of benchmarks/guard.py and benchmarks/lean.py (the bed is
+    pancoat bench's drum)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--steps", type=int, default=2000, help="timed steps per round")
+    ap.add_argument("--settle", type=float, default=0.3, help="untimed settling time [s]")
+    ap.add_argument("--spin", type=float, default=1.0, help="untimed rotation before timing [s]")
+    ap.add_argument("--count", type=int, default=1500)
+    ap.add_argument("--shapes", default="sphere,tablet", help="which beds to time")
+    ap.add_argument("--rounds", type=int, default=31, help="alternating timing rounds (default 31)")
+    ap.add_argument("--callgrind-steps", type=int, default=300, metavar="N",
+                    help="steps counted under callgrind per engine (0: no instruction counts)")
+    ap.add_argument("--callgrind-jobs", type=int, default=1, metavar="J", help="callgrind runs at once")
+    ap.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    return ap
+
+
+def check_args(ap: argparse.ArgumentParser, args) -> list[str]:
+    """The shapes asked for; exits 2 (argparse) on bad counts."""
+    if args.rounds < 1 or args.callgrind_steps < 0:
+        ap.error("--rounds must be >= 1 and --callgrind-steps >= 0")
+    return [s for s in args.shapes.split(",") if s]
+
+
+def callgrind_for(engines: dict, shape: str, state: dict, args, log=sys.stderr) -> dict | None:
+    """Instruction counts inside Engine._advance for each engine (label -> (path,
+    module) or None for the installed one), or None when valgrind is missing or
+    --callgrind-steps 0."""
+    from pancoat import bench
+    if args.callgrind_steps <= 0:
+        return None
+    if not callgrind_available():
+        print("  valgrind not found: no instruction counts (apt-get install valgrind)", file=log)
+        return None
+    return callgrind_counts(state, bench.drum_scene(shape, args.count), args.callgrind_steps, engines,
+                            parallel=args.callgrind_jobs)
+
+
+def print_comparison(title: str, a_name: str, b_name: str, cost_name: str, out: dict) -> float | None:
+    """The two tables of a variant comparison: CPU time and instructions per particle-step.
+    Returns the largest instruction share (None without counts)."""
+    r0 = next(iter(out.values()))
+    print(f"\n{title}: CPU seconds per round of {r0['steps']} steps, {r0['rounds']} rounds, the two engines "
+          f"back to back in alternating order, 1 thread (the machine may be shared):")
+    print(f"{'case':<8} {a_name + ' min/median s':>22} {b_name + ' min/median s':>24} "
+          f"{cost_name + ' paired median [quartiles]':>36} {'of minima':>9}  same trajectory")
+    for shape, r in out.items():
+        t = r["timing"]
+        q = t["share_paired_quartiles"]
+        print(f"{shape:<8} {t['a_min']:>11.3f} / {t['a_median']:<8.3f} {t['b_min']:>13.3f} / {t['b_median']:<8.3f} "
+              f"{100 * t['share_paired_median']:>18.2f}% [{100 * q[0]:+6.2f}, {100 * q[1]:+6.2f}]% "
+              f"{100 * t['share_of_minima']:>8.2f}%  {r['same_trajectory']}")
+    counted = {s: r["callgrind"] for s, r in out.items() if r.get("callgrind")}
+    if not counted:
+        return None
+    worst = None
+    c0 = next(iter(counted.values()))
+    steps = next(iter(c0.values()))["steps"]
+    print(f"\n{title}: instructions per particle-step inside Engine._advance (callgrind, {steps} steps "
+          f"from the same bed; load-independent, one run is the measurement):")
+    print(f"{'case':<8} {a_name:>14} {b_name:>14} {cost_name:>12}  same end state  rebuilds")
+    for shape, c in counted.items():
+        a, b = c[a_name], c[b_name]
+        share = a["instructions"] / b["instructions"] - 1.0
+        worst = share if worst is None else max(worst, share)
+        out[shape]["instruction_share"] = share
+        print(f"{shape:<8} {a['per_particle_step']:>14.1f} {b['per_particle_step']:>14.1f} {100 * share:>11.2f}%  "
+              f"{str(a['checksum'] == b['checksum']):<14}  {a['rebuilds']}/{b['rebuilds']}")
+    return worst
+
+
+def write_json(path: str | None, res: dict) -> None:
+    if path:
+        with open(path, "w") as f:
+            json.dump(res, f, indent=1)
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "callgrind-child":
         raise SystemExit(_callgrind_child(sys.argv[2]))
-    raise SystemExit("usage: python -m pancoat.bench_variants callgrind-child SPEC.json")
+    raise SystemExit("usage: python benchmarks/variants.py callgrind-child SPEC.json")
