@@ -13,14 +13,23 @@
    ``pancoat info`` and, when the installed CLI has it, ``pancoat gui --help`` work.
    The installed run must not import Dask, Qt or VTK, and the wheel's core is built for
    any x86-64 (``PANCOAT_ARCH=portable``), not for this machine's instruction set.
+4. ``pancoat --help`` and ``pancoat COMMAND --help`` of every subcommand work from the
+   installed wheel.
+5. No module in the wheel refers to a source file the wheel does not contain: every
+   repository path a module names (``core/_engine.pyx``, ``app/cli.py``, ...) is in the
+   wheel under ``pancoat/``; none names the repository's packaging/, benchmarks/ or
+   tests/ files or a folder outside the repository; every ``pancoat.*`` module a module
+   imports (or runs with ``-m``) is in the wheel.
 
 Each phase prints its wall time.  Exit status 0 when all passed, 1 otherwise.
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import glob
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -49,13 +58,78 @@ settle_time = 0.0
 """
 SDIST_MUST = ("setup.py", "pyproject.toml", "README.md", "core/_engine.pyx", "core/_laws.pxd",
               "core/contact/_probe.pyx", "core/contact/_tablet.pxd", "core/contact/_sphere.pxd",
-              "core/contact/_types.pxd", "app/cli.py", "core/scene.py")
+              "core/contact/_types.pxd", "app/cli.py", "core/scene.py", "benchmarks/variants.py",
+              "benchmarks/peers/run_peers.py", "benchmarks/peers/liggghts/in.drum")
 WHEEL_MUST_PREFIX = ("pancoat/core/_engine.", "pancoat/core/contact/_probe.")
 NOT_IMPORTED = ("dask", "distributed", "PySide6", "vtk", "vtkmodules", "pyqtgraph")
 
 
 class Failed(RuntimeError):
     pass
+
+
+#: a repository path in a module's text: folder/.../file.ext
+REPO_PATH = re.compile(r"(?<![\w./-])((?:app|core|ui|resources|packaging|benchmarks|tests)/[\w./-]*?"
+                       r"\.(?:py|pyx|pxd|toml|json|spec|sh|c))\b")
+#: where the repository's package folders land in the wheel (setup.py's package_dir)
+WHEEL_DIR = {"app": "pancoat", "core": "pancoat/core", "ui": "pancoat/ui", "resources": "pancoat/resources"}
+MODULE_NAME = re.compile(r"-m\s+(pancoat(?:\.\w+)+)|[\"'](pancoat(?:\.\w+)+)[\"']")
+
+
+def wheel_modules(wnames) -> set[str]:
+    """Dotted names of the modules and packages in the wheel."""
+    mods = set()
+    for n in wnames:
+        if n.startswith("pancoat/") and n.endswith((".py", ".so", ".pyd")):
+            stem = n.rsplit(".", 1)[0] if n.endswith(".py") else n.split(".", 1)[0]
+            parts = stem.split("/")
+            mods.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return mods
+
+
+def dangling_references(texts: dict[str, str], wnames) -> list[str]:
+    """What the wheel's modules (name -> text) refer to that the wheel lacks: repository
+    paths, paths outside the repository, pancoat modules."""
+    have = set(wnames)
+    mods = wheel_modules(wnames)
+    bad = []
+    for name, text in texts.items():
+        if "../shared" in text:
+            bad.append(f"{name}: names a folder outside the repository (../shared)")
+        for path in sorted(set(REPO_PATH.findall(text))):
+            top, rest = path.split("/", 1)
+            if top not in WHEEL_DIR or f"{WHEEL_DIR[top]}/{rest}" not in have:
+                bad.append(f"{name}: names {path}, not in the wheel")
+        wanted = set()
+        if name.endswith(".py"):
+            try:
+                tree = ast.parse(text)
+            except SyntaxError as e:
+                bad.append(f"{name}: does not parse ({e})")
+                continue
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Import):
+                    wanted |= {a.name for a in node.names}
+                elif isinstance(node, ast.ImportFrom):
+                    # a relative import from the module's own package (pancoat/x/y.py: pancoat.x)
+                    pkg = name[:-3].split("/")[:-1]
+                    base = ".".join(pkg[:len(pkg) - node.level + 1]) if node.level else ""
+                    module = ".".join(p for p in (base, node.module or "") if p)
+                    if not module:
+                        continue
+                    node.module = module
+                    wanted.add(node.module)
+                    # from pancoat import x: x is a module or a dunder of pancoat's
+                    # __init__ (__version__)
+                    wanted |= {f"{node.module}.{a.name}" for a in node.names if not a.name.startswith("__")}
+        for m in MODULE_NAME.findall(text):
+            wanted.add(m[0] or m[1])
+        for m in sorted(w for w in wanted if w == "pancoat" or w.startswith("pancoat.")):
+            # a dotted name may end in an attribute (pancoat.core.scene.load_scene), which
+            # from-imports (from pancoat.core.scene import load_scene) give too
+            if m != "pancoat" and not any(m == x or m.startswith(x + ".") for x in mods if x != "pancoat"):
+                bad.append(f"{name}: imports {m}, not in the wheel")
+    return bad
 
 
 def run(cmd, **kw):
@@ -101,12 +175,19 @@ def main(argv=None) -> int:
         for prefix in WHEEL_MUST_PREFIX:
             if not any(n.startswith(prefix) and (n.endswith(".so") or n.endswith(".pyd")) for n in wnames):
                 raise Failed(f"the wheel has no compiled {prefix}*.so")
-        leftovers = [n for n in wnames if n.startswith(("tests/", "build/")) or n.endswith(".c")]
+        leftovers = [n for n in wnames if n.startswith(("tests/", "build/", "benchmarks/")) or n.endswith(".c")]
         if leftovers:
             raise Failed(f"the wheel carries build or test files: {leftovers[:5]}")
         if not any(n.endswith("entry_points.txt") for n in wnames):
             raise Failed("the wheel has no entry_points.txt (no pancoat command)")
-        t0 = phase(f"contents: sdist {len(names)} files with .pyx/.pxd; wheel {len(wnames)} files with the compiled core", t0)
+        with zipfile.ZipFile(wheels[0]) as zf:
+            texts = {n: zf.read(n).decode("utf-8", "replace") for n in wnames
+                     if n.endswith((".py", ".pyx", ".pxd"))}
+        dangling = dangling_references(texts, wnames)
+        if dangling:
+            raise Failed("modules of the wheel refer to what it does not contain:\n  " + "\n  ".join(dangling))
+        t0 = phase(f"contents: sdist {len(names)} files with .pyx/.pxd; wheel {len(wnames)} files with the compiled core, "
+                   f"{len(texts)} modules referring to nothing outside it", t0)
 
         venv = os.path.join(work, "venv")
         run([sys.executable, "-m", "venv", venv])
@@ -144,11 +225,14 @@ def main(argv=None) -> int:
                        " (r.SCENES / 'default.toml').is_file())"], cwd=scratch, env=env).stdout.split()
         if len(bundled) != 2 or int(bundled[0]) < 10 or bundled[1] != "True":
             raise Failed(f"the wheel lacks the bundled scenes (pancoat.resources): {bundled}")
-        gui = "no gui subcommand in this CLI yet"
-        if "gui" in commands:
-            run([exe, "gui", "--help"], cwd=scratch, env=env)
-            gui = "pancoat gui --help ok"
-        t0 = phase(f"{version}: pancoat run (20 tablets, 0.02 s) + info ok, no Dask/Qt/VTK imported; {gui}", t0)
+        if len(commands) < 5:
+            raise Failed(f"the installed CLI lists only these subcommands: {commands}")
+        for cmd in [[]] + [[c] for c in commands]:
+            out = run([exe, *cmd, "--help"], cwd=scratch, env=env).stdout
+            if not out.startswith("usage:"):
+                raise Failed(f"pancoat {' '.join(cmd + ['--help'])} printed no usage:\n{out[:500]}")
+        t0 = phase(f"{version}: pancoat run (20 tablets, 0.02 s) + info ok, no Dask/Qt/VTK imported; "
+                   f"--help of pancoat and of its {len(commands)} subcommands ok", t0)
     except Failed as e:
         print(f"wheel-smoke: FAILED: {e}", file=sys.stderr)
         return 1
