@@ -18,7 +18,7 @@
 5. No module in the wheel refers to a source file the wheel does not contain: every
    repository path a module names (``core/_engine.pyx``, ``app/cli.py``, ...) is in the
    wheel under ``pancoat/``; none names the repository's packaging/, benchmarks/ or
-   tests/ files or a folder outside the repository; every ``pancoat.*`` module a module
+   tests/ files or a path above the package (../name); every ``pancoat.*`` module a module
    imports (or runs with ``-m``) is in the wheel.
 
 Each phase prints its wall time.  Exit status 0 when all passed, 1 otherwise.
@@ -71,6 +71,8 @@ class Failed(RuntimeError):
 #: a repository path in a module's text: folder/.../file.ext
 REPO_PATH = re.compile(r"(?<![\w./-])((?:app|core|ui|resources|packaging|benchmarks|tests)/[\w./-]*?"
                        r"\.(?:py|pyx|pxd|toml|json|spec|sh|c))\b")
+#: a relative path that climbs out of the tree it is in (../name)
+PARENT_PATH = re.compile(r"(?:\.\./)+\w+")
 #: where the repository's package folders land in the wheel (setup.py's package_dir)
 WHEEL_DIR = {"app": "pancoat", "core": "pancoat/core", "ui": "pancoat/ui", "resources": "pancoat/resources"}
 MODULE_NAME = re.compile(r"-m\s+(pancoat(?:\.\w+)+)|[\"'](pancoat(?:\.\w+)+)[\"']")
@@ -89,13 +91,13 @@ def wheel_modules(wnames) -> set[str]:
 
 def dangling_references(texts: dict[str, str], wnames) -> list[str]:
     """What the wheel's modules (name -> text) refer to that the wheel lacks: repository
-    paths, paths outside the repository, pancoat modules."""
+    paths, relative paths that climb above the package, pancoat modules."""
     have = set(wnames)
     mods = wheel_modules(wnames)
     bad = []
     for name, text in texts.items():
-        if "../shared" in text:
-            bad.append(f"{name}: names a folder outside the repository (../shared)")
+        for up in sorted(set(PARENT_PATH.findall(text))):
+            bad.append(f"{name}: names {up}..., a path above the package")
         for path in sorted(set(REPO_PATH.findall(text))):
             top, rest = path.split("/", 1)
             if top not in WHEEL_DIR or f"{WHEEL_DIR[top]}/{rest}" not in have:
