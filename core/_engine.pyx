@@ -1231,6 +1231,9 @@ cdef class Engine:
             else:
                 vb[0] = 0.0; vb[1] = 0.0; vb[2] = 0.0
             ab[0] = 0.0; ab[1] = 0.0; ab[2] = 0.0     # a wall turning steadily: no tangential acceleration
+            # (rb is read only for a second body; set for GCC, which after inlining
+            # _response cannot see that its reads and this branch exclude each other)
+            rb[0] = 0.0; rb[1] = 0.0; rb[2] = 0.0
         for m in range(3):
             vrel[m] = vb[m] - va[m]; arel[m] = ab[m] - aa[m]
         # normal
