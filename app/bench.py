@@ -53,11 +53,13 @@ settle_time = 0.0   # prepare() settles and spins itself
 """
 
 
-def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr) -> Simulation:
+def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr,
+            threads: int | None = None) -> Simulation:
     sim = Simulation(load_scene(drum_scene(shape, count)))
     omega = sim.engine.omega
     t0 = time.perf_counter()
-    sim.engine.set_threads(os.cpu_count() or 1)     # untimed: every core (timing sets its own)
+    # untimed: every core by default (timing sets its own)
+    sim.engine.set_threads(threads or os.cpu_count() or 1)
     sim.engine.omega = 0.0
     sim.run(int(round(settle / DT)))
     sim.engine.omega = omega

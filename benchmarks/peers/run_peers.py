@@ -68,15 +68,16 @@ def prepare_work(work: str) -> None:
         subprocess.run([sys.executable, "gen_geometry.py"], cwd=work, check=True)
 
 
-def run_pancoat(shape: str, threads: int, steps: int) -> dict:
-    """pancoat bench's bed, prepared at DT_PREP, then ``steps`` timed steps at DT."""
+def run_pancoat(shape: str, threads: int, steps: int, prep_threads: int | None = None) -> dict:
+    """pancoat bench's bed, prepared at DT_PREP (on ``prep_threads``, default every
+    core), then ``steps`` timed steps at DT."""
     import numpy as np
     from pancoat import bench
     from pancoat.core import _engine
     from pancoat.core.scene import load_scene
     from pancoat.core.simulation import Simulation
     kind = "sphere" if shape == "spheres" else "tablet"
-    prepared = bench.prepare(kind, 1500, SETTLE, SPIN)      # bench.DT is the preparation's step
+    prepared = bench.prepare(kind, 1500, SETTLE, SPIN, threads=prep_threads)  # at bench.DT
     assert bench.DT == DT_PREP, "pancoat bench's step changed: update DT_PREP"
     text = bench.drum_scene(kind, 1500)
     timed_text = text.replace(f"dt = {bench.DT!r}", f"dt = {DT!r}")
@@ -171,6 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, help="timed steps of every case (default: pancoat and Yade "
                     f"{STEPS['pancoat']}, LIGGGHTS {STEPS['liggghts']})")
     ap.add_argument("--work", default=os.path.join(ROOT, "build", "peers"), help="work folder")
+    ap.add_argument("--prep-threads", type=int, help="threads of pancoat's untimed preparation (default: "
+                    "every core; 1 on a machine other work keeps busy)")
     args = ap.parse_args(argv)
     try:
         cases = [(c, *parse_case(c)) for c in args.cases]
@@ -189,7 +192,7 @@ def main(argv=None) -> int:
             steps = args.steps or STEPS[code]
             load = os.getloadavg()[0]
             if code == "pancoat":
-                r = run_pancoat(shape, threads, steps)
+                r = run_pancoat(shape, threads, steps, args.prep_threads)
             elif code == "liggghts":
                 r = run_liggghts(args.work, threads, steps, tag)
             else:

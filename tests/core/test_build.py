@@ -34,6 +34,13 @@ def test_core_has_no_fused_multiply_adds():
         assert not fused, f"{mod.__file__}: {len(fused)} fused multiply-adds ({sorted(set(fused))[:5]})"
 
 
+def test_the_installed_engine_leaves_no_compile_time_option_out():
+    """The guard and the liquid model are compile-time options (setup.py's
+    PANCOAT_VARIANT, for benchmarks only): the engine a user runs has all of them."""
+    assert _engine.VARIANT == ""
+    assert (_engine.STATUS_OK, _engine.STATUS_NONFINITE, _engine.STATUS_OVERLAP, _engine.STATUS_SPEED) == (0, 1, 2, 3)
+
+
 def test_core_reports_how_it_was_laid_out():
     assert _engine.PGO in ("", "generate", "use")
     # a counting build is only ever the training's, never what make leaves installed
