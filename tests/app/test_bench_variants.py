@@ -55,6 +55,7 @@ settle_time = 0.0
 """
 
 
+@pytest.mark.slow      # the variant's first build, about a minute; then from build/variants/
 @pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler")
 def test_a_build_without_guard_and_liquid_lets_an_overlap_through_and_refuses_liquid():
     from pancoat.core import _engine
