@@ -34,6 +34,13 @@ def test_core_has_no_fused_multiply_adds():
         assert not fused, f"{mod.__file__}: {len(fused)} fused multiply-adds ({sorted(set(fused))[:5]})"
 
 
+def test_the_installed_engine_leaves_no_compile_time_option_out():
+    """The guard and the liquid model are compile-time options (setup.py's
+    PANCOAT_VARIANT, for benchmarks only): the engine a user runs has all of them."""
+    assert _engine.VARIANT == ""
+    assert (_engine.STATUS_OK, _engine.STATUS_NONFINITE, _engine.STATUS_OVERLAP, _engine.STATUS_SPEED) == (0, 1, 2, 3)
+
+
 def test_core_reports_how_it_was_laid_out():
     assert _engine.PGO in ("", "generate", "use")
     # a counting build is only ever the training's, never what make leaves installed
@@ -70,22 +77,29 @@ DRUMS["sphere"] = DRUMS["tablet"].replace(
 def test_profile_guided_engine_gives_the_plain_builds_results_bit_for_bit(shape):
     """make builds the engine profile-guided (packaging/build_core.py): GCC lays the code
     out by the training's branch counts but may not change the arithmetic.  The plain
-    build of the same source (bench_variants' reference, the way pip builds it) must give
+    build of the same source (PANCOAT_VARIANT=plain, the way pip builds it) must give
     the same trajectory to the last bit: 120 bodies falling into a turning drum and
     piling up, 0.18 s (contacts, history, certificates, walls)."""
     if _engine.PGO != "use":
         pytest.skip("the installed engine is a plain build (not make's profile-guided one)")
     import numpy as np
-    from pancoat import bench_variants
+    from pancoat.core import simulation
     from pancoat.core.scene import load_scene
-    from pancoat.core.simulation import Simulation
-    path, module = bench_variants.baseline_engine()
-    plain = bench_variants.load_engine_class(path, module)
+    bc = _build_core_module()
+    plain = bc.load_engine_class(*bc.build_variant("plain"))
     scene = load_scene(DRUMS[shape])
-    a = Simulation(scene)
-    b = bench_variants.twin(a, plain)
-    a.engine.set_threads(1)
+    a = simulation.Simulation(scene)
+    orig = simulation.Engine
+    simulation.Engine = plain
+    try:
+        b = simulation.Simulation(scene)
+    finally:
+        simulation.Engine = orig
     assert type(b.engine) is plain and type(a.engine) is not plain
+    for k, v in a.state.items():
+        assert np.array_equal(v, b.state[k]), k           # the same start
+    a.engine.set_threads(1)
+    b.engine.set_threads(1)
     for _ in range(4):
         assert a.engine.advance(3000) == (0, 3000) and b.engine.advance(3000) == (0, 3000)
     assert sum(a.counts()) > 120, a.counts()          # a heap by now
