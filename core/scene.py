@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from . import derived
 from .shapes import ShapeError, SphereGeometry, TabletGeometry, validate_sphere, validate_tablet
 
 __all__ = [
@@ -512,7 +513,7 @@ class Material:
     @property
     def unloading_stiffness(self) -> float:
         """k2 = k1 / e^2 [N/m] (Walton-Braun, e = sqrt(k1/k2))."""
-        return self.loading_stiffness / self.restitution**2
+        return derived.unloading_stiffness(self.loading_stiffness, self.restitution)
 
     def tangential_stiffness_value(self, normal_stiffness: float | None = None) -> float:
         """Initial tangential stiffness K0 [N/m] for this setting.
@@ -534,13 +535,8 @@ class Material:
             - a number: that number.
         """
         k1 = self.loading_stiffness if normal_stiffness is None else float(normal_stiffness)
-        nu = self.poisson_ratio
-        mindlin_ratio = (1.0 - nu) / (1.0 - nu / 2.0)
-        if self.tangential_stiffness == "mindlin":
-            return k1 * mindlin_ratio
-        if self.tangential_stiffness == "song-eq-4.12":
-            return 1.5 * k1 * math.sqrt(self.plastic_limit) * mindlin_ratio
-        return float(self.tangential_stiffness)
+        return derived.tangential_stiffness(self.tangential_stiffness, k1, self.poisson_ratio,
+                                            self.plastic_limit)
 
 
 @dataclass(frozen=True)

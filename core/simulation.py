@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import derived
 from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SPEED
 from .scene import Scene, SceneError
 
@@ -75,13 +76,12 @@ def contact_time(scene: Scene) -> tuple[float, str]:
     n_free = _body_count(scene)
     movers = 2 if n_free >= 2 else 1
     if mat.normal_model == "hertz":
-        g_mod = mat.youngs_modulus / (2.0 * (1.0 + mat.poisson_ratio))
         r = geom.radius
-        t_r = math.pi * r * math.sqrt(mat.density / g_mod) / (0.1631 * mat.poisson_ratio + 0.8766)
+        t_r = derived.rayleigh_time(r, mat.density, mat.youngs_modulus, mat.poisson_ratio)
         return t_r, f"Rayleigh time {t_r:.3g} s (Hertz, r = {r * 1e3:.3g} mm)"
     w_n = lever_terms(geom, m, inertia)[0]
     m_eff = 1.0 / (movers * (1.0 / m + w_n))
-    t_c = 0.5 * math.pi * math.sqrt(m_eff / mat.loading_stiffness) * (1.0 + mat.restitution)
+    t_c = derived.walton_braun_contact_time(m_eff, mat.loading_stiffness, mat.restitution)
     kind = "particle-particle" if n_free >= 2 else "particle-wall"
     lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
     return t_c, (f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, "
@@ -161,7 +161,7 @@ class LiquidStiffness:
     @property
     def explicit_limit(self) -> float:
         """Largest dt an explicit dashpot update would survive, 2 m_eff / c [s]."""
-        return 2.0 * self.m_eff / self.c if self.c > 0 else math.inf
+        return derived.dashpot_explicit_limit(self.m_eff, self.c)
 
 
 def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
@@ -191,7 +191,7 @@ def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
         cands.append((r, m, f"{feature}-wall"))
     best = None
     for r_star, m_eff, where in cands:
-        c = 6.0 * math.pi * liq.viscosity * r_star ** 2 / s_c
+        c = derived.dashpot_coefficient(liq.viscosity, r_star, s_c)
         if best is None or c / m_eff > best.c / best.m_eff:
             best = LiquidStiffness(c, m_eff, r_star, where)
     return best
@@ -328,17 +328,16 @@ class Simulation:
         if mat.normal_model == "walton-braun":
             normal.update(k1=mat.loading_stiffness, k2=mat.unloading_stiffness)
         else:
-            e = mat.restitution
-            normal.update(e_star=mat.youngs_modulus / (2.0 * (1.0 - mat.poisson_ratio ** 2)),
-                          beta=(math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi ** 2)) if e < 1 else 0.0)
+            normal.update(e_star=derived.hertz_effective_modulus(mat.youngs_modulus, mat.poisson_ratio),
+                          beta=derived.hertz_damping_ratio(mat.restitution))
         self.skin = 0.25 * rb
 
         def tangent(mu):
             if mu == 0:
                 return {"model": "none", "mu": 0.0}
             if mat.tangential_stiffness == "mindlin":
-                nu = mat.poisson_ratio
-                return {"model": "walton", "mu": mu, "k0_factor": (1 - nu) / (1 - nu / 2)}
+                # the engine scales the ratio by the current normal stiffness (k1, or S_n for Hertz)
+                return {"model": "walton", "mu": mu, "k0_factor": derived.mindlin_ratio(mat.poisson_ratio)}
             return {"model": "walton", "mu": mu, "K0": mat.tangential_stiffness_value(mat.loading_stiffness)}
 
         params = dict(n=n, shape=part.shape, threads=scene.run.threads, dt=self.dt, skin=self.skin,

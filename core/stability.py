@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from . import derived
 from .scene import Scene
 from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, lever_terms,
                          liquid_stiffness, particle_count)
@@ -183,9 +184,8 @@ def check_scene(scene: Scene) -> Check:
     if n_free >= 1 and has_walls:
         pairs.append((f"{shape}-wall", 1, mat.wall_friction))
     if mat.normal_model == "hertz":
-        g_mod = mat.youngs_modulus / (2.0 * (1.0 + mat.poisson_ratio))
         r = geom.radius
-        t_r = math.pi * r * math.sqrt(mat.density / g_mod) / (0.1631 * mat.poisson_ratio + 0.8766)
+        t_r = derived.rayleigh_time(r, mat.density, mat.youngs_modulus, mat.poisson_ratio)
         for label, _, _ in pairs:
             limits.append(Limit(f"{label} Hertz", t_r,
                                 f"Rayleigh time pi r sqrt(rho/G)/(0.1631 nu + 0.8766), r = {r * 1e3:.3g} mm"))
@@ -196,7 +196,7 @@ def check_scene(scene: Scene) -> Check:
             inv_m = movers * (1.0 / m + w_n)
             m_eff = 1.0 / inv_m
             lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
-            limits.append(Limit(f"{label} normal", 2.0 * math.sqrt(m_eff / k2),
+            limits.append(Limit(f"{label} normal", derived.critical_time_step(m_eff, k2),
                                 f"2 sqrt(m_eff/k2), k2 = k1/e^2 = {k2:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg{lever}"))
             if shape == "multisphere":
                 # a flat landing: every member of the outer layer touches at once, their
@@ -205,13 +205,13 @@ def check_scene(scene: Scene) -> Check:
                 k_at_once = int(np.sum(np.abs(c[:, 2] - c[:, 2].min()) < 1e-9 * scene.particles.diameter))
                 if k_at_once > 1:
                     limits.append(Limit(f"{label} normal, {k_at_once} members at once",
-                                        2.0 * math.sqrt(m / movers / (k_at_once * k2)),
+                                        derived.critical_time_step(m / movers, k_at_once * k2),
                                         f"2 sqrt(m_eff/(n k2)), the {k_at_once} members of the outer layer "
                                         f"landing flat together, m_eff = {m / movers * 1e6:.4g} mg "
                                         f"(no lever arm)"))
             if mu > 0:
                 m_t = 1.0 / (movers * (1.0 / m + w_t))
-                limits.append(Limit(f"{label} tangential", 2.0 * math.sqrt(m_t / k0),
+                limits.append(Limit(f"{label} tangential", derived.critical_time_step(m_t, k0),
                                     f"2 sqrt(m_eff,t/K0), K0 = {k0:.4g} N/m, m_eff,t = {m_t * 1e6:.4g} mg "
                                     f"(contact point turns with the body)"))
     if scene.liquid is not None:
