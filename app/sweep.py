@@ -586,6 +586,11 @@ def run_cases(todo, cases_dir, rows: dict, *, prepare=None, on_row=None, schedul
             try:
                 while not pending.is_empty():
                     for fut in pending.next_batch(block=False):
+                        if fut.status not in ("finished", "error", "cancelled"):
+                            # "lost": a worker died holding the finished case's result
+                            # before it reached us; Dask computes it again, so wait on
+                            pending.add(fut)
+                            continue
                         case = by_key[fut.key]
                         rows[case.name] = _collect(fut, case)
                         progress.case_finished(case.name, rows[case.name]["status"] == "done")
