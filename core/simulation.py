@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import derived
-from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP, STATUS_SPEED
+from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP
 from .scene import Scene, SceneError
 
 #: dt = "auto" takes this fraction of the shortest linear-spring contact time.
