@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .shapes import TabletGeometry
+from .shapes import ParticleShape, TabletGeometry
 
 #: the representations of Fig. 4.17
 SPHERE_COUNTS = (10, 26, 66, 178)
@@ -258,3 +258,59 @@ def place(tablet: TabletGeometry, n: int) -> MultiSphere:
                     a = 2.0 * math.pi * k / c
                     centres.append((rho * math.cos(a), rho * math.sin(a), zz))
     return MultiSphere(tablet, np.array(centres), r, tuple(sorted(layers)))
+
+
+@dataclass(frozen=True)
+class ClumpShape(ParticleShape):
+    """A multi-sphere tablet as a particle shape (core/shapes.py ParticleShape): the
+    tablet's bounding radius, lever arms and outline, the members' contact geometry, and
+    the mass properties of ``particles.mass_properties`` ("tablet": the exact tablet's,
+    so only the contact geometry differs; "members": their union's)."""
+
+    clump: MultiSphere
+    mass_properties: str = "tablet"
+
+    name = "multisphere"
+    scene_keys = ("diameter", "center_thickness", "edge_thickness", "spheres")
+    has_rims = False            # members touching count as patch-patch
+
+    @property
+    def tablet(self) -> TabletGeometry:
+        return self.clump.tablet
+
+    @property
+    def volume(self) -> float:
+        return self.tablet.volume
+
+    def mass(self, density: float) -> float:
+        return (self.clump if self.mass_properties == "members" else self.tablet).mass(density)
+
+    def inertia(self, density: float) -> tuple:
+        return tuple((self.clump if self.mass_properties == "members" else self.tablet).inertia(density))
+
+    @property
+    def bounding_radius(self) -> float:
+        return self.tablet.bounding_radius
+
+    @property
+    def guard_size(self) -> float:
+        return self.tablet.guard_size
+
+    @property
+    def bridge_radius(self) -> tuple:
+        return self.clump.radius, "member sphere", False
+
+    def surface_samples(self) -> tuple:
+        """The exact tablet's: the members reach its surface, so its lever arms bound theirs."""
+        return self.tablet.surface_samples()
+
+    def outline(self, points_per_arc: int = 12) -> tuple:
+        return self.tablet.outline(points_per_arc)
+
+    def kernel_params(self) -> dict:
+        """Member centres (body frame) and their common radius."""
+        return {"members": np.asarray(self.clump.centres, float), "radius": self.clump.radius}
+
+    def describe(self) -> str:
+        return (f"{self.clump.count} spheres of r = {self.clump.radius * 1e3:.3g} mm filling the tablet "
+                f"{self.tablet.describe()}; mass properties: {self.mass_properties}")

@@ -58,7 +58,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from . import derived
-from .shapes import ShapeError, SphereGeometry, TabletGeometry, validate_sphere, validate_tablet
+from .shapes import (SHAPES, ParticleShape, ShapeError, SphereGeometry, TabletGeometry, validate_capsule,
+                     validate_sphere, validate_tablet)
 
 __all__ = [
     "SceneError",
@@ -566,14 +567,23 @@ class Particles:
     count: int | None
     spheres: int | None = None
     mass_properties: str | None = None
+    length: float | None = None
 
     @property
-    def geometry(self) -> TabletGeometry | SphereGeometry:
-        """The shape with its mass properties (a multi-sphere tablet: the tablet it fills;
-        its bounding radius, volume and size are the tablet's)."""
-        if self.shape in ("tablet", "multisphere"):
-            return TabletGeometry(self.edge_thickness, self.center_thickness, self.diameter)
-        return SphereGeometry(self.diameter)
+    def geometry(self) -> ParticleShape:
+        """The shape with its mass properties (core/shapes.py; a multi-sphere tablet: the
+        tablet it fills, whose bounding radius, volume and size it shares)."""
+        cls = SHAPES["tablet" if self.shape == "multisphere" else self.shape]
+        return cls(**{k: getattr(self, k) for k in cls.scene_keys})
+
+    @property
+    def body_shape(self):
+        """The particle shape the engine runs (core/shapes.py ParticleShape): ``geometry``,
+        or for a multi-sphere tablet its clump of members (core/multisphere.py)."""
+        if self.shape == "multisphere":
+            from .multisphere import ClumpShape
+            return ClumpShape(self.clump(), self.mass_properties or "tablet")
+        return self.geometry
 
     @property
     def tablet_like(self) -> bool:
@@ -888,12 +898,21 @@ def _check_particles(v, path):
     if v["shape"] == "multisphere" and v["spheres"] is None:
         raise _err(f"{path}.spheres", _ABSENT, 'required for shape = "multisphere" (members per '
                    'tablet, e.g. 10, 26, 66 or 178)')
-    if v["shape"] == "sphere":
+    if v["shape"] != "capsule" and v["length"] is not None:
+        raise _err(f"{path}.length", v["length"], 'only for shape = "capsule" (its overall length)')
+    if v["shape"] in ("sphere", "capsule"):
         for k in tablet_only:
             if v[k] is not None:
-                raise _err(f"{path}.{k}", v[k], 'only for shape = "tablet" (a sphere has only a diameter)')
+                raise _err(f"{path}.{k}", v[k], f'only for shape = "tablet" (a {v["shape"]} has '
+                           + ('only a diameter)' if v["shape"] == "sphere" else 'a diameter and a length)'))
+        if v["shape"] == "capsule" and v["length"] is None:
+            raise _err(f"{path}.length", _ABSENT, 'required for shape = "capsule" (overall length, '
+                       'cap to cap, in metres)')
         try:
-            validate_sphere(v["diameter"], prefix=f"{path}.")
+            if v["shape"] == "sphere":
+                validate_sphere(v["diameter"], prefix=f"{path}.")
+            else:
+                validate_capsule(v["diameter"], v["length"], prefix=f"{path}.")
         except ShapeError as e:
             raise SceneError(str(e), key=e.field) from None
     else:
@@ -933,9 +952,9 @@ def _check_scene(v, path):
     if part.shape == "multisphere" and v["liquid"] is not None:
         raise _err("liquid", _ABSENT, 'no liquid bridges for particles.shape = "multisphere" yet '
                    '(the bridge kernels are written for whole tablets and spheres)')
-    if mat.normal_model == "hertz" and part.shape == "tablet":
-        raise _err("material.normal_model", "hertz", 'hertz is for spheres (particles.shape = "tablet"); '
-                   'use "walton-braun"')
+    if mat.normal_model == "hertz" and part.shape in ("tablet", "capsule"):
+        raise _err("material.normal_model", "hertz", f'hertz is for spheres (particles.shape = '
+                   f'"{part.shape}"); use "walton-braun"')
     fill = drum.fill_fraction if drum is not None else None
     if bodies and count is not None and count != len(bodies):
         raise _err("particles.count", count, f"must equal the number of [[body]] entries ({len(bodies)}) "
@@ -990,8 +1009,7 @@ def _check_bodies_apart(bodies, part) -> None:
     than (1 - 0.1) x that size overlap by more than 10 % in any orientation.  Coincident
     bodies are the extreme case.  Shallower overlaps are left to the guard (exit 3).
     Cell hashing keeps it linear in the number of bodies."""
-    g = part.geometry
-    size = min(g.center_thickness, g.diameter) if part.tablet_like else g.diameter
+    size = part.geometry.guard_size
     limit = (1.0 - _OVERLAP_SHARE) * size
     if part.shape == "multisphere":
         # a clump need not hold a centred ball (N = 10 is one ring, thinner than the
@@ -1042,10 +1060,11 @@ MATERIAL = Table("material", (
 ), build=lambda v: Material(**v), checks=(_check_material,))
 
 PARTICLES = Table("particles", (
-    Row("shape", Choice("tablet", "sphere", "multisphere"), REQUIRED, "particle shape"),
-    Row("diameter", Real(), REQUIRED, "L3 or sphere diameter [m] (range checked by shapes)"),
+    Row("shape", Choice("tablet", "sphere", "multisphere", "capsule"), REQUIRED, "particle shape"),
+    Row("diameter", Real(), REQUIRED, "L3, sphere or capsule diameter [m] (range checked by shapes)"),
     Row("center_thickness", Real(), None, "L2 [m], tablet only"),
     Row("edge_thickness", Real(), None, "L1 [m], tablet only"),
+    Row("length", Real(), None, "overall length, cap to cap [m], capsule only"),
     Row("count", Integer(0), None, "number of particles for a random drum fill"),
     Row("spheres", Integer(1), None, "members per multi-sphere tablet (multisphere only)"),
     Row("mass_properties", Choice("tablet", "members"), None,

@@ -39,13 +39,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 __all__ = [
     "ShapeError",
+    "ParticleShape",
     "TabletGeometry",
     "SphereGeometry",
+    "CapsuleGeometry",
+    "SHAPES",
     "validate_tablet",
     "validate_sphere",
+    "validate_capsule",
     "equal_volume_sphere_diameter",
+    "lever_terms",
 ]
 
 
@@ -151,8 +158,111 @@ def validate_sphere(diameter, *, prefix: str = "particles."):
     return _check_length(prefix + "diameter", diameter)
 
 
+def validate_capsule(diameter, length, *, prefix: str = "particles."):
+    """Check a capsule's diameter and overall length (cap to cap, >= diameter).
+
+    Returns
+    -------
+    tuple of float
+        ``(diameter, length)`` [m].
+    """
+    d = _check_length(prefix + "diameter", diameter)
+    L = _check_length(prefix + "length", length)
+    if L < d:
+        raise ShapeError(prefix + "length", L, f"must be at least {prefix}diameter = {_mm(d)} "
+                         "(the overall length, cap to cap; equal to the diameter is a sphere)")
+    return d, L
+
+
+class ParticleShape:
+    """What every particle shape supplies, in one place (docs/architecture.md).
+
+    The engine, the stability check, the scene checks, the writers and the GUI ask the
+    shape; none of them tests which shape it is.  Subclasses are frozen dataclasses of
+    the scene's lengths and provide:
+
+    ``name``
+        the ``particles.shape`` value; the contact table (core/contact/table.py) is keyed
+        by it.
+    ``scene_keys``
+        the ``[particles]`` length keys the shape takes (all required).
+    ``volume``, ``mass(density)``, ``inertia(density)``
+        exact mass properties, principal moments in the body frame (symmetry axis z).
+    ``bounding_radius``
+        the smallest centred ball holding the shape: the broad phase and the guard use it.
+    ``guard_size``
+        the length the overlap guard's limit is a share of (the smallest dimension).
+    ``surface_samples()``
+        surface points and unit normals (body frame) covering every kind of surface
+        point, from which :func:`lever_terms` bounds the lever arm for the stability check.
+    ``bridge_radius``
+        ``(radius, feature, flat)``: the largest local radius of curvature of a feature
+        that a liquid bridge can wet (the stiffest dashpot); ``flat`` for a flat face,
+        whose radius is then the face's own.
+    ``outline(points_per_arc)``
+        the half-profile ``(r, z)`` revolved about body z for drawing (the render glyph
+        and the form's sketch).
+    ``kernel_params()``
+        the numbers of the shape's kernel struct.
+    ``isotropic``
+        isotropic inertia: the engine steps the spin in the world frame.
+    ``oriented``
+        a random fill draws random orientations (False: orientation does not matter).
+    ``has_rims``
+        contacts can involve a rim (the rim-patch and rim-rim count columns apply).
+    """
+
+    name = ""
+    scene_keys: tuple = ()
+    isotropic = False
+    oriented = True
+    has_rims = False
+
+    def mass(self, density: float) -> float:
+        """Mass [kg] for a density [kg/m^3]."""
+        return density * self.volume
+
+    @property
+    def equivalent_diameter(self) -> float:
+        """Diameter of the sphere of equal volume [m]: the analysis' length scale."""
+        return (6.0 * self.volume / math.pi) ** (1.0 / 3.0)
+
+    def glyph(self, points_per_arc: int = 6) -> dict:
+        """How the GUI draws it: ``{"kind": "profile", "outline": (r, z)}`` (revolved
+        about body z) or ``{"kind": "sphere", "radius": r}``."""
+        return {"kind": "profile", "outline": tuple(map(tuple, self.outline(points_per_arc)))}
+
+    def describe(self) -> str:
+        """One line of the shape's dimensions, in mm."""
+        return ", ".join(f"{k.replace('_', ' ')} {getattr(self, k) * 1e3:.4g} mm" for k in self.scene_keys)
+
+
+def lever_terms(shape: ParticleShape, inertia) -> tuple[float, float]:
+    """(w_n, w_t): the largest (r x n)^T I^-1 (r x n) over the shape's surface normals n,
+    and the largest (r x t)^T I^-1 (r x t) over its tangents t [1/kg] (docs/numerics.md).
+
+    Taken over ``shape.surface_samples()``: a sphere's normal passes through its centre
+    (w_n = 0, w_t = r^2 / I); a tablet's rim and a capsule's ends do not."""
+    inv_i = 1.0 / np.asarray(inertia, float)
+    pts, nrm = shape.surface_samples()
+    rxn = np.cross(pts, nrm)
+    w_n = float(np.max(np.sum(rxn * rxn * inv_i, axis=1)))
+    # two orthonormal tangents per normal; the worst tangent is the top eigenvalue of the
+    # 2x2 form in that plane
+    helper = np.where(np.abs(nrm[:, 1:2]) < 0.9, np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
+    t1 = np.cross(nrm, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nrm, t1)
+    a, b = np.cross(pts, t1), np.cross(pts, t2)
+    faa = np.sum(a * a * inv_i, axis=1)
+    fbb = np.sum(b * b * inv_i, axis=1)
+    fab = np.sum(a * b * inv_i, axis=1)
+    top = 0.5 * (faa + fbb) + np.sqrt(0.25 * (faa - fbb) ** 2 + fab ** 2)
+    return max(w_n, 0.0), float(np.max(top))
+
+
 @dataclass(frozen=True)
-class TabletGeometry:
+class TabletGeometry(ParticleShape):
     """A standard round bi-convex tablet (band sphere cut by two cap spheres).
 
     Parameters
@@ -173,6 +283,10 @@ class TabletGeometry:
     edge_thickness: float
     center_thickness: float
     diameter: float
+
+    name = "tablet"
+    scene_keys = ("diameter", "center_thickness", "edge_thickness")
+    has_rims = True
 
     def __post_init__(self):
         L1, L2, L3 = validate_tablet(self.edge_thickness, self.center_thickness, self.diameter, prefix="")
@@ -268,10 +382,6 @@ class TabletGeometry:
         """Exact volume [m^3] (Eq. 4.6 of the dissertation, in a cancellation-free form)."""
         return math.pi * self._integrals()[0]
 
-    def mass(self, density: float) -> float:
-        """Mass [kg] for a density [kg/m^3]."""
-        return density * self.volume
-
     def inertia(self, density: float) -> tuple[float, float, float]:
         """Principal moments of inertia about the centre, body frame.
 
@@ -325,6 +435,51 @@ class TabletGeometry:
             del r[n], z[n]
         return r[::-1], z[::-1]
 
+    @property
+    def guard_size(self) -> float:
+        """min(L2, L3) [m]: the centred ball of that diameter fits in any orientation."""
+        return min(self.center_thickness, self.diameter)
+
+    @property
+    def bridge_radius(self) -> tuple:
+        """The flattest wettable feature: the caps (R2), or a flat face of radius L3/2."""
+        if self.is_flat:
+            return self.rim_radius, "flat face", True
+        return self.cap_radius, "cap", False
+
+    def surface_samples(self) -> tuple:
+        """Band zone, caps and the rim circles with their normal cones (one meridian: the
+        shape is symmetric about its axis)."""
+        half1, rim = 0.5 * self.edge_thickness, self.rim_radius
+        pts, nrm = [], []
+        # band zone: normal through the centre (r x n = 0), only tangents matter
+        for a in np.linspace(-self.alpha, self.alpha, 9):
+            n = np.array([math.cos(a), 0.0, math.sin(a)])
+            pts.append(self.band_radius * n)
+            nrm.append(n)
+        for s in np.linspace(0.0, 1.0, 33):
+            for sign in (1.0, -1.0):
+                if self.is_flat:
+                    p = np.array([s * rim, 0.0, sign * half1])
+                    n = np.array([0.0, 0.0, sign])
+                else:
+                    b = s * self.beta
+                    n = np.array([math.sin(b), 0.0, sign * math.cos(b)])
+                    p = np.array([0.0, 0.0, -sign * self.cap_offset]) + self.cap_radius * n
+                pts.append(p)
+                nrm.append(n)
+        # rim circles: the normal cone between the band normal and the cap normal
+        for sign in (1.0, -1.0):
+            p = np.array([rim, 0.0, sign * half1])
+            n_band = p / np.linalg.norm(p)
+            n_cap = (np.array([0.0, 0.0, sign]) if self.is_flat
+                     else np.array([math.sin(self.beta), 0.0, sign * math.cos(self.beta)]))
+            for s in np.linspace(0.0, 1.0, 17):
+                n = (1 - s) * n_band + s * n_cap
+                pts.append(p)
+                nrm.append(n / np.linalg.norm(n))
+        return np.array(pts), np.array(nrm)
+
     def kernel_params(self) -> dict:
         """Values for the kernels' ``TabletShape`` struct (``core/contact/_types.pxd``).
 
@@ -361,6 +516,11 @@ class SphereGeometry:
 
     diameter: float
 
+    name = "sphere"
+    scene_keys = ("diameter",)
+    isotropic = True
+    oriented = False
+
     def __post_init__(self):
         object.__setattr__(self, "diameter", validate_sphere(self.diameter, prefix=""))
 
@@ -374,10 +534,6 @@ class SphereGeometry:
         """Volume [m^3]."""
         return math.pi * self.diameter**3 / 6.0
 
-    def mass(self, density: float) -> float:
-        """Mass [kg] for a density [kg/m^3]."""
-        return density * self.volume
-
     def inertia(self, density: float) -> tuple[float, float, float]:
         """``(I, I, I)`` with I = 2/5 m r^2 [kg m^2]."""
         i = 0.4 * self.mass(density) * self.radius**2
@@ -387,6 +543,147 @@ class SphereGeometry:
     def bounding_radius(self) -> float:
         """The radius [m]."""
         return self.radius
+
+    @property
+    def guard_size(self) -> float:
+        return self.diameter
+
+    @property
+    def bridge_radius(self) -> tuple:
+        return self.radius, "sphere", False
+
+    def surface_samples(self) -> tuple:
+        """Three points of the sphere (every normal passes through the centre)."""
+        n = np.eye(3)
+        return self.radius * n, n
+
+    def outline(self, points_per_arc: int = 12) -> tuple[list, list]:
+        """The half-circle from the bottom pole to the top pole."""
+        n = max(2, 2 * int(points_per_arc))
+        a = [math.pi * (i / n - 0.5) for i in range(n + 1)]
+        return [self.radius * math.cos(t) for t in a], [self.radius * math.sin(t) for t in a]
+
+    def glyph(self, points_per_arc: int = 6) -> dict:
+        return {"kind": "sphere", "radius": self.radius}
+
+    def kernel_params(self) -> dict:
+        """The kernels take a sphere's radius."""
+        return {"radius": self.radius}
+
+
+@dataclass(frozen=True)
+class CapsuleGeometry(ParticleShape):
+    """A capsule (spherocylinder): a cylinder of the capsule's diameter closed by two
+    hemispheres; axis body z.
+
+    Parameters
+    ----------
+    diameter : float [m]
+    length : float [m]
+        Overall, cap to cap (>= diameter).
+
+    Notes
+    -----
+    With r = diameter/2 and l = length/2 - r (the half-length of the axis segment), the
+    cylinder has mass m_c = rho pi r^2 2l and the two hemispheres together m_s = rho
+    4/3 pi r^3.  About the centre (docs/physics.md §10)::
+
+        I_axis = m_c r^2/2 + 2/5 m_s r^2
+        I_perp = m_c (r^2/4 + l^2/3) + m_s (2/5 r^2 + l^2 + 3/4 l r)
+
+    (a hemisphere's centroid lies 3r/8 from its flat face, so each one adds
+    m_s/2 [2/5 r^2 + (l + 3r/8)^2 - (3r/8)^2] by parallel axes).
+    """
+
+    diameter: float
+    length: float
+
+    name = "capsule"
+    scene_keys = ("diameter", "length")
+
+    def __post_init__(self):
+        d, L = validate_capsule(self.diameter, self.length, prefix="")
+        object.__setattr__(self, "diameter", d)
+        object.__setattr__(self, "length", L)
+
+    @property
+    def radius(self) -> float:
+        """r = diameter/2 [m]: the cylinder's and the caps' radius."""
+        return 0.5 * self.diameter
+
+    @property
+    def half_segment(self) -> float:
+        """l = length/2 - r [m]: the axis segment runs from -l to +l along body z."""
+        return max(0.5 * self.length - self.radius, 0.0)
+
+    @property
+    def volume(self) -> float:
+        r, l = self.radius, self.half_segment
+        return math.pi * r * r * (2.0 * l) + 4.0 / 3.0 * math.pi * r ** 3
+
+    def inertia(self, density: float) -> tuple[float, float, float]:
+        """``(I_perp, I_perp, I_axis)`` [kg m^2] (class notes)."""
+        r, l = self.radius, self.half_segment
+        m_c = density * math.pi * r * r * 2.0 * l
+        m_s = density * 4.0 / 3.0 * math.pi * r ** 3
+        i_axis = 0.5 * m_c * r * r + 0.4 * m_s * r * r
+        i_perp = m_c * (r * r / 4.0 + l * l / 3.0) + m_s * (0.4 * r * r + l * l + 0.75 * l * r)
+        return (i_perp, i_perp, i_axis)
+
+    @property
+    def bounding_radius(self) -> float:
+        """length/2 [m]."""
+        return 0.5 * self.length
+
+    @property
+    def guard_size(self) -> float:
+        return self.diameter
+
+    @property
+    def bridge_radius(self) -> tuple:
+        """The kernels give a capsule contact the radius r (its cylinder's smaller
+        principal radius; the caps are spheres of radius r)."""
+        return self.radius, "capsule", False
+
+    def surface_samples(self) -> tuple:
+        """The cylinder along one meridian and the two cap arcs."""
+        r, l = self.radius, self.half_segment
+        pts, nrm = [], []
+        for z in np.linspace(-l, l, 17):
+            pts.append([r, 0.0, z])
+            nrm.append([1.0, 0.0, 0.0])
+        for t in np.linspace(0.0, 0.5 * math.pi, 17):
+            for sign in (1.0, -1.0):
+                n = [math.cos(t), 0.0, sign * math.sin(t)]
+                pts.append([r * n[0], 0.0, sign * l + r * n[2]])
+                nrm.append(n)
+        return np.array(pts), np.array(nrm)
+
+    def outline(self, points_per_arc: int = 12) -> tuple[list, list]:
+        """Bottom cap arc, the cylinder's side, top cap arc, from -length/2 to +length/2."""
+        n = max(2, int(points_per_arc))
+        r, l = self.radius, self.half_segment
+        rs, zs = [], []
+        for i in range(n + 1):                     # bottom cap: pole to the cylinder
+            t = -0.5 * math.pi + 0.5 * math.pi * i / n
+            rs.append(r * math.cos(t)); zs.append(-l + r * math.sin(t))
+        for i in range(n + 1):                     # top cap: cylinder to the pole
+            t = 0.5 * math.pi * i / n
+            rs.append(r * math.cos(t)); zs.append(l + r * math.sin(t))
+        if l == 0.0:
+            del rs[n], zs[n]
+        rs[0] = rs[-1] = 0.0
+        return rs, zs
+
+    def kernel_params(self) -> dict:
+        """Values for the kernels' ``CapsuleShape`` struct (core/contact/_types.pxd)."""
+        return {"radius": self.radius, "half_segment": self.half_segment,
+                "bounding_radius": self.bounding_radius}
+
+
+#: the particle shapes a scene can name in particles.shape, by name (multi-sphere tablets
+#: are tablets represented by member spheres: core/multisphere.py ClumpShape)
+SHAPES = {cls.name: cls for cls in (TabletGeometry, SphereGeometry, CapsuleGeometry)}
 
 
 def equal_volume_sphere_diameter(tablet: TabletGeometry) -> float:
