@@ -506,7 +506,7 @@ class TabletGeometry(ParticleShape):
 
 
 @dataclass(frozen=True)
-class SphereGeometry:
+class SphereGeometry(ParticleShape):
     """A sphere.
 
     Parameters
