@@ -1,19 +1,25 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
 """The hot loop: broad phase, narrow phase, force laws and the integrator, GIL-free.
 
-Step order (written down once; `Simulation.run` calls `Engine.advance` in chunks):
-  1. neighbour list: rebuilt from a cell list when a particle has moved more than half
-     the skin since the last build (Verlet list; pair history carried across rebuilds);
-  2. particle-particle contacts over the list (kernel chosen by the shape pair);
-  3. particle-wall contacts (floor plane, drum cylinder and its two end walls);
-  4. integration: leapfrog translation (Eq. 2.3-2.4), body-frame Euler equations with
-     the predictor-corrector of Eq. 2.8-2.16, quaternion update by the body-frame
-     rotation of angle |w| dt (Eq. 2.50-2.52, increment on the right), renormalised;
-  3b. liquid bridges (only when the scene has [liquid]; `liquid_on` is decided once at
-     construction): the viscous dashpots of all bridges, integrated exactly per pair
-     against the forces of steps 2-3 (core/_liquid.pxd), then added to them;
-  5. the drum turns; the run-time guard (non-finite state, runaway overlap, runaway
-     speed) is folded into the loops above, so it costs a compare per particle.
+A step runs the scene's stage list (core/stages.py builds it once, from the scene; the
+engine checks it fits and `Engine.stages` reads it back for `pancoat run --explain`).
+The stages, in the order they can run:
+  place_members    clumps: members follow their bodies' poses;
+  neighbours       the Verlet list, rebuilt from a cell list when a particle has moved
+                   more than half the skin since the last build (pair history carried);
+  contacts_*       particle-particle contacts over the list and particle-wall contacts,
+                   each through the kernel the contact table (core/contact/table.py)
+                   gave its shape pair: dry; wet (with the liquid bridges' capillary
+                   forces, core/_liquid.pxd); or on clump members;
+  overlap_guard    the deepest overlap of the step against the limit;
+  liquid_dashpots  [liquid] only: the bridges' viscous dashpots, each integrated exactly
+                   against the forces above, then added to them;
+  integrate        leapfrog translation (Eq. 2.3-2.4); body-frame Euler equations with
+                   the predictor-corrector of Eq. 2.8-2.16 and the quaternion turned by
+                   the body-frame increment (Eq. 2.50-2.52), or for isotropic inertia the
+                   spin in the world frame; the speed bound is folded in;
+  end_of_step      the motion budget, the drum's turn, the guard's verdict (non-finite
+                   state, runaway speed) and the list's displacement check.
 State is structure-of-arrays numpy memory owned by the Python `Simulation`.
 """
 cimport cython
@@ -88,14 +94,45 @@ from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_ex, tablet_drum_ex, _tb_dot, _tb_h, _tb_feat, _tb_offset, _tb_feat_radius, _tb_pair_class
 
-cdef enum:
-    SHAPE_SPHERE = 0
-    SHAPE_TABLET = 1
-    SHAPE_CLUMP = 2      # multi-sphere tablet: a rigid clump of member spheres per body
+# The narrow-phase kernels, by the names core/contact/table.py resolves a scene's shape
+# pairs to.  The engine holds one particle-particle kernel and one per wall, fixed at
+# construction; the step switches on them once per contact, nowhere else.
+cpdef enum:
+    KERNEL_SPHERE_SPHERE = 0
+    KERNEL_TABLET_TABLET = 1
+    KERNEL_SPHERE_PLANE = 2
+    KERNEL_SPHERE_DRUM = 3
+    KERNEL_TABLET_PLANE = 4
+    KERNEL_TABLET_DRUM = 5
+
+KERNELS = {"sphere_sphere": KERNEL_SPHERE_SPHERE, "tablet_tablet": KERNEL_TABLET_TABLET,
+           "sphere_plane": KERNEL_SPHERE_PLANE, "sphere_drum": KERNEL_SPHERE_DRUM,
+           "tablet_plane": KERNEL_TABLET_PLANE, "tablet_drum": KERNEL_TABLET_DRUM}
+PAIR_KERNELS = (KERNEL_SPHERE_SPHERE, KERNEL_TABLET_TABLET)
+
+# The stages of a step, by the names core/stages.py builds the scene's list from.  The
+# engine runs that list, in its order, every step (Engine.stages reads it back).
+cpdef enum:
+    STAGE_PLACE_MEMBERS = 0      # clumps: members follow their bodies' poses
+    STAGE_NEIGHBOURS = 1         # rebuild the Verlet list when a body moved half the skin
+    STAGE_CONTACTS_DRY = 2       # particle-particle and particle-wall forces
+    STAGE_CONTACTS_WET = 3       # the same with the liquid bridges' capillary forces
+    STAGE_CONTACTS_MEMBERS = 4   # clumps: member-member and member-wall forces
+    STAGE_OVERLAP_GUARD = 5      # the deepest overlap against the limit
+    STAGE_LIQUID_DASHPOTS = 6    # the bridges' viscous dashpots, exact per bridge
+    STAGE_INTEGRATE = 7          # leapfrog and the rotation; the speed bound folded in
+    STAGE_END_OF_STEP = 8        # motion budget, drum turn, guard verdict, list check
+
+STAGES = {"place_members": STAGE_PLACE_MEMBERS, "neighbours": STAGE_NEIGHBOURS,
+          "contacts_dry": STAGE_CONTACTS_DRY, "contacts_wet": STAGE_CONTACTS_WET,
+          "contacts_members": STAGE_CONTACTS_MEMBERS, "overlap_guard": STAGE_OVERLAP_GUARD,
+          "liquid_dashpots": STAGE_LIQUID_DASHPOTS, "integrate": STAGE_INTEGRATE,
+          "end_of_step": STAGE_END_OF_STEP}
 
 cdef enum:
     WALL_PLANE = 0
     WALL_DRUM = 1
+    MAXSTAGES = 12
 
 cdef enum:
     RENORM_EVERY = 64    # steps between quaternion renormalisations (a power of two)
@@ -165,7 +202,12 @@ cdef inline void turn_quaternion(double* q, double wx, double wy, double wz, dou
 @cython.final
 cdef class Engine:
     # --- sizes and settings
-    cdef public int n, shape_kind, nthreads, nwalls
+    cdef public int n, pair_kernel, nthreads, nwalls
+    cdef public bint isotropic       # isotropic inertia: spin stepped in the world frame
+    cdef public bint clump           # bodies are clumps of member spheres (the broad phase lists members)
+    cdef public bint pair_cached     # the pair kernel keeps a certificate per pair (tablets)
+    cdef int stage[MAXSTAGES]
+    cdef public int nstages
     cdef public double dt, skin, omega, drum_angle, drum_radius, sphere_radius
     cdef double drum_r_star      # sphere against the concave drum wall: 1/R* = 1/r - 1/R_drum
     cdef public double depth_limit, speed_limit2
@@ -178,10 +220,11 @@ cdef class Engine:
     cdef TangentLaw pair_tangent, wall_tangent
     # --- walls
     cdef int wall_kind[MAXWALLS]
+    cdef int wall_kernel[MAXWALLS]
     cdef int wall_moves[MAXWALLS]
     cdef double wall_point[MAXWALLS][3]
     cdef double wall_normal[MAXWALLS][3]
-    # --- multi-sphere clumps (SHAPE_CLUMP only; empty otherwise).  The members are the
+    # --- multi-sphere clumps (clump only; empty otherwise).  The members are the
     # broad phase's particles: the neighbour list, the pair history and the wall history
     # are per member; forces and torques go to the parent body (standard clump DEM).
     cdef public int nmembers
@@ -257,21 +300,16 @@ cdef class Engine:
         """Engine from a plain dict of arrays and numbers built by `Simulation`."""
         cdef int k, w
         self.n = p["n"]
-        self.shape_kind = (SHAPE_TABLET if p["shape"] == "tablet" else
-                           SHAPE_CLUMP if p["shape"] == "multisphere" else SHAPE_SPHERE)
+        self.pair_kernel = KERNELS[p["pair_kernel"]]
+        if self.pair_kernel not in PAIR_KERNELS:
+            raise ValueError(f"{p['pair_kernel']} is not a particle-particle kernel")
+        self.isotropic = 1 if p["isotropic"] else 0
+        self.pair_cached = self.pair_kernel == KERNEL_TABLET_TABLET
         self.nthreads = max(1, int(p["threads"]))
         self.dt = p["dt"]
         self.skin = p["skin"]
         self.bound_radius = p["bounding_radius"]
-        self.sphere_radius = p.get("sphere_radius", 0.0)
-        if self.shape_kind == SHAPE_TABLET:
-            t = p["tablet"]
-            self.tshape.R1 = t["R1"]; self.tshape.R2 = t["R2"]; self.tshape.Z = t["Z"]
-            self.tshape.rim_radius = t["rim_radius"]; self.tshape.half_edge = t["half_edge"]
-            self.tshape.half_center = t["half_center"]; self.tshape.cos_beta = t["cos_beta"]
-            self.tshape.sin_alpha = t["sin_alpha"]; self.tshape.bounding_radius = t["bounding_radius"]
-            self.tshape.flat = t["flat"]
-            tablet_shape_finish(&self.tshape)
+        self._set_shape(p["kernel_params"])
         for k in range(3):
             self.gravity[k] = p["gravity"][k]
         nl = p["normal"]
@@ -292,8 +330,11 @@ cdef class Engine:
         if self.nwalls > MAXWALLS:
             raise ValueError("too many walls")
         for w in range(self.nwalls):
-            kind, point, normal, moves = walls[w]
+            kind, point, normal, moves, kernel = walls[w]
             self.wall_kind[w] = WALL_DRUM if kind == "drum" else WALL_PLANE
+            self.wall_kernel[w] = KERNELS[kernel]
+            if self.wall_kernel[w] in PAIR_KERNELS:
+                raise ValueError(f"{kernel} is not a particle-wall kernel")
             self.wall_moves[w] = 1 if moves else 0
             for k in range(3):
                 self.wall_point[w][k] = point[k]
@@ -307,8 +348,8 @@ cdef class Engine:
         self.inv_inertia = 1.0 / np.asarray(s["inertia"], dtype=float) if self.n else np.zeros((0, 3))
         self.mass = s["mass"]; self.inv_mass = s["inv_mass"]; self.fixed = s["fixed"]
         self.pos_built = np.zeros((self.n, 3))
-        if self.shape_kind == SHAPE_CLUMP:
-            off = np.asarray(p["members"], dtype=float).reshape(-1, 3)
+        if self.clump:
+            off = np.asarray(p["kernel_params"]["members"], dtype=float).reshape(-1, 3)
             self.nmembers = self.n * len(off)
             self.moff = np.ascontiguousarray(np.tile(off, (self.n, 1))) if self.nmembers else np.zeros((0, 3))
             self.mbody = np.repeat(np.arange(self.n, dtype=np.int32), len(off))
@@ -339,14 +380,59 @@ cdef class Engine:
         self.step = 0
         self.pair_evals = 0
         self.wait_apart = 1
-        self.rot_reach = self.bound_radius if self.shape_kind == SHAPE_TABLET else 0.0
+        # (a turn moves the surface of all but a sphere; clumps evaluate every pair)
+        self.rot_reach = 0.0 if self.isotropic else self.bound_radius
         self.rebuilds = 0
         self.need_rebuild = 1
         for k in range(self.n):
             quat_to_rot(&self.quat[k, 0], &self.rot[k, 0])
         self._omega_world_all()
-        if self.shape_kind == SHAPE_CLUMP:
+        if self.clump:
             self._place_members()
+        self._set_stages(p["stages"])
+
+    def _set_shape(self, dict kp):
+        """The kernel struct of the particle shape (core/shapes.py kernel_params): the
+        pair kernel says which one it is."""
+        self.clump = 1 if "members" in kp else 0
+        self.sphere_radius = kp.get("radius", 0.0)
+        if self.pair_kernel == KERNEL_TABLET_TABLET:
+            self.tshape.R1 = kp["R1"]; self.tshape.R2 = kp["R2"]; self.tshape.Z = kp["Z"]
+            self.tshape.rim_radius = kp["rim_radius"]; self.tshape.half_edge = kp["half_edge"]
+            self.tshape.half_center = kp["half_center"]; self.tshape.cos_beta = kp["cos_beta"]
+            self.tshape.sin_alpha = kp["sin_alpha"]; self.tshape.bounding_radius = kp["bounding_radius"]
+            self.tshape.flat = kp["flat"]
+            tablet_shape_finish(&self.tshape)
+
+    def _set_stages(self, names):
+        """The step's stages, in order (core/stages.py builds them from the scene).  The
+        list must fit this engine: one contacts stage, of the scene's kind (the liquid
+        ones only with [liquid], the member ones only for clumps), then integrate and
+        end_of_step last."""
+        codes = [STAGES[name] for name in names]
+        contacts = [c for c in codes if c in (STAGE_CONTACTS_DRY, STAGE_CONTACTS_WET, STAGE_CONTACTS_MEMBERS)]
+        want = (STAGE_CONTACTS_MEMBERS if self.clump else
+                STAGE_CONTACTS_WET if self.liquid_on else STAGE_CONTACTS_DRY)
+        if (len(codes) > MAXSTAGES or contacts != [want] or STAGE_NEIGHBOURS not in codes
+                or codes[len(codes) - 1] != STAGE_END_OF_STEP or STAGE_INTEGRATE not in codes
+                or (STAGE_LIQUID_DASHPOTS in codes) != bool(self.liquid_on)
+                or (STAGE_PLACE_MEMBERS in codes) != bool(self.clump)):
+            raise ValueError(f"the stage list {list(names)} does not fit this scene's engine")
+        self.nstages = len(codes)
+        for k in range(self.nstages):
+            self.stage[k] = codes[k]
+
+    @property
+    def stages(self):
+        """The names of the stages each step runs, in order."""
+        names = {code: name for name, code in STAGES.items()}
+        return tuple(names[self.stage[k]] for k in range(self.nstages))
+
+    @property
+    def kernels(self):
+        """(particle-particle kernel, (kernel of each wall, ...)) by name."""
+        names = {code: name for name, code in KERNELS.items()}
+        return names[self.pair_kernel], tuple(names[self.wall_kernel[w]] for w in range(self.nwalls))
 
     def set_threads(self, int nthreads):
         """Per-thread buffers for `nthreads` OpenMP threads (results are deterministic
@@ -387,9 +473,9 @@ cdef class Engine:
         self.h_tstar = new["tstar"]; self.h_T = new["T"]; self.h_hint = new["hint"]; self.h_dir = new["dir"]
         # certificates depend only on the pair's pose, so they are carried like the history
         # (a rebuild or a growth then changes nothing in the trajectory)
-        cert = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_CACHE))
-        plb = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1, TT_PIECE_ROW))
-        if m > 0 and self.shape_kind == SHAPE_TABLET:
+        cert = np.zeros((capacity if self.pair_cached else 1, TT_CACHE))
+        plb = np.zeros((capacity if self.pair_cached else 1, TT_PIECE_ROW))
+        if m > 0 and self.pair_cached:
             cert[:m] = self.h_cert[:m]
             plb[:m] = self.h_plb[:m]
         self.h_cert = cert
@@ -403,7 +489,7 @@ cdef class Engine:
         self.h_skip = np.zeros(capacity)     # 0: evaluate at the next step
         self.active = np.zeros(capacity, np.int32)
         self.touched = np.zeros(capacity, np.int32)
-        self.cbuf_store = np.zeros((capacity if self.shape_kind == SHAPE_TABLET else 1) * sizeof(Contact), np.uint8)
+        self.cbuf_store = np.zeros((capacity if self.pair_cached else 1) * sizeof(Contact), np.uint8)
         cdef unsigned char[::1] cb = self.cbuf_store
         self.cbuf = <Contact*>&cb[0]
         self.capacity = capacity
@@ -423,7 +509,7 @@ cdef class Engine:
                 self.o_dir[p] = self.h_dir[p]
                 for k in range(3):
                     self.o_T[p, k] = self.h_T[p, k]; self.o_hint[p, k] = self.h_hint[p, k]
-            if self.shape_kind == SHAPE_TABLET:
+            if self.pair_cached:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.o_cert[p, k] = self.h_cert[p, k]
@@ -441,7 +527,7 @@ cdef class Engine:
                 self.h_dir[p] = self.o_dir[p]
                 for k in range(3):
                     self.h_T[p, k] = self.o_T[p, k]; self.h_hint[p, k] = self.o_hint[p, k]
-            if self.shape_kind == SHAPE_TABLET:
+            if self.pair_cached:
                 for p in range(count):
                     for k in range(TT_CACHE):
                         self.h_cert[p, k] = self.o_cert[p, k]
@@ -518,7 +604,7 @@ cdef class Engine:
                         j = head[((cz + c) * ny + cy + b) * nx + cx + a]
                         while j != -1:
                             if j > i and not (self.bp_fixed[i] and self.bp_fixed[j]) and not (
-                                    self.shape_kind == SHAPE_CLUMP and self.mbody[i] == self.mbody[j]):
+                                    self.clump and self.mbody[i] == self.mbody[j]):
                                 dx = self.bp_pos[j, 0] - self.bp_pos[i, 0]
                                 dy = self.bp_pos[j, 1] - self.bp_pos[i, 1]
                                 dz = self.bp_pos[j, 2] - self.bp_pos[i, 2]
@@ -551,7 +637,7 @@ cdef class Engine:
                     self.h_dir[a] = self.o_dir[q]
                     for k in range(3):
                         self.h_T[a, k] = self.o_T[q, k]; self.h_hint[a, k] = self.o_hint[q, k]
-                    if self.shape_kind == SHAPE_TABLET:
+                    if self.pair_cached:
                         for k in range(TT_CACHE):
                             self.h_cert[a, k] = self.o_cert[q, k]
                         for k in range(TT_PIECE_ROW):
@@ -564,7 +650,7 @@ cdef class Engine:
                     self.h_dmax[a] = 0.0; self.h_tstar[a] = 0.0; self.h_dir[a] = 0
                     for k in range(3):
                         self.h_T[a, k] = 0.0; self.h_hint[a, k] = 0.0
-                    if self.shape_kind == SHAPE_TABLET:
+                    if self.pair_cached:
                         self.h_cert[a, 0] = 0.0
                     if PANCOAT_LIQUID and self.liquid_on:
                         self.l_on[a] = 0
@@ -613,7 +699,7 @@ cdef class Engine:
         cdef int i, w
         cdef unsigned char m
         cdef double h, reach, inner
-        if self.shape_kind == SHAPE_CLUMP:
+        if self.clump:
             return
         reach = self.bound_radius + self.skin
         inner = self.drum_radius - reach
@@ -713,10 +799,31 @@ cdef class Engine:
                              self.sphere_radius, &self.pos[j, 0], c)
 
     cdef inline bint _pair_contact(self, int k, Contact* c) noexcept nogil:
-        """Narrow phase of listed pair k (kernel by shape), after a bounding-sphere test."""
-        if self.shape_kind == SHAPE_TABLET:
+        """Narrow phase of listed pair k: the contact table's particle-particle kernel."""
+        if self.pair_kernel == KERNEL_TABLET_TABLET:
             return self._tablet_pair_contact(k, c)
         return self._sphere_pair_contact(k, c)
+
+    cdef inline bint _pair_gap(self, int k, Contact* g) noexcept nogil:
+        """Listed pair k's geometry also when apart, for its live bridge: 1 with g filled
+        (depth = -gap) when the gap is within the rupture distance's search, else 0.
+        The same kernels as the dry contact; the tablets' gap search is warm-started from
+        the bridge's own hint, so the dry history is untouched."""
+        cdef int i = self.pair_i[k], j = self.pair_j[k]
+        cdef double dx, dy, dz, rr
+        if self.pair_kernel == KERNEL_TABLET_TABLET:
+            dx = self.pos[j, 0] - self.pos[i, 0]
+            dy = self.pos[j, 1] - self.pos[i, 1]
+            dz = self.pos[j, 2] - self.pos[i, 2]
+            rr = 2.0 * self.bound_radius + self.liquid.rupture
+            if dx * dx + dy * dy + dz * dz >= rr * rr:
+                return 0
+            tablet_tablet_ex(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
+                             &self.pos[j, 0], &self.rot[j, 0], &self.l_hint[k, 0], g,
+                             self.liquid.rupture)
+            return g.depth >= -self.liquid.rupture
+        sphere_sphere(self.sphere_radius, &self.pos[i, 0], self.sphere_radius, &self.pos[j, 0], g, 1)
+        return 1
 
     cdef inline void _pair_force(self, int k, int tid, int i, int j, const Contact* c,
                                  double r_star, double m_star) noexcept nogil:
@@ -804,28 +911,40 @@ cdef class Engine:
         self._pair_liquid(k, tid, touching, &c)
         self._pair_response(k, tid, touching, &c)
 
-    cdef inline bint _wall_contact(self, int i, int w, Contact* c, double* r_star) noexcept nogil:
-        """Particle i against wall w (kernel by shape and wall kind, after a cheap
-        bounding-sphere reject); r_star is the radius the Hertz law uses there."""
+    cdef inline bint _wall_kernel(self, int w, const double* x, const double* R, Contact* c,
+                                  bint apart) noexcept nogil:
+        """A body (or clump member) at x, turned by R, against wall w: the contact table's
+        kernel for that wall.  apart = 1 fills the contact also when apart, for the
+        liquid bridges (depth = -gap)."""
+        cdef int kern = self.wall_kernel[w]
+        if kern == KERNEL_TABLET_PLANE:
+            return tablet_plane(&self.tshape, x, R, self.wall_point[w], self.wall_normal[w], c, apart)
+        if kern == KERNEL_TABLET_DRUM:
+            if apart:
+                return tablet_drum_ex(&self.tshape, x, R, self.drum_radius, c, self.liquid.rupture)
+            return tablet_drum(&self.tshape, x, R, self.drum_radius, c)
+        if kern == KERNEL_SPHERE_PLANE:
+            return sphere_plane(self.sphere_radius, x, self.wall_point[w], self.wall_normal[w], c, apart)
+        return sphere_drum(self.sphere_radius, x, self.drum_radius, c, apart)
+
+    cdef inline bint _wall_reach(self, int w, const double* x, double reach) noexcept nogil:
+        """Whether a body of bounding radius `reach` at x may touch wall w (the cheap
+        reject before its kernel)."""
         cdef double radial2
         if self.wall_kind[w] == WALL_PLANE:
-            r_star[0] = self.sphere_radius
-            if (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
-               (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
-               (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2] < self.bound_radius:
-                if self.shape_kind == SHAPE_TABLET:
-                    return tablet_plane(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                        self.wall_point[w], self.wall_normal[w], c)
-                return sphere_plane(self.sphere_radius, &self.pos[i, 0],
-                                    self.wall_point[w], self.wall_normal[w], c)
-            return 0
-        # concave wall: 1/R* = 1/r - 1/R_drum (physics.md §4 uses the same radii)
-        r_star[0] = self.drum_r_star
-        radial2 = self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2]
-        if radial2 > (self.drum_radius - self.bound_radius) * (self.drum_radius - self.bound_radius):
-            if self.shape_kind == SHAPE_TABLET:
-                return tablet_drum(&self.tshape, &self.pos[i, 0], &self.rot[i, 0], self.drum_radius, c)
-            return sphere_drum(self.sphere_radius, &self.pos[i, 0], self.drum_radius, c)
+            return ((x[0] - self.wall_point[w][0]) * self.wall_normal[w][0]
+                    + (x[1] - self.wall_point[w][1]) * self.wall_normal[w][1]
+                    + (x[2] - self.wall_point[w][2]) * self.wall_normal[w][2]) < reach
+        radial2 = x[0] * x[0] + x[2] * x[2]
+        return radial2 > (self.drum_radius - reach) * (self.drum_radius - reach)
+
+    cdef inline bint _wall_contact(self, int i, int w, Contact* c, double* r_star) noexcept nogil:
+        """Particle i against wall w (the table's kernel, after a bounding-sphere reject);
+        r_star is the radius the Hertz law uses there (spheres: r on a plane, and
+        1/R* = 1/r - 1/R_drum on the concave drum, docs/physics.md §4)."""
+        r_star[0] = self.sphere_radius if self.wall_kind[w] == WALL_PLANE else self.drum_r_star
+        if self._wall_reach(w, &self.pos[i, 0], self.bound_radius):
+            return self._wall_kernel(w, &self.pos[i, 0], &self.rot[i, 0], c, 0)
         return 0
 
     cdef inline void _wall_force(self, int h, int w, int tid, int i, const Contact* c,
@@ -900,7 +1019,7 @@ cdef class Engine:
             self._wall_response(i, w, tid, touching, &c, r_star)
 
     # ------------------------------------------------------------------ clumps
-    # Multi-sphere tablets (SHAPE_CLUMP): every member is a sphere of radius sphere_radius
+    # Multi-sphere tablets (clump): every member is a sphere of radius sphere_radius
     # fixed in its body's frame.  Contacts are sphere kernels on members, with history
     # per member pair (the neighbour list) and per member and wall; the force acts on the
     # parent body at the contact point, so the lever arm is (point - body centre) and the
@@ -952,15 +1071,8 @@ cdef class Engine:
             return
         for w in range(self.nwalls):
             touching = 0
-            if self.wall_kind[w] == WALL_PLANE:
-                if (x[0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
-                   (x[1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
-                   (x[2] - self.wall_point[w][2]) * self.wall_normal[w][2] < rm:
-                    touching = sphere_plane(rm, x, self.wall_point[w], self.wall_normal[w], &c)
-            else:
-                radial2 = x[0] * x[0] + x[2] * x[2]
-                if radial2 > (self.drum_radius - rm) * (self.drum_radius - rm):
-                    touching = sphere_drum(rm, x, self.drum_radius, &c)
+            if self._wall_reach(w, x, rm):
+                touching = self._wall_kernel(w, x, &self.rot[i, 0], &c, 0)
             if not touching:
                 self._clear_wall_history(a, w)
                 continue
@@ -971,7 +1083,7 @@ cdef class Engine:
 
     def member_positions(self):
         """World positions of all members now (N_bodies x members, 3), for tests and views."""
-        if self.shape_kind != SHAPE_CLUMP:
+        if not self.clump:
             return np.zeros((0, 3))
         self._place_members()
         return np.asarray(self.mpos).copy()
@@ -1044,12 +1156,11 @@ cdef class Engine:
 
     cdef void _pair_liquid(self, int k, int tid, int touching, Contact* c) noexcept nogil:
         """Bridge of pair k: forms on touch (c is then the dry contact), else, while alive,
-        its gap and geometry come from the same exact kernels searched up to the rupture
-        gap (warm-started from the bridge's own hint, so the dry history is untouched)."""
+        its gap and geometry come from the pair's own kernel searched up to the rupture
+        gap (_pair_gap)."""
         cdef int i = self.pair_i[k], j = self.pair_j[k]
         cdef Contact g
-        cdef double gap, dx, dy, dz, q, rr
-        cdef int found = 0
+        cdef double gap
         if touching:
             self.l_on[k] = 1
             self.l_hint[k, 0] = c.normal[0]; self.l_hint[k, 1] = c.normal[1]; self.l_hint[k, 2] = c.normal[2]
@@ -1057,84 +1168,25 @@ cdef class Engine:
             return
         if not self.l_on[k]:
             return
-        dx = self.pos[j, 0] - self.pos[i, 0]
-        dy = self.pos[j, 1] - self.pos[i, 1]
-        dz = self.pos[j, 2] - self.pos[i, 2]
-        q = sqrt(dx * dx + dy * dy + dz * dz)
-        if self.shape_kind == SHAPE_TABLET:
-            rr = 2.0 * self.bound_radius + self.liquid.rupture
-            if q < rr:
-                tablet_tablet_ex(&self.tshape, &self.pos[i, 0], &self.rot[i, 0],
-                                 &self.pos[j, 0], &self.rot[j, 0], &self.l_hint[k, 0], &g,
-                                 self.liquid.rupture)
-                found = g.depth >= -self.liquid.rupture
-        elif q > 0.0:
-            g.depth = 2.0 * self.sphere_radius - q
-            g.normal[0] = dx / q; g.normal[1] = dy / q; g.normal[2] = dz / q
-            rr = self.sphere_radius - 0.5 * g.depth
-            g.point[0] = self.pos[i, 0] + rr * g.normal[0]
-            g.point[1] = self.pos[i, 1] + rr * g.normal[1]
-            g.point[2] = self.pos[i, 2] + rr * g.normal[2]
-            g.radius_a = self.sphere_radius; g.radius_b = self.sphere_radius
-            found = 1
-        gap = -g.depth if found else 1e300
+        gap = -g.depth if self._pair_gap(k, &g) else 1e300
         if not bridge_alive(1, 0, gap, &self.liquid):
             self.l_on[k] = 0
             return
         self._bridge_setup(tid, i, j, 0, &g, gap, &self.l_geo[k, 0])
 
     cdef void _wall_liquid(self, int i, int w, int tid, int touching, Contact* c) noexcept nogil:
-        """Bridge between particle i and wall w (scene liquid.wet_walls = true)."""
+        """Bridge between particle i and wall w (scene liquid.wet_walls = true); while it
+        lives apart, the wall's own kernel gives its gap (apart = 1)."""
         cdef Contact g
-        cdef double gap, h, ca, q
-        cdef double a[3]
-        cdef double pt[3]
-        cdef int f
+        cdef double gap
         if touching:
             self.lw_on[i, w] = 1
             self._bridge_setup(tid, i, -1, w, c, 0.0, &self.lw_geo[i, w, 0])
             return
         if not self.lw_on[i, w]:
             return
-        if self.wall_kind[w] == WALL_PLANE:
-            # signed distance of the support point along -n_wall (exact for the convex body)
-            g.normal[0] = -self.wall_normal[w][0]; g.normal[1] = -self.wall_normal[w][1]
-            g.normal[2] = -self.wall_normal[w][2]
-            h = (self.pos[i, 0] - self.wall_point[w][0]) * self.wall_normal[w][0] + \
-                (self.pos[i, 1] - self.wall_point[w][1]) * self.wall_normal[w][1] + \
-                (self.pos[i, 2] - self.wall_point[w][2]) * self.wall_normal[w][2]
-            if self.shape_kind == SHAPE_TABLET:
-                a[0] = self.rot[i, 2]; a[1] = self.rot[i, 5]; a[2] = self.rot[i, 8]
-                ca = _tb_dot(g.normal, a)
-                g.depth = _tb_h(&self.tshape, ca) - h
-                f = _tb_feat(&self.tshape, ca)
-                _tb_offset(&self.tshape, a, g.normal, ca, f, pt)
-                g.radius_a = _tb_feat_radius(&self.tshape, f)
-            else:
-                g.depth = self.sphere_radius - h
-                pt[0] = self.sphere_radius * g.normal[0]; pt[1] = self.sphere_radius * g.normal[1]
-                pt[2] = self.sphere_radius * g.normal[2]
-                g.radius_a = self.sphere_radius
-            g.radius_b = 1e300
-            for f in range(3):
-                g.point[f] = self.pos[i, f] + pt[f] - 0.5 * g.depth * g.normal[f]
-            gap = -g.depth
-        else:
-            if self.shape_kind == SHAPE_TABLET:
-                tablet_drum_ex(&self.tshape, &self.pos[i, 0], &self.rot[i, 0], self.drum_radius, &g,
-                               self.liquid.rupture)
-                gap = -g.depth
-            else:
-                q = sqrt(self.pos[i, 0] * self.pos[i, 0] + self.pos[i, 2] * self.pos[i, 2])
-                g.depth = q + self.sphere_radius - self.drum_radius
-                g.normal[0] = self.pos[i, 0] / q if q > 0.0 else 1.0
-                g.normal[1] = 0.0
-                g.normal[2] = self.pos[i, 2] / q if q > 0.0 else 0.0
-                h = self.sphere_radius - 0.5 * g.depth
-                g.point[0] = self.pos[i, 0] + h * g.normal[0]; g.point[1] = self.pos[i, 1]
-                g.point[2] = self.pos[i, 2] + h * g.normal[2]
-                g.radius_a = self.sphere_radius; g.radius_b = -self.drum_radius
-                gap = -g.depth
+        self._wall_kernel(w, &self.pos[i, 0], &self.rot[i, 0], &g, 1)
+        gap = -g.depth
         if not bridge_alive(1, 0, gap, &self.liquid):
             self.lw_on[i, w] = 0
             return
@@ -1169,7 +1221,7 @@ cdef class Engine:
         """out = I^-1 x in the world frame: R diag(1/I) R^T x (tablets), x / I (spheres)."""
         cdef double* R
         cdef double bx, by, bz
-        if self.shape_kind == SHAPE_SPHERE:
+        if self.isotropic:
             out[0] = x[0] * self.inv_inertia[i, 0]; out[1] = x[1] * self.inv_inertia[i, 0]
             out[2] = x[2] * self.inv_inertia[i, 0]
             return
@@ -1366,7 +1418,7 @@ cdef class Engine:
             self.ft_extra[t, i, 3] = 0.0; self.ft_extra[t, i, 4] = 0.0; self.ft_extra[t, i, 5] = 0.0
         if self.fixed[i]:
             return
-        if self.shape_kind == SHAPE_SPHERE:
+        if self.isotropic:
             self._integrate_sphere(i, tid, o)
             return
         v2 = self._leapfrog(i, o)
@@ -1514,7 +1566,7 @@ cdef class Engine:
                 self.active[mm] = kp
                 mm = mm + (self.h_skip[kp] <= budget)
             self.evals_t[tid, 0] = mm - lo
-            if self.shape_kind == SHAPE_TABLET:
+            if self.pair_cached:
                 # the narrow phase of all, then the forces of those touching: two loops
                 # of like work, each its own branches, not one that alternates
                 nt = lo
@@ -1538,87 +1590,137 @@ cdef class Engine:
             self.pair_evals += self.evals_t[tid, 0]
             self.evals_t[tid, 0] = 0
 
-    cdef int _advance(self, long long nsteps, long long* done) noexcept nogil:
-        cdef long long s
-        cdef int k, i, t, st, nth = self.nthreads, n = self.n, bad, kp, ip, m
-        cdef double half_skin2 = 0.25 * self.skin * self.skin, md, mx, vm, wm
-        done[0] = 0
-        for s in range(nsteps):
-            if self.shape_kind == SHAPE_CLUMP:
-                # members follow their bodies' new poses; the list is per member, so its
-                # displacement test is too (a turn moves members with the body still)
-                if self._place_members() > half_skin2:
-                    self.need_rebuild = 1
+    cdef inline void _reset_tallies(self) noexcept nogil:
+        """The step's per-thread tallies, before its contacts."""
+        cdef int t, k
+        for t in range(self.nthreads):
+            for k in range(NCOUNT):
+                self.counts_t[t, k] = 0
+            self.maxdepth_t[t, 0] = 0.0
+            self.maxdisp_t[t, 0] = 0.0
+            self.vmax2_t[t, 0] = 0.0
+            self.wmax2_t[t, 0] = 0.0
+
+    cdef void _wet_contacts(self) noexcept nogil:
+        """Contacts with liquid bridges: every listed pair and every wall, each contact's
+        bridge beside its dry force (the bridges outlive the touch, so nothing waits)."""
+        cdef int kp, ip, nth = self.nthreads
+        self._zero_ft()
+        for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+            self._pair_wet(kp, threadid())
+        for ip in prange(self.n, num_threads=nth, schedule="static"):
+            self._walls_wet(ip, threadid())
+
+    cdef void _member_contacts(self) noexcept nogil:
+        """Clumps: member pairs of different bodies, then every member against the walls."""
+        cdef int kp, ip, nth = self.nthreads
+        self._zero_ft()
+        for kp in prange(self.npairs, num_threads=nth, schedule="static"):
+            self._member_pair(kp, threadid())
+        for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
+            self._member_walls(ip, threadid())
+
+    cdef int _overlap_guard(self) noexcept nogil:
+        cdef int t
+        cdef double md = 0.0
+        for t in range(self.nthreads):
+            if self.maxdepth_t[t, 0] > md:
+                md = self.maxdepth_t[t, 0]
+        if not (md <= self.depth_limit):
+            self.fail_status = STATUS_OVERLAP
+            self.fail_value = md
+            return STATUS_OVERLAP
+        return STATUS_OK
+
+    cdef void _integrate_all(self) noexcept nogil:
+        cdef int ip
+        for ip in prange(self.n, num_threads=self.nthreads, schedule="static"):
+            self._integrate(ip, threadid())
+
+    cdef int _end_of_step(self) noexcept nogil:
+        """The motion budget, the step count and the drum's turn; then the guard's verdict
+        on this step's speeds and the neighbour list's displacement check."""
+        cdef int t, k, bad = -1, nth = self.nthreads
+        cdef double vm = 0.0, wm = 0.0, mx = 0.0
+        # the budget: in this step's move no pair closed by more than the two bodies'
+        # largest displacement and, for a turn, turn times its lever (chord <= arc); the
+        # 1e-6 and 1e-14 m cover rounding
+        for t in range(nth):
+            if self.vmax2_t[t, 0] > vm:
+                vm = self.vmax2_t[t, 0]
+            if self.wmax2_t[t, 0] > wm:
+                wm = self.wmax2_t[t, 0]
+        self.motion += (2.0 * (1.0 + 1e-6) * self.dt) * (sqrt(vm) + self.rot_reach * sqrt(wm)) + 1e-14
+        self.step += 1
+        self.drum_angle += self.omega * self.dt
+        for t in range(nth):
+            if self.bad_t[t, 0] >= 0 and bad < 0:
+                bad = self.bad_t[t, 0]
+            if self.maxdisp_t[t, 0] > mx:
+                mx = self.maxdisp_t[t, 0]
+        if bad >= 0:
+            self.fail_particle = bad
+            self.fail_status = STATUS_NONFINITE
+            for k in range(3):
+                if not (self.pos[bad, k] == self.pos[bad, k]) or not (self.vel[bad, k] == self.vel[bad, k]):
+                    return STATUS_NONFINITE
+            self.fail_status = STATUS_SPEED
+            return STATUS_SPEED
+        # (clumps test their members' displacement in place_members)
+        if mx > 0.25 * self.skin * self.skin and not self.clump:
+            self.need_rebuild = 1
+        return STATUS_OK
+
+    cdef inline int _run_stage(self, int stage) noexcept nogil:
+        """One stage of the step (the one switch over the stage list)."""
+        cdef int st
+        if stage == STAGE_NEIGHBOURS:
             if self.need_rebuild:
                 st = self._rebuild()
                 if st != STATUS_OK:
                     return st
                 self.need_rebuild = 0
-            for t in range(nth):
-                for k in range(NCOUNT):
-                    self.counts_t[t, k] = 0
-                self.maxdepth_t[t, 0] = 0.0
-                self.maxdisp_t[t, 0] = 0.0
-                self.vmax2_t[t, 0] = 0.0
-                self.wmax2_t[t, 0] = 0.0
-            if self.shape_kind == SHAPE_CLUMP:
-                self._zero_ft()
-                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
-                    self._member_pair(kp, threadid())
-                for ip in prange(self.nmembers, num_threads=nth, schedule="static"):
-                    self._member_walls(ip, threadid())
-            elif PANCOAT_LIQUID and self.liquid_on:
-                self._zero_ft()
-                for kp in prange(self.npairs, num_threads=nth, schedule="static"):
-                    self._pair_wet(kp, threadid())
-                for ip in prange(n, num_threads=nth, schedule="static"):
-                    self._walls_wet(ip, threadid())
-            else:
-                self._dry_contacts()     # zeroes ft itself, in the parallel region
+        elif stage == STAGE_CONTACTS_DRY:
+            self._reset_tallies()
+            self._dry_contacts()     # zeroes ft itself, in the parallel region
+        elif stage == STAGE_INTEGRATE:
+            self._integrate_all()
+        elif stage == STAGE_END_OF_STEP:
+            return self._end_of_step()
+        elif stage == STAGE_OVERLAP_GUARD:
             if PANCOAT_GUARD_OVERLAP:
-                md = 0.0
-                for t in range(nth):
-                    if self.maxdepth_t[t, 0] > md:
-                        md = self.maxdepth_t[t, 0]
-                if not (md <= self.depth_limit):
-                    self.fail_status = STATUS_OVERLAP
-                    self.fail_value = md
-                    return STATUS_OVERLAP
-            if PANCOAT_LIQUID and self.liquid_on:
+                return self._overlap_guard()
+        elif stage == STAGE_CONTACTS_WET:
+            if PANCOAT_LIQUID:
+                self._reset_tallies()
+                self._wet_contacts()
+        elif stage == STAGE_LIQUID_DASHPOTS:
+            if PANCOAT_LIQUID:
                 self._liquid_dashpots()
-            for ip in prange(n, num_threads=nth, schedule="static"):
-                self._integrate(ip, threadid())
-            # the budget: in this step's move no pair closed by more than the two bodies'
-            # largest displacement and, for a tablet's certificate, turn times its lever
-            # (chord <= arc); the 1e-6 and 1e-14 m cover rounding
-            vm = 0.0
-            wm = 0.0
-            for t in range(nth):
-                if self.vmax2_t[t, 0] > vm:
-                    vm = self.vmax2_t[t, 0]
-                if self.wmax2_t[t, 0] > wm:
-                    wm = self.wmax2_t[t, 0]
-            self.motion += (2.0 * (1.0 + 1e-6) * self.dt) * (sqrt(vm) + self.rot_reach * sqrt(wm)) + 1e-14
-            self.step += 1
-            done[0] += 1
-            self.drum_angle += self.omega * self.dt
-            bad = -1
-            mx = 0.0
-            for t in range(nth):
-                if self.bad_t[t, 0] >= 0 and bad < 0:
-                    bad = self.bad_t[t, 0]
-                if self.maxdisp_t[t, 0] > mx:
-                    mx = self.maxdisp_t[t, 0]
-            if bad >= 0:
-                self.fail_particle = bad
-                self.fail_status = STATUS_NONFINITE
-                for k in range(3):
-                    if not (self.pos[bad, k] == self.pos[bad, k]) or not (self.vel[bad, k] == self.vel[bad, k]):
-                        return STATUS_NONFINITE
-                self.fail_status = STATUS_SPEED
-                return STATUS_SPEED
-            if mx > half_skin2 and self.shape_kind != SHAPE_CLUMP:
+        elif stage == STAGE_PLACE_MEMBERS:
+            # members follow their bodies' new poses; the list is per member, so its
+            # displacement test is too (a turn moves members with the body still)
+            if self._place_members() > 0.25 * self.skin * self.skin:
                 self.need_rebuild = 1
+        elif stage == STAGE_CONTACTS_MEMBERS:
+            self._reset_tallies()
+            self._member_contacts()
+        return STATUS_OK
+
+    cdef int _advance(self, long long nsteps, long long* done) noexcept nogil:
+        """nsteps steps of the stage list; stops at the first stage that fails (a step
+        that reached end_of_step counts as done, as its state is complete)."""
+        cdef long long s
+        cdef int q, st
+        done[0] = 0
+        for s in range(nsteps):
+            for q in range(self.nstages):
+                st = self._run_stage(self.stage[q])
+                if st != STATUS_OK:
+                    if self.stage[q] == STAGE_END_OF_STEP:
+                        done[0] += 1
+                    return st
+            done[0] += 1
         return STATUS_OK
 
     def advance(self, long long nsteps):
@@ -1673,7 +1775,7 @@ cdef class Engine:
         profiling; pairs beyond the bounding spheres are not counted)."""
         out = np.zeros((2, 3), np.int64)
         cdef int k
-        if self.shape_kind != SHAPE_TABLET:
+        if not self.pair_cached:
             return out
         for k in range(self.npairs):
             if (self.pos[self.pair_j[k], 0] - self.pos[self.pair_i[k], 0]) ** 2 + \
@@ -1690,7 +1792,7 @@ cdef class Engine:
         """Rebuild the neighbour list now and return it as (i, j) arrays, i < j (for tests
         against the brute-force O(N^2) oracle)."""
         cdef int st
-        if self.shape_kind == SHAPE_CLUMP:
+        if self.clump:
             self._place_members()
         while True:
             with nogil:

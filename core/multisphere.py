@@ -300,6 +300,11 @@ class ClumpShape(ParticleShape):
     def bridge_radius(self) -> tuple:
         return self.clump.radius, "member sphere", False
 
+    def depth_limit(self, share: float) -> float:
+        """share of the tablet's size, and at most one member radius: deeper, two members'
+        centres would pass each other and the contact normal flip."""
+        return min(share * self.guard_size, self.clump.radius)
+
     def surface_samples(self) -> tuple:
         """The exact tablet's: the members reach its surface, so its lever arms bound theirs."""
         return self.tablet.surface_samples()

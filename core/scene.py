@@ -58,6 +58,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from . import derived
+from .contact import table as contact_table
 from .shapes import (SHAPES, ParticleShape, ShapeError, SphereGeometry, TabletGeometry, validate_capsule,
                      validate_sphere, validate_tablet)
 
@@ -949,9 +950,12 @@ def _check_scene(v, path):
     if part.shape == "multisphere" and mat.normal_model == "hertz":
         raise _err("material.normal_model", "hertz", 'multi-sphere tablets use "walton-braun" (the '
                    'Hertz dt rule and damping are written for one sphere per body)')
-    if part.shape == "multisphere" and v["liquid"] is not None:
-        raise _err("liquid", _ABSENT, 'no liquid bridges for particles.shape = "multisphere" yet '
-                   '(the bridge kernels are written for whole tablets and spheres)')
+    try:          # the contact table: every shape pair of the scene has a kernel
+        liq = v["liquid"]
+        contact_table.resolve(part.shape, contact_table.scene_walls(v["floor"], drum),
+                              liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls))
+    except contact_table.ContactTableError as e:
+        raise SceneError(str(e), key=e.key) from None
     if mat.normal_model == "hertz" and part.shape in ("tablet", "capsule"):
         raise _err("material.normal_model", "hertz", f'hertz is for spheres (particles.shape = '
                    f'"{part.shape}"); use "walton-braun"')

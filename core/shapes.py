@@ -232,6 +232,10 @@ class ParticleShape:
         about body z) or ``{"kind": "sphere", "radius": r}``."""
         return {"kind": "profile", "outline": tuple(map(tuple, self.outline(points_per_arc)))}
 
+    def depth_limit(self, share: float) -> float:
+        """The overlap guard's limit [m]: ``share`` of guard_size."""
+        return share * self.guard_size
+
     def describe(self) -> str:
         """One line of the shape's dimensions, in mm."""
         return ", ".join(f"{k.replace('_', ' ')} {getattr(self, k) * 1e3:.4g} mm" for k in self.scene_keys)

@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import derived
+from . import derived, stages
 from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP
+from .contact import table as contact_table
 from .scene import Scene, SceneError
+from .shapes import lever_terms
 
 #: dt = "auto" takes this fraction of the shortest linear-spring contact time.
 AUTO_DT_FRACTION_OF_CONTACT = 1.0 / 50.0
@@ -32,15 +34,10 @@ SETTLE_FALLS = 4.0
 
 
 def body_mass_properties(scene: Scene) -> tuple[float, tuple]:
-    """(mass, principal inertia) of one particle [kg, kg m^2].  A multi-sphere tablet
-    takes the exact tablet's (particles.mass_properties = "tablet", the default: only
-    the contact geometry differs) or its members' union ("members")."""
-    part, rho = scene.particles, scene.material.density
-    if part.shape == "multisphere" and part.mass_properties == "members":
-        ms = part.clump()
-        return ms.mass(rho), tuple(ms.inertia(rho))
-    geom = part.geometry
-    return geom.mass(rho), tuple(geom.inertia(rho))
+    """(mass, principal inertia) of one particle [kg, kg m^2], from its shape (a
+    multi-sphere tablet: particles.mass_properties, core/multisphere.py ClumpShape)."""
+    body, rho = scene.particles.body_shape, scene.material.density
+    return body.mass(rho), tuple(body.inertia(rho))
 
 
 class NumericalFailure(RuntimeError):
@@ -79,72 +76,13 @@ def contact_time(scene: Scene) -> tuple[float, str]:
         r = geom.radius
         t_r = derived.rayleigh_time(r, mat.density, mat.youngs_modulus, mat.poisson_ratio)
         return t_r, f"Rayleigh time {t_r:.3g} s (Hertz, r = {r * 1e3:.3g} mm)"
-    w_n = lever_terms(geom, m, inertia)[0]
+    w_n = lever_terms(geom, inertia)[0]
     m_eff = 1.0 / (movers * (1.0 / m + w_n))
     t_c = derived.walton_braun_contact_time(m_eff, mat.loading_stiffness, mat.restitution)
     kind = "particle-particle" if n_free >= 2 else "particle-wall"
     lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
     return t_c, (f"{kind} contact time {t_c:.3g} s (k1 = {mat.loading_stiffness:.4g} N/m, "
                  f"m_eff = {m_eff * 1e6:.4g} mg{lever})")
-
-
-def lever_terms(geom, mass: float, inertia) -> tuple[float, float]:
-    """(w_n, w_t): the largest (r x n)^T I^-1 (r x n) over the shape's surface normals n,
-    and the largest (r x t)^T I^-1 (r x t) over its tangents t [1/kg].
-
-    Spheres in closed form (w_n = 0, w_t = r^2 / I).  Tablets by sampling the two
-    caps (normal through the cap-sphere centre; flat faces: along the axis) and the rim
-    circle, whose normal sweeps the cone between the band and cap normals.  The shape
-    is symmetric about its axis, so one meridian (x-z plane) covers it.
-    """
-    inv_i = 1.0 / np.asarray(inertia, float)
-    if not hasattr(geom, "cap_radius"):
-        r = geom.radius
-        return 0.0, r * r * float(inv_i[0])
-    half1, rim = 0.5 * geom.edge_thickness, geom.rim_radius
-    pts, nrm = [], []
-    # band zone: normal through the centre (r x n = 0), only tangents matter
-    for a in np.linspace(-geom.alpha, geom.alpha, 9):
-        n = np.array([math.cos(a), 0.0, math.sin(a)])
-        pts.append(geom.band_radius * n)
-        nrm.append(n)
-    # caps
-    for s in np.linspace(0.0, 1.0, 33):
-        for sign in (1.0, -1.0):
-            if geom.is_flat:
-                p = np.array([s * rim, 0.0, sign * half1])
-                n = np.array([0.0, 0.0, sign])
-            else:
-                b = s * geom.beta
-                n = np.array([math.sin(b), 0.0, sign * math.cos(b)])
-                p = np.array([0.0, 0.0, -sign * geom.cap_offset]) + geom.cap_radius * n
-            pts.append(p)
-            nrm.append(n)
-    # rim circles: the normal cone between the band normal and the cap normal
-    for sign in (1.0, -1.0):
-        p = np.array([rim, 0.0, sign * half1])
-        n_band = p / np.linalg.norm(p)
-        n_cap = (np.array([0.0, 0.0, sign]) if geom.is_flat
-                 else np.array([math.sin(geom.beta), 0.0, sign * math.cos(geom.beta)]))
-        for s in np.linspace(0.0, 1.0, 17):
-            n = (1 - s) * n_band + s * n_cap
-            pts.append(p)
-            nrm.append(n / np.linalg.norm(n))
-    pts, nrm = np.array(pts), np.array(nrm)
-    rxn = np.cross(pts, nrm)
-    w_n = float(np.max(np.sum(rxn * rxn * inv_i, axis=1)))
-    # two orthonormal tangents per normal; the worst tangent is the top eigenvalue of the
-    # 2x2 form in that plane
-    helper = np.where(np.abs(nrm[:, 1:2]) < 0.9, np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]))
-    t1 = np.cross(nrm, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(nrm, t1)
-    a, b = np.cross(pts, t1), np.cross(pts, t2)
-    faa = np.sum(a * a * inv_i, axis=1)
-    fbb = np.sum(b * b * inv_i, axis=1)
-    fab = np.sum(a * b * inv_i, axis=1)
-    top = 0.5 * (faa + fbb) + np.sqrt(0.25 * (faa - fbb) ** 2 + fab ** 2)
-    return w_n, float(np.max(top))
 
 
 class LiquidExtrapolationWarning(UserWarning):
@@ -167,23 +105,20 @@ class LiquidStiffness:
 def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
     """The stiffest bridge dashpot the scene can form (Eq. 2.55 at S = S_c), or None dry.
 
-    The largest R* is that of the two flattest touching features: cap on cap (R2/2) for
-    tablets, cap on a wetted plane (R2); flat faces use the disc equivalent a^2/(2 S_c)
-    of core/_liquid.pxd; spheres r/2 (r on a wetted plane).  m_eff is m/2 between two
-    free bodies, m against a wall or a fixed body."""
+    The largest R* is that of the two flattest touching features (the shape's
+    bridge_radius R, core/shapes.py): R/2 between two of them (tablets: cap on cap;
+    spheres and capsules r/2), R on a wetted plane; flat faces use the disc equivalent
+    a^2/(2 S_c) of core/_liquid.pxd.  m_eff is m/2 between two free bodies, m against a
+    wall or a fixed body."""
     liq = scene.liquid
     if liq is None:
         return None
     geom, mat = scene.particles.geometry, scene.material
     s_c = liq.limiting_separation_value
     m = geom.mass(mat.density)
-    flat = scene.particles.shape == "tablet" and geom.is_flat
+    r, feature, flat = geom.bridge_radius
     if flat:
-        r, feature = geom.rim_radius ** 2 / (2.0 * s_c), "flat face"   # disc squeeze film: no halving
-    elif scene.particles.shape == "tablet":
-        r, feature = geom.cap_radius, "cap"
-    else:
-        r, feature = geom.radius, "sphere"
+        r = r ** 2 / (2.0 * s_c)      # disc squeeze film: no halving
     fixed_partner = any(b.fixed for b in scene.bodies)
     cands = [(r if flat else r / 2.0, m if fixed_partner or _body_count(scene) < 2 else m / 2.0,
               f"{feature}-{feature}")]
@@ -300,19 +235,15 @@ class Simulation:
         self.n = n = particle_count(scene)
         rng = np.random.default_rng(scene.run.seed)
         self.state = state = self._initial_state(n, rng)
-        self.is_tablet = part.shape == "tablet"
-        self.is_clump = part.shape == "multisphere"
+        self.body = body = part.body_shape
         rb = geom.bounding_radius
-        self.size = (min(geom.center_thickness, geom.diameter) if part.tablet_like else geom.diameter)
-        walls = []
-        if scene.floor is not None:
-            walls.append(("plane", tuple(scene.floor.point), tuple(scene.floor.normal), False))
-        drum = scene.drum
-        if drum is not None:
-            walls.append(("drum", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), True))
-            walls.append(("plane", (0.0, -drum.width / 2, 0.0), (0.0, 1.0, 0.0), True))
-            walls.append(("plane", (0.0, drum.width / 2, 0.0), (0.0, -1.0, 0.0), True))
+        self.size = body.guard_size
+        #: the scene's resolved contact table and stage list (what the engine runs)
+        self.contact_table = contact_table.for_scene(scene)
+        self.stages = stages.for_scene(scene, self.contact_table)
+        walls = [(w.kind, w.point, w.normal, w.turns, k.name) for w, k in self.contact_table.walls]
         self.walls = walls
+        drum = scene.drum
         g = np.asarray(scene.gravity, float)
         self.omega = drum.omega if drum is not None else 0.0
         # A bound no real run approaches: free fall across the scene, the drum's rim
@@ -340,21 +271,15 @@ class Simulation:
                 return {"model": "walton", "mu": mu, "k0_factor": derived.mindlin_ratio(mat.poisson_ratio)}
             return {"model": "walton", "mu": mu, "K0": mat.tangential_stiffness_value(mat.loading_stiffness)}
 
-        params = dict(n=n, shape=part.shape, threads=scene.run.threads, dt=self.dt, skin=self.skin,
+        params = dict(n=n, threads=scene.run.threads, dt=self.dt, skin=self.skin,
+                      pair_kernel=self.contact_table.pair.name, kernel_params=body.kernel_params(),
+                      isotropic=body.isotropic, stages=[st.name for st in self.stages],
                       bounding_radius=rb, gravity=tuple(g), normal=normal,
                       pair_tangent=tangent(mat.friction), wall_tangent=tangent(mat.wall_friction),
                       omega=self.omega, drum_radius=drum.radius if drum is not None else 0.0,
                       walls=walls, depth_limit=self._depth_limit(),
                       speed_limit=self.speed_limit, state=state,
                       pairs_per_particle=self.PAIRS_PER_PARTICLE)
-        if self.is_tablet:
-            params["tablet"] = geom.kernel_params()
-        elif self.is_clump:
-            clump = part.clump()
-            params["members"] = np.asarray(clump.centres, float)
-            params["sphere_radius"] = clump.radius
-        else:
-            params["sphere_radius"] = geom.radius
         liq = scene.liquid
         if liq is not None:
             for text in liq.warnings():
@@ -365,12 +290,11 @@ class Simulation:
                 volume=liq.bridge_volume(geom.volume), cos_theta=math.cos(theta), sin_theta=math.sin(theta),
                 limiting_separation=liq.limiting_separation_value,
                 rupture_distance=liq.rupture_distance_value(geom.volume), wet_walls=liq.wet_walls,
-                face_radius=geom.rim_radius if self.is_tablet else 0.0)
+                face_radius=geom.bridge_radius[0] if geom.bridge_radius[2] else 0.0)
         self.engine = Engine(params)
-        # multi-sphere tablets: members touching count as patch-patch (and particle-wall patch)
-        self.count_columns = (COUNT_COLUMNS if self.is_tablet
-                              else (COUNT_COLUMNS[0], COUNT_COLUMNS[3]))
-        self._count_index = [0, 1, 2, 3, 4] if self.is_tablet else [0, 3]
+        # the rim columns only for shapes with rims (clump members touching count as patch-patch)
+        self._count_index = [0, 1, 2, 3, 4] if body.has_rims else [0, 3]
+        self.count_columns = tuple(COUNT_COLUMNS[k] for k in self._count_index)
         self._plan_settling()
         self.initial_energy = sum(self.energy())
         # Without a moving wall nothing feeds the system: kinetic + potential energy can
@@ -386,10 +310,7 @@ class Simulation:
         """The guard's overlap limit [m]: 10 % of the particle size; for a multi-sphere
         tablet also at most one member radius (deeper, two members' centres would pass
         each other and the contact normal flip)."""
-        limit = OVERLAP_LIMIT * self.size
-        if self.is_clump:
-            limit = min(limit, self.scene.particles.clump().radius)
-        return limit
+        return self.body.depth_limit(OVERLAP_LIMIT)
 
     def _scene_extent(self) -> float:
         s = self.scene
@@ -425,7 +346,7 @@ class Simulation:
                 st["omega_body"][k] = _rotation(b.orientation).T @ w
         elif n > 0:
             st["position"][:] = drum_fill_positions(scene, n, rng)
-            if scene.particles.tablet_like:
+            if scene.particles.body_shape.oriented:
                 st["orientation"][:] = _random_quaternions(rng, n)
         fixed = st["fixed"].astype(bool)
         st["inv_mass"][fixed] = 0.0
@@ -528,9 +449,9 @@ class Simulation:
         t = self.time
         if status == STATUS_OVERLAP:
             depth = self.engine.fail_value
-            limit = (f"the limit {self.engine.depth_limit * 1e3:.3g} mm (10 % of the tablet size, at most "
-                     f"one member radius)" if self.is_clump else
-                     f"{OVERLAP_LIMIT:.0%} of the particle size ({self.size * 1e3:.3g} mm)")
+            limit = (f"the limit {self.engine.depth_limit * 1e3:.3g} mm ({OVERLAP_LIMIT:.0%} of the particle "
+                     f"size {self.size * 1e3:.3g} mm" + (")" if self.engine.depth_limit == OVERLAP_LIMIT * self.size
+                                                         else ", at most one member radius)"))
             raise NumericalFailure(
                 f"overlap {depth * 1e3:.3g} mm exceeds {limit}",
                 f"The time step is too large for the contact stiffness or the speeds: "
@@ -568,76 +489,47 @@ class Simulation:
 
     # ---------------------------------------------------------------- reporting
     def explain(self) -> str:
-        """The stages and state arrays this scene uses, and what it leaves out."""
-        s, mat = self.scene, self.scene.material
-        geom = s.particles.geometry
-        lines = [f"scene: {self.n} {s.particles.shape}s, {self.timestep.reason}"]
+        """The contact table and the stages this scene's engine runs (read back from the
+        engine), the state it holds, and what it leaves out."""
+        s, mat, body = self.scene, self.scene.material, self.body
+        lines = [f"scene: {self.n} {s.particles.shape}s ({body.describe()}), {self.timestep.reason}"]
         if s.drum is not None:
             lines.append(f"drum: {self.settle_reason}; then {s.run.duration:g} s of rotation")
-        lines.append("stages, in step order:")
-        lines.append(f"  1 neighbour list   cell list + Verlet skin {self.skin * 1e3:.3g} mm "
-                     f"(rebuilt when a particle has moved {self.skin * 5e2:.3g} mm)"
-                     + (f"; cutoff {self.engine.cutoff * 1e3:.4g} mm includes the rupture gap"
-                        if s.liquid is not None else ""))
-        kern = "tablet_tablet (exact bi-convex: 3 sphere patches, 2 rims)" if self.is_tablet else "sphere_sphere"
-        if self.is_clump:
-            cl = s.particles.clump()
-            kern = (f"sphere_sphere on clump members ({cl.count} spheres of r = {cl.radius * 1e3:.3g} mm "
-                    f"per tablet, mass properties: {s.particles.mass_properties or 'tablet'}; members of one "
-                    f"body never listed; history per member pair; counted as patch-patch)")
         tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
                 if isinstance(mat.tangential_stiffness, str) else f"{mat.tangential_stiffness:g} N/m")
-                if mat.friction > 0 else "none (friction = 0)")
-        lines.append(f"  2 particle-particle {kern}; normal {mat.normal_model}; tangential {tang}")
-        shape = "tablet" if self.is_tablet else "member sphere" if self.is_clump else "sphere"
-        wall_k = []
-        for kind, point, normal, moves in self.walls:
-            if kind == "drum":
-                wall_k.append(f"{shape}_drum (R = {s.drum.radius * 1e3:.4g} mm, {s.drum.speed_rpm:g} rpm)")
-            else:
-                wall_k.append(f"{shape}_plane (normal {tuple(round(c, 3) for c in normal)}{', turning' if moves else ''})")
-        lines.append("  3 particle-wall     " + ("; ".join(wall_k) if wall_k else "none (no [floor], no [drum])"))
-        liq = s.liquid
-        if liq is not None:
-            vol = geom.volume
-            lines.append(
-                f"  3b liquid bridges   form on touch, break at gap {liq.rupture_distance_value(vol) * 1e3:.3g} mm"
-                f" ({'set' if liq.rupture_distance != 'auto' else '(1 + theta/2) V^(1/3)'}); "
-                f"mu = {liq.viscosity * 1e3:g} cP, gamma = {liq.surface_tension:g} N/m, "
-                f"V = {liq.bridge_volume(vol) * 1e9:.3g} mm^3; "
-                f"S_c = {liq.limiting_separation_value * 1e3:.3g} mm ({liq.limiting_separation_source}); "
-                f"walls {'wetted' if liq.wet_walls else 'dry'}")
-            lines.append("     viscous Eq. 2.55/2.57 as exact per-bridge dashpots (exponential response, "
-                         "stable at any dt); capillary Eq. 2.54 (toroidal, closed form)")
-            ls = liquid_stiffness(s)
-            if ls is not None and ls.c > 0:
-                lines.append(f"     stiffest dashpot c = {ls.c:.3g} N s/m ({ls.where}): c dt/m_eff = "
-                             f"{ls.c * self.dt / ls.m_eff:.3g}; an explicit update would need dt < "
-                             f"{ls.explicit_limit:.3g} s. dt rule: the contact-time fraction only")
-        if self.is_tablet or self.is_clump:
-            lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); body-frame Euler predictor-corrector "
-                         "(Eq. 2.8-2.16); quaternion, body increment on the right")
-        else:
-            lines.append("  4 integrate         leapfrog (Eq. 2.3-2.4); spin stepped in the world frame "
-                         "(isotropic inertia: no gyroscopic term); quaternion for output only")
-        lines.append(f"  5 guard             non-finite state, overlap > {self.engine.depth_limit * 1e3:.3g} mm, "
-                     f"speed > {self.speed_limit:.3g} m/s")
+                if mat.friction > 0 or mat.wall_friction > 0 else "none (friction = 0)")
+        lines.append(f"contact table (shape pair, kernel; normal {mat.normal_model}, tangential {tang}):")
+        pair_kernel, wall_kernels = self.engine.kernels
+        table = self.contact_table
+        lines.append(f"  {s.particles.shape}-{s.particles.shape:<14} {pair_kernel:<15} {table.pair.what}")
+        for (wall, row), name in zip(table.walls, wall_kernels):
+            lines.append(f"  {s.particles.shape}-{wall.label:<14} {name:<15} {row.what}"
+                         + (" (turns with the drum)" if wall.turns else ""))
+        if not table.walls:
+            lines.append("  no walls (no [floor], no [drum])")
+        detail = self._stage_details()
+        lines.append("stages, in step order (what the engine runs):")
+        for k, name in enumerate(self.engine.stages):
+            lines.append(f"  {k + 1} {name:<17} {stages.WHAT[name]}" + detail.get(name, ""))
+        run = set(self.engine.stages)
         lines.append("state arrays: position, velocity, orientation, omega_world, force_torque"
-                     + (", rotation, omega_body, domega" if self.is_tablet or self.is_clump else "")
+                     + ("" if body.isotropic else ", rotation, omega_body, domega")
                      + " (N x 3..9); mass, inv_mass, inertia, fixed"
-                     + ("; members: body-frame offset, world position (N x spheres x 3)" if self.is_clump else ""))
-        lines.append(("per-member-pair" if self.is_clump else "per-pair")
-                     + " history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
+                     + ("; members: body-frame offset, world position (N x spheres x 3)"
+                        if "place_members" in run else ""))
+        per = "per-member-pair" if table.pair.on == "members" else "per-pair"
+        lines.append(f"{per} history (sized to the neighbour list): delta_max, T, T*, slip sense, normal hint")
         if self.walls:
-            lines.append(f"per-wall history: {'N x spheres' if self.is_clump else 'N'} x {len(self.walls)} "
-                         f"(delta_max, T, T*, slip sense)")
-        if s.liquid is not None:
+            lines.append(f"per-wall history: {'N x spheres' if table.pair.on == 'members' else 'N'} x "
+                         f"{len(self.walls)} (delta_max, T, T*, slip sense)")
+        if "liquid_dashpots" in run:
             lines.append("per-pair bridge state (sized to the neighbour list): alive, gap-search hint; "
                          "per step: normal, point, c_n, c_t"
                          + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else ""))
-        left = [] if s.liquid is not None else ["liquid bridges (no [liquid] table)"]
-        if not self.is_tablet:
-            left.append("tablet geometry (" + ("multi-sphere tablets: members only)" if self.is_clump else "spheres)"))
+        left = [] if "liquid_dashpots" in run else ["liquid bridges (no [liquid] table)"]
+        used = {table.pair.source} | {row.source for _, row in table.walls}
+        left += [f"{label} ({source} kernels)" for source, label in contact_table.KERNEL_FILES.items()
+                 if source not in used]
         if s.drum is None:
             left.append("drum kernels (no [drum])")
         if s.floor is None:
@@ -646,6 +538,34 @@ class Simulation:
             left.append("tangential forces (friction = 0)")
         lines.append("not run: " + (", ".join(left) if left else "nothing left out"))
         return "\n".join(lines)
+
+    def _stage_details(self) -> dict:
+        """This scene's numbers for the stage lines of explain(), by stage name."""
+        s, body = self.scene, self.body
+        d = {"neighbours": f"; skin {self.skin * 1e3:.3g} mm, cutoff {self.engine.cutoff * 1e3:.4g} mm"
+                           + (" (includes the rupture gap)" if s.liquid is not None else ""),
+             "overlap_guard": f": {self.engine.depth_limit * 1e3:.3g} mm",
+             "integrate": ("; spin in the world frame (isotropic inertia: no gyroscopic term)" if body.isotropic
+                           else "; body-frame Euler predictor-corrector (Eq. 2.8-2.16), quaternion"),
+             "end_of_step": f"; speed bound {self.speed_limit:.3g} m/s"}
+        if self.contact_table.pair.on == "members":
+            d["place_members"] = f"; {body.describe()}"
+        liq = s.liquid
+        if liq is not None:
+            vol = self.scene.particles.geometry.volume
+            text = (f"; liquid bridges form on touch, break at gap {liq.rupture_distance_value(vol) * 1e3:.3g} mm"
+                    f" ({'set' if liq.rupture_distance != 'auto' else '(1 + theta/2) V^(1/3)'}); "
+                    f"mu = {liq.viscosity * 1e3:g} cP, gamma = {liq.surface_tension:g} N/m, "
+                    f"V = {liq.bridge_volume(vol) * 1e9:.3g} mm^3; "
+                    f"S_c = {liq.limiting_separation_value * 1e3:.3g} mm ({liq.limiting_separation_source}); "
+                    f"walls {'wetted' if liq.wet_walls else 'dry'}")
+            ls = liquid_stiffness(s)
+            if ls is not None and ls.c > 0:
+                text += (f"; stiffest dashpot c = {ls.c:.3g} N s/m ({ls.where}): c dt/m_eff = "
+                         f"{ls.c * self.dt / ls.m_eff:.3g}, an explicit update would need dt < "
+                         f"{ls.explicit_limit:.3g} s")
+            d["liquid_dashpots"] = text
+        return d
 
 
 def _rotation(q) -> np.ndarray:

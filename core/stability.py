@@ -36,7 +36,8 @@ import numpy as np
 
 from . import derived
 from .scene import Scene
-from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt, lever_terms,
+from .shapes import lever_terms
+from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt,
                          liquid_stiffness, particle_count)
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
@@ -175,7 +176,7 @@ def check_scene(scene: Scene) -> Check:
     has_walls = scene.floor is not None or scene.drum is not None
     limits = []
     notes = []
-    w_n, w_t = lever_terms(geom, m, inertia)
+    w_n, w_t = lever_terms(geom, inertia)
     pairs = []                   # (label, bodies that move: 2 or 1, friction)
     if n_free >= 2:
         pairs.append((f"{shape}-{shape}", 2, mat.friction))

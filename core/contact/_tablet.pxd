@@ -1675,8 +1675,11 @@ cdef inline bint _tt_cached_rest(const TabletShape* s, const double* xa, const d
 
 # ---------------------------------------------------------------- tablet - plane
 cdef inline bint tablet_plane(const TabletShape* s, const double* x, const double* R,
-                              const double* p0, const double* nw, Contact* c) noexcept nogil:
-    """Plane through p0, unit normal nw pointing into the free side.  normal = -nw."""
+                              const double* p0, const double* nw, Contact* c,
+                              bint apart=0) noexcept nogil:
+    """Plane through p0, unit normal nw pointing into the free side.  normal = -nw.
+    The depth is exact for the convex body (the support point along -nw); apart = 1
+    fills the contact also when apart (depth = -gap), for the liquid bridges."""
     cdef double a[3]
     cdef double n[3]
     cdef double p[3]
@@ -1688,7 +1691,7 @@ cdef inline bint tablet_plane(const TabletShape* s, const double* x, const doubl
     depth = (_tb_h(s, ca) - (nw[0] * (x[0] - p0[0]) + nw[1] * (x[1] - p0[1])
                              + nw[2] * (x[2] - p0[2])))
     c.depth = depth
-    if depth <= 0.0:
+    if depth <= 0.0 and not apart:
         return 0
     f = _tb_feat(s, ca)
     _tb_offset(s, a, n, ca, f, p)     # flat face parallel to the plane: its centre
@@ -1701,7 +1704,7 @@ cdef inline bint tablet_plane(const TabletShape* s, const double* x, const doubl
     c.pair_class = _tb_pair_class(f, FEAT_PLANE)
     c.radius_a = _tb_feat_radius(s, f)
     c.radius_b = 1e300
-    return 1
+    return depth > 0.0
 
 
 # ---------------------------------------------------------------- tablet - drum

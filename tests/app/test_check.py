@@ -46,7 +46,7 @@ def test_tablet_lever_arm_matches_brute_force_over_the_surface():
     brute force over rim normals (where the lever is largest for a thin tablet)."""
     g = TabletGeometry(0.0033, 0.0051, 0.0105)
     inertia = np.asarray(g.inertia(1100.0))
-    w_n, w_t = lever_terms(g, g.mass(1100.0), inertia)
+    w_n, w_t = lever_terms(g, inertia)
     p = np.array([g.rim_radius, 0.0, g.edge_thickness / 2])
     n_band = p / np.linalg.norm(p)
     n_cap = np.array([math.sin(g.beta), 0.0, math.cos(g.beta)])
@@ -60,7 +60,7 @@ def test_tablet_lever_arm_matches_brute_force_over_the_surface():
     assert w_t >= w_n > 0
     # a sphere: the normal passes through the centre; the tangent lever is r
     s = SphereGeometry(0.01)
-    assert lever_terms(s, s.mass(1000.0), s.inertia(1000.0))[0] == 0.0
+    assert lever_terms(s, s.inertia(1000.0))[0] == 0.0
 
 
 def test_unstable_dt_is_refused_by_check_and_run_with_one_line(tmp_path):

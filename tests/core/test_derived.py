@@ -9,7 +9,8 @@ import pytest
 import factories
 from pancoat.core import derived, simulation
 from pancoat.core.scene import load_scene
-from pancoat.core.simulation import body_mass_properties, contact_time, lever_terms, liquid_stiffness
+from pancoat.core.shapes import lever_terms
+from pancoat.core.simulation import body_mass_properties, contact_time, liquid_stiffness
 from pancoat.core.stability import check_scene
 
 K1 = 2.918e4          # Table 4.1 [N/m]
@@ -196,7 +197,7 @@ def test_walton_braun_scene_uses_derived_values(make_scene, monkeypatch, setting
                                                                                   mat.plastic_limit)
 
     m, inertia = body_mass_properties(scene)
-    w_n, w_t = lever_terms(scene.particles.geometry, m, inertia)
+    w_n, w_t = lever_terms(scene.particles.geometry, inertia)
     m_pair = 1.0 / (2 * (1.0 / m + w_n))
     assert w_n > 0.0                     # a tablet: the lever arm lowers m_eff
     assert contact_time(scene)[0] == derived.walton_braun_contact_time(m_pair, k1, e)

@@ -42,7 +42,7 @@ for _ in range(100):
     contacts += int(c[0] + c[3])
 assert contacts > 0, "the bed never touched anything: the test would prove nothing"
 assert rims == 0, rims
-assert sphere.engine.shape_kind != tablet.engine.shape_kind
+assert sphere.engine.pair_kernel != tablet.engine.pair_kernel
 assert sphere.count_columns == ("particle-particle patch-patch", "particle-wall patch")
 eng = sphere.engine
 # the liquid model is built in, but this scene has no [liquid]: no stage, no state, no runs
