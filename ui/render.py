@@ -3,9 +3,10 @@
 The one VTK module of pancoat.  The GUI shows its images in a label; ``pancoat render``
 writes them as PNG frames.  Nothing here knows Qt, and nothing outside imports VTK.
 
-A tablet is its exact bi-convex surface: the half-profile of
-:meth:`pancoat.core.shapes.TabletGeometry.outline` revolved about body z, instanced
-once per particle by a glyph mapper oriented by the particle's quaternion (w, x, y, z,
+A particle is drawn as its shape's glyph (:meth:`pancoat.core.shapes.ParticleShape.glyph`):
+a tablet or a capsule is its exact surface, the half-profile ``outline`` revolved about
+body z (the symmetry axis of both), a sphere is a sphere.  The glyph is instanced once
+per particle by a glyph mapper oriented by the particle's quaternion (w, x, y, z,
 body -> world) and coloured by its speed.  The camera looks down the drum axis from +y
 (so a positive ``speed_rpm`` turns counter-clockwise on screen); the far end wall is a
 disc with marks that turn with the drum, the near rim is a ring, and the cylinder wall
@@ -28,11 +29,9 @@ if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
 
 import vtkmodules.vtkRenderingFreeType  # noqa: F401,E402  (text in the legend)
 import vtkmodules.vtkRenderingOpenGL2  # noqa: F401,E402  (the render-window factory)
-from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy  # noqa: E402
+from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkCommonCore import vtkLookupTable, vtkPoints  # noqa: E402
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData, vtkPolyLine  # noqa: E402
-from vtkmodules.vtkFiltersCore import vtkPolyDataNormals, vtkTriangleFilter  # noqa: E402
-from vtkmodules.vtkFiltersModeling import vtkRotationalExtrusionFilter  # noqa: E402
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData  # noqa: E402
 from vtkmodules.vtkFiltersSources import (  # noqa: E402
     vtkCylinderSource, vtkDiskSource, vtkLineSource, vtkRegularPolygonSource, vtkSphereSource)
 from vtkmodules.vtkIOImage import vtkPNGWriter  # noqa: E402
@@ -55,7 +54,8 @@ class DrumView:
     ----------
     drum_radius, drum_width : float [m]
     outline : (r, z) lists [m] or None
-        A tablet's half-profile (``TabletGeometry.outline()``); None for spheres.
+        The half-profile of a ``"profile"`` glyph (``ParticleShape.glyph()``), revolved
+        about body z; None for a ``"sphere"`` glyph.
     sphere_radius : float [m]
         Used when ``outline`` is None.
     """
@@ -69,10 +69,14 @@ class DrumView:
 
     @classmethod
     def for_geometry(cls, geometry, drum_radius: float, drum_width: float, **kw) -> "DrumView":
-        """From a ``TabletGeometry`` or ``SphereGeometry`` (``scene.particles.geometry``)."""
-        if hasattr(geometry, "outline"):
-            return cls(drum_radius, drum_width, outline=tuple(map(tuple, geometry.outline(6))), **kw)
-        return cls(drum_radius, drum_width, sphere_radius=geometry.radius, **kw)
+        """From a particle shape (``scene.particles.geometry``): its ``glyph()``."""
+        glyph = geometry.glyph(6)
+        if glyph["kind"] == "sphere":
+            return cls(drum_radius, drum_width, sphere_radius=float(glyph["radius"]), **kw)
+        if glyph["kind"] == "profile":
+            r, z = glyph["outline"]
+            return cls(drum_radius, drum_width, outline=(tuple(map(float, r)), tuple(map(float, z))), **kw)
+        raise ValueError(f"no drawing for a glyph of kind {glyph['kind']!r} ({type(geometry).__name__})")
 
     @classmethod
     def for_scene(cls, scene) -> "DrumView":
@@ -87,40 +91,90 @@ class DrumView:
         return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor)
 
 
-def _particle_source(view: DrumView):
-    """The glyph: the revolved tablet profile with a crease at the rims, or a sphere."""
+#: the profile turns by more than this at a crease (a tablet's rim): the surface gets two
+#: normals there; smooth profiles (a capsule: 15 deg a segment at 6 points per quarter arc)
+#: are shaded smooth
+CREASE_DEG = 20.0
+#: points around the axis: ~700 triangles a tablet, smooth at drum scale, cheap on software GL
+AROUND = 20
+
+
+def revolved_surface(outline, around: int = AROUND, crease_deg: float = CREASE_DEG):
+    """The surface of a half-profile ``(r, z)`` revolved about z, with its normals.
+
+    Each profile vertex becomes a ring of ``around`` points.  Its normal is that of the
+    profile there: the mean of its two segments' outward normals, the axis at a pole
+    (r = 0), and where the segments' normals differ by more than ``crease_deg`` the
+    vertex is doubled, one copy with each segment's normal (a crease, not smoothed over).
+
+    Returns
+    -------
+    points : (M, 3) array, normals : (M, 3) array of unit vectors, triangles : (T, 3) int array
+        Triangles wind counter-clockwise seen from outside.
+    """
+    r = np.asarray(outline[0], float)
+    z = np.asarray(outline[1], float)
+    seg = np.c_[np.diff(r), np.diff(z)]
+    seg_n = np.c_[seg[:, 1], -seg[:, 0]]                # outward: (dz, -dr) walking up the profile
+    seg_n /= np.linalg.norm(seg_n, axis=1)[:, None]
+    cos_crease = math.cos(math.radians(crease_deg))
+    prof, nrm, ends = [], [], []                        # ends[i]: (first, last) copy of vertex i
+    for i in range(len(r)):
+        if r[i] == 0.0 and i in (0, len(r) - 1):        # a pole: the normal is the axis
+            cand = [np.array([0.0, -1.0 if i == 0 else 1.0])]
+        elif i == 0 or i == len(r) - 1:
+            cand = [seg_n[min(i, len(seg_n) - 1)]]
+        elif float(seg_n[i - 1] @ seg_n[i]) < cos_crease:
+            cand = [seg_n[i - 1], seg_n[i]]
+        else:
+            m = seg_n[i - 1] + seg_n[i]
+            cand = [m / np.linalg.norm(m)]
+        ends.append((len(prof), len(prof) + len(cand) - 1))
+        for c in cand:
+            prof.append((r[i], z[i]))
+            nrm.append(c)
+    prof, nrm = np.array(prof), np.array(nrm)
+    phi = 2.0 * math.pi * np.arange(around) / around
+    cos, sin = np.cos(phi), np.sin(phi)
+    points = np.stack([np.outer(prof[:, 0], cos), np.outer(prof[:, 0], sin),
+                       np.repeat(prof[:, 1:2], around, axis=1)], axis=2).reshape(-1, 3)
+    normals = np.stack([np.outer(nrm[:, 0], cos), np.outer(nrm[:, 0], sin),
+                        np.repeat(nrm[:, 1:2], around, axis=1)], axis=2).reshape(-1, 3)
+    tris = []
+    k = np.arange(around)
+    k1 = (k + 1) % around
+    for i in range(len(r) - 1):
+        a, b = ends[i][1], ends[i + 1][0]              # this segment's ends
+        if r[i] > 0.0:                                 # (a pole ring is one point: no sliver)
+            tris.append(np.c_[a * around + k, a * around + k1, b * around + k1])
+        if r[i + 1] > 0.0:
+            tris.append(np.c_[a * around + k, b * around + k1, b * around + k])
+    return points, normals, np.concatenate(tris).astype(np.int64)
+
+
+def _particle_source(view: DrumView) -> vtkPolyData:
+    """The glyph: the revolved profile with its normals (creases at a tablet's rims), or a
+    sphere."""
     if view.outline is None:
         s = vtkSphereSource()
         s.SetRadius(view.sphere_radius)
         s.SetThetaResolution(16)
         s.SetPhiResolution(12)
-        return s
-    r, z = view.outline
+        s.Update()
+        return s.GetOutput()
+    points, normals, tris = revolved_surface(view.outline)
     pts = vtkPoints()
-    line = vtkPolyLine()
-    line.GetPointIds().SetNumberOfIds(len(r))
-    for i, (ri, zi) in enumerate(zip(r, z)):
-        pts.InsertNextPoint(ri, 0.0, zi)
-        line.GetPointIds().SetId(i, i)
+    pts.SetData(numpy_to_vtk(points, deep=True))
     cells = vtkCellArray()
-    cells.InsertNextCell(line)
-    profile = vtkPolyData()
-    profile.SetPoints(pts)
-    profile.SetLines(cells)
-    rev = vtkRotationalExtrusionFilter()     # revolves about z: the tablet's symmetry axis
-    rev.SetInputData(profile)
-    rev.SetResolution(20)              # ~700 triangles a tablet: smooth at drum scale, cheap on software GL
-    rev.SetAngle(360.0)
-    rev.CappingOff()
-    tri = vtkTriangleFilter()
-    tri.SetInputConnection(rev.GetOutputPort())
-    normals = vtkPolyDataNormals()
-    normals.SetInputConnection(tri.GetOutputPort())
-    normals.SetFeatureAngle(20.0)           # the rim is a crease, not smoothed over
-    normals.SplittingOn()
-    normals.ConsistencyOn()
-    normals.AutoOrientNormalsOn()
-    return normals
+    cells.SetData(numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(tris) + 1, 3, dtype=np.int64), deep=True),
+                  numpy_to_vtkIdTypeArray(tris.reshape(-1), deep=True))
+    poly = vtkPolyData()
+    poly.SetPoints(pts)
+    poly.SetPolys(cells)
+    n = numpy_to_vtk(normals, deep=True)
+    n.SetName("Normals")
+    poly.GetPointData().SetNormals(n)
+    return poly
 
 
 def speed_lookup_table(vmin: float, vmax: float) -> vtkLookupTable:
@@ -235,8 +289,8 @@ class DrumRenderer:
         self.points = vtkPolyData()
         self.glyphs = g = vtkGlyph3DMapper()
         g.SetInputData(self.points)
-        self._source = _particle_source(self.view)   # keep it alive: the port does not
-        g.SetSourceConnection(self._source.GetOutputPort())
+        self._source = _particle_source(self.view)
+        g.SetSourceData(self._source)
         g.ScalingOff()
         g.OrientOn()
         g.SetOrientationModeToQuaternion()
