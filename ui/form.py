@@ -21,11 +21,22 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout
 
 from pancoat.core import analysis
 from pancoat.core.scene import SceneError, dump_toml, load_scene
+from pancoat.core.shapes import SHAPES
 from pancoat.core.simulation import choose_dt
 
 #: factor from the shown unit to SI
 UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "rpm": 1.0, "%": 1e-2, "g/cm³": 1e3, "N/m": 1.0,
          "cP": 1e-3, "mN/m": 1e-3, "deg": 1.0, "s": 1.0, "ms": 1e-3, "µs": 1e-6, "": 1.0}
+
+#: a row for each [particles] length key a shape may take, in the order shown: label, tool
+#: tip, the value shown until a scene sets it [m].  Which rows a shape shows is its
+#: ``scene_keys`` (core/shapes.py ParticleShape).
+LENGTH_ROWS = {
+    "diameter": ("diameter", "rim diameter L3 of a tablet, or the sphere's or the capsule's diameter", 8.0e-3),
+    "length": ("length", "overall length of a capsule, cap to cap (at least its diameter)", 16.0e-3),
+    "center_thickness": ("centre thickness L2", "overall thickness on the axis", 5.1e-3),
+    "edge_thickness": ("edge thickness L1", "band height at the rim (0 = lens)", 3.2e-3),
+}
 
 ERROR_STYLE = "background: #5a1f1f; border: 1px solid #e05050;"
 
@@ -104,8 +115,12 @@ class AutoNumber(QWidget):
             self.number.set_si(v)
 
 
-class TabletSketch(QWidget):
-    """The tablet's side view, drawn to scale from ``TabletGeometry.outline()``."""
+class ShapeSketch(QWidget):
+    """The particle's side view, drawn to scale from ``ParticleShape.outline()`` (the
+    half-profile revolved about body z, mirrored to the full section).  The shape lies as
+    it would on a table: the longer of its axial and radial extents runs across."""
+
+    FILL = QColor(70, 130, 200)
 
     def __init__(self):
         super().__init__()
@@ -114,29 +129,33 @@ class TabletSketch(QWidget):
         self.setSizePolicy(QSizePolicy.Expanding, QSizePolicy.Fixed)
 
     def set_geometry(self, geometry) -> None:
-        self.outline = geometry.outline(24) if hasattr(geometry, "outline") else None
-        self.radius = getattr(geometry, "radius", None)
+        """A ParticleShape, or None to show that the shape is invalid."""
+        self.outline = None if geometry is None else geometry.outline(24)
         self.update()
+
+    def section(self) -> tuple[list, list] | None:
+        """The full section (x across, y up) [m], closed, or None."""
+        if self.outline is None:
+            return None
+        r, z = self.outline
+        across, up = list(r) + [-v for v in reversed(r)], list(z) + list(reversed(z))
+        if max(map(abs, up)) > max(map(abs, across)):       # long along the axis: lay it down
+            across, up = up, across
+        return across, up
 
     def paintEvent(self, _event):
         p = QPainter(self)
         p.setRenderHint(QPainter.Antialiasing)
         p.fillRect(self.rect(), QColor(30, 32, 36))
-        if self.outline is None and self.radius is None:
+        sec = self.section()
+        if sec is None:
             p.setPen(QColor(200, 120, 120))
             p.drawText(self.rect(), Qt.AlignCenter, "invalid shape")
             return
-        if self.outline is not None:
-            r, z = self.outline
-            xs = list(r) + [-v for v in reversed(r)]
-            ys = list(z) + list(reversed(z))
-        else:
-            n = 64
-            xs = [self.radius * math.cos(2 * math.pi * k / n) for k in range(n)]
-            ys = [self.radius * math.sin(2 * math.pi * k / n) for k in range(n)]
+        xs, ys = sec
         w, h = self.width() - 16, self.height() - 16
         span_x, span_y = 2 * max(abs(v) for v in xs), 2 * max(abs(v) for v in ys)
-        s = min(w / span_x, h / span_y)
+        s = min(w / span_x, h / span_y)                     # one scale for both: to scale
         cx, cy = self.width() / 2, self.height() / 2
         path = QPainterPath()
         path.moveTo(QPointF(cx + xs[0] * s, cy - ys[0] * s))
@@ -144,7 +163,7 @@ class TabletSketch(QWidget):
             path.lineTo(QPointF(cx + x * s, cy - y * s))
         path.closeSubpath()
         p.setPen(QPen(QColor(230, 230, 235), 1.5))
-        p.setBrush(QColor(70, 130, 200))
+        p.setBrush(self.FILL)
         p.drawPath(path)
 
 
@@ -208,17 +227,22 @@ class SceneForm(QWidget):
 
     def _build(self, lay):
         g, f = self._group(lay, "Particles")
-        self.shape = self._add(f, "particles.shape", "shape", QComboBox(), "tablet (exact bi-convex) or sphere")
-        self.shape.addItems(["tablet", "sphere"])
-        self.diameter = self._add(f, "particles.diameter", "diameter L3", Number("mm", 3, 0, 1000, 0.1),
-                                  "rim diameter of a tablet, or the sphere diameter")
-        self.center = self._add(f, "particles.center_thickness", "centre thickness L2",
-                                Number("mm", 3, 0, 1000, 0.1), "overall thickness on the axis")
-        self.edge = self._add(f, "particles.edge_thickness", "edge thickness L1",
-                              Number("mm", 3, 0, 1000, 0.1), "band height at the rim (0 = lens)")
-        self.sketch = TabletSketch()
+        self.shape = self._add(f, "particles.shape", "shape", QComboBox(),
+                               "tablet (exact bi-convex), sphere, or capsule (a cylinder with "
+                               "hemispherical ends)")
+        self.shape.addItems(list(SHAPES))
+        #: scene key -> the Number that edits it; a shape shows the rows of its scene_keys
+        self.length_rows = {key: self._add(f, f"particles.{key}", label, Number("mm", 3, 0, 1000, 0.1), tip)
+                            for key, (label, tip, _default) in LENGTH_ROWS.items()}
+        missing = sorted({k for cls in SHAPES.values() for k in cls.scene_keys} - set(self.length_rows))
+        if missing:
+            raise RuntimeError(f"the form has no row for the shape keys {missing}: add them to LENGTH_ROWS")
+        self.diameter, self.length = self.length_rows["diameter"], self.length_rows["length"]
+        self.center, self.edge = self.length_rows["center_thickness"], self.length_rows["edge_thickness"]
+        self.sketch = ShapeSketch()
         f.addRow(self.sketch)
         self.shape_info = QLabel("")
+        self.shape_info.setWordWrap(True)
         f.addRow(self.shape_info)
         self._shape_rows = f
 
@@ -309,9 +333,8 @@ class SceneForm(QWidget):
         try:
             p = raw.get("particles", {})
             self.shape.setCurrentText(p.get("shape", "tablet"))
-            self._set(self.diameter, p.get("diameter", 8e-3))
-            self._set(self.center, p.get("center_thickness", 5.1e-3))
-            self._set(self.edge, p.get("edge_thickness", 3.2e-3))
+            for key, w in self.length_rows.items():
+                self._set(w, p.get(key, LENGTH_ROWS[key][2]))
             d = raw.get("drum")
             self.drum_group.setEnabled(d is not None)
             d = d or {}
@@ -382,21 +405,21 @@ class SceneForm(QWidget):
         self._shape_rows_shown()
         self._timer.start()
 
+    def shape_keys(self) -> tuple:
+        """The [particles] length keys of the chosen shape (``SHAPES[name].scene_keys``)."""
+        return SHAPES[self.shape.currentText()].scene_keys
+
     def _shape_rows_shown(self):
-        tablet = self.shape.currentText() == "tablet"
-        for w in (self.center, self.edge):
-            self._shape_rows.setRowVisible(w, tablet)
-        self._shape_rows.labelForField(self.diameter).setText("diameter L3" if tablet else "diameter")
+        keys = self.shape_keys()
+        for key, w in self.length_rows.items():
+            self._shape_rows.setRowVisible(w, key in keys)
 
     def raw(self) -> dict:
         """The form as a raw scene table (SI units), on top of the loaded file's other keys."""
         raw = copy.deepcopy(self.base)
-        tablet = self.shape.currentText() == "tablet"
         bodies = raw.get("body") or []
-        p = {"shape": self.shape.currentText(), "diameter": self.diameter.si()}
-        if tablet:
-            p["center_thickness"] = self.center.si()
-            p["edge_thickness"] = self.edge.si()
+        p = {"shape": self.shape.currentText()}
+        p.update((key, self.length_rows[key].si()) for key in self.shape_keys())
         by_fill = self.fill_mode.currentIndex() == 0
         if bodies:
             if "count" in raw.get("particles", {}):
@@ -474,15 +497,13 @@ class SceneForm(QWidget):
     def _update_info(self, scene) -> None:
         if scene is None:
             if self.error is not None and self.error.key.startswith("particles."):
-                self.sketch.set_geometry(object())
+                self.sketch.set_geometry(None)
                 self.shape_info.setText("")
             return
         geom = scene.particles.geometry
         rho = scene.material.density
         self.sketch.set_geometry(geom)
-        self.shape_info.setText(f"volume {geom.volume * 1e9:.2f} mm³, mass {geom.mass(rho) * 1e6:.1f} mg"
-                                + (f", R2 = {geom.cap_radius * 1e3:.2f} mm"
-                                   if hasattr(geom, "cap_radius") and math.isfinite(geom.cap_radius) else ""))
+        self.shape_info.setText(shape_note(geom, rho))
         drum = scene.drum
         if drum is not None:
             g = math.sqrt(sum(c * c for c in scene.gravity))
@@ -497,6 +518,16 @@ class SceneForm(QWidget):
             self.dt_info.setText(str(e))
         self.liquid_info.setText("dry: no liquid code runs" if scene.liquid is None
                                  else _liquid_note(scene.liquid, geom.volume))
+
+
+def shape_note(geom, density: float) -> str:
+    """Volume, mass, the equal-volume sphere diameter and the radius of the flattest
+    wettable feature (``ParticleShape.bridge_radius``: a tablet's cap radius R2, a
+    capsule's or a sphere's radius; nothing for a flat face)."""
+    radius, feature, flat = geom.bridge_radius
+    return (f"volume {geom.volume * 1e9:.2f} mm³, mass {geom.mass(density) * 1e6:.1f} mg, "
+            f"equal-volume ⌀ {geom.equivalent_diameter * 1e3:.2f} mm"
+            + ("" if flat else f", {feature} radius {radius * 1e3:.2f} mm"))
 
 
 def _liquid_note(liquid, particle_volume: float) -> str:

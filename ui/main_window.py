@@ -17,7 +17,6 @@ from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QLineEdit, QMai
 
 from pancoat.core import analysis
 from pancoat.core.scene import SceneError, load_scene
-from pancoat.core.shapes import equal_volume_sphere_diameter
 from pancoat.ui.convergence_tab import ConvergenceTab
 from pancoat.ui.form import SceneForm
 from pancoat.ui.worker import LatestFrame, RenderWorker, SimWorker
@@ -46,8 +45,9 @@ def free_path(path: str) -> str:
 
 
 def particle_size(geometry) -> float:
-    """The analysis module's length scale: equal-volume sphere diameter (tablets)."""
-    return equal_volume_sphere_diameter(geometry) if hasattr(geometry, "outline") else geometry.diameter
+    """The analysis module's length scale: the equal-volume sphere diameter of the shape
+    (``ParticleShape.equivalent_diameter``; a sphere's own diameter)."""
+    return geometry.equivalent_diameter
 
 
 class DrumViewLabel(QLabel):
