@@ -182,7 +182,7 @@ setup(
     packages=["pancoat", "pancoat.core", "pancoat.core.contact", "pancoat.ui", "pancoat.resources"],
     # the bundled scenes, sweeps and icons travel with the wheel (pancoat study, the GUI's
     # default scene and the desktop entry find them through pancoat.resources)
-    package_data={"pancoat.core": ["*.pxd", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"],
+    package_data={"pancoat.core": ["*.pxd", "*.pxi", "*.pyx"], "pancoat.core.contact": ["*.pxd", "*.pyx"],
                   "pancoat.resources": ["scenes/*.toml", "sweeps/*.toml", "icons/*"]},
     # the generated C goes into the sdist (as extension sources) but not into the wheel
     exclude_package_data={"pancoat.core": ["*.c"], "pancoat.core.contact": ["*.c"]},

@@ -77,6 +77,7 @@ def _key(compiler: str) -> str:
     h = hashlib.sha256()
     sources = sorted(glob.glob(os.path.join(ROOT, "core", "**", "*.pyx"), recursive=True)
                      + glob.glob(os.path.join(ROOT, "core", "**", "*.pxd"), recursive=True)
+                     + glob.glob(os.path.join(ROOT, "core", "**", "*.pxi"), recursive=True)
                      + [os.path.join(ROOT, "setup.py"), os.path.abspath(__file__)])
     for path in sources:
         h.update(os.path.relpath(path, ROOT).encode())
