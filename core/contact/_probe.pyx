@@ -4,10 +4,8 @@
 Orientations are unit quaternions (w, x, y, z), body->world, shape (M, 4); positions
 (M, 3).  Every function returns a dict of numpy arrays named after the Contact fields
 (plus ``hit``).  The tests check the kernels through them; the engine cimports
-the kernels from _tablet.pxd / _sphere.pxd directly.
+the kernels from _tablet.pxd / _sphere.pxd / _capsule.pxd directly.
 """
-import math
-
 import numpy as np
 cimport numpy as cnp
 
@@ -15,41 +13,26 @@ from libc.math cimport sqrt
 from pancoat.core.contact._types cimport *
 cimport pancoat.core.contact._tablet as tk
 cimport pancoat.core.contact._sphere as sk
+cimport pancoat.core.contact._capsule as ck
 cimport pancoat.core._laws as lw
 
 cnp.import_array()
 
 FEATURES = {"top_cap": FEAT_TOP_CAP, "band": FEAT_BAND, "bottom_cap": FEAT_BOTTOM_CAP,
             "top_rim": FEAT_TOP_RIM, "bottom_rim": FEAT_BOTTOM_RIM,
-            "sphere": FEAT_SPHERE, "plane": FEAT_PLANE, "drum": FEAT_DRUM}
+            "sphere": FEAT_SPHERE, "plane": FEAT_PLANE, "drum": FEAT_DRUM,
+            "capsule": FEAT_CAPSULE}
 PAIRS = {"patch_patch": PAIR_PATCH_PATCH, "rim_patch": PAIR_RIM_PATCH,
          "rim_rim": PAIR_RIM_RIM}
 
 
 def tablet_shape(edge_thickness, center_thickness, diameter):
-    """TabletShape fields (SI in, SI out) for L1 = edge, L2 = centre thickness, L3 = diameter."""
-    L1 = float(edge_thickness)
-    L2 = float(center_thickness)
-    L3 = float(diameter)
-    if not (L1 >= 0.0 and L2 > 0.0 and L3 > 0.0 and L1 <= L2 and L1 < L3):
-        raise ValueError("invalid tablet dimensions (need 0 <= L1 <= L2, L1 < L3, L2, L3 > 0)")
-    r = 0.5 * L3
-    he = 0.5 * L1
-    R1 = math.sqrt(r * r + he * he)
-    h = 0.5 * (L2 - L1)
-    flat = h <= 1e-12 * L3
-    if flat:
-        R2, Z, cos_beta = 0.0, 0.0, 1.0
-    else:
-        R2 = (r * r + h * h) / (2.0 * h)
-        if R2 < R1 * (1.0 - 1e-12):
-            raise ValueError("non-convex tablet: cap radius R2 < band radius R1")
-        Z = R2 - 0.5 * L2
-        cos_beta = (R2 - h) / R2
-    sin_alpha = he / R1
-    return {"R1": R1, "R2": R2, "Z": Z, "rim_radius": r, "half_edge": he,
-            "half_center": 0.5 * L2, "cos_beta": cos_beta, "sin_alpha": sin_alpha,
-            "bounding_radius": max(R1, 0.5 * L2), "flat": int(flat)}
+    """TabletShape fields (SI in, SI out) for L1 = edge, L2 = centre thickness, L3 = diameter:
+    ``TabletGeometry(L1, L2, L3).kernel_params()`` (core/shapes.py, which validates the
+    dimensions and raises ShapeError, a ValueError, for an invalid tablet)."""
+    from pancoat.core.shapes import TabletGeometry
+    return TabletGeometry(float(edge_thickness), float(center_thickness),
+                          float(diameter)).kernel_params()
 
 
 cdef TabletShape _shape(object d) except *:
@@ -355,3 +338,106 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
                 RK[i, ia, ib, 0] = K[0]; RK[i, ia, ib, 1] = K[1]
     return dict(features=F, depth=D, value=V, lb=LB, rim_lb=RLB, rim_K=RK)
 
+
+
+# ------------------------------------------------------------------ capsules
+def capsule_shape(diameter, length):
+    """CapsuleShape fields (SI) for a capsule of this diameter and overall length
+    (cap to cap, length >= diameter; length == diameter is a sphere)."""
+    d = float(diameter)
+    L = float(length)
+    if not (d > 0.0 and L >= d):
+        raise ValueError("invalid capsule dimensions (need diameter > 0, length >= diameter)")
+    return {"radius": 0.5 * d, "half_segment": 0.5 * L - 0.5 * d, "bounding_radius": 0.5 * L}
+
+
+cdef CapsuleShape _cshape(object d) except *:
+    cdef CapsuleShape s
+    s.radius = d["radius"]; s.half_segment = d["half_segment"]
+    s.bounding_radius = d["bounding_radius"]
+    return s
+
+
+def capsule_capsule(shape, xa, qa, xb, qb):
+    """Capsule A vs capsule B (same shape) for M pose pairs."""
+    cdef CapsuleShape s = _cshape(shape)
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, ck.capsule_capsule(&s, &XA[i, 0], &RA[i, 0], &XB[i, 0], &RB[i, 0], &c))
+    return out.o
+
+
+def capsule_sphere(shape, xa, qa, sphere_radius, xb):
+    """Capsule A vs sphere B of radius sphere_radius (scalar or (M,))."""
+    cdef CapsuleShape s = _cshape(shape)
+    R = quat_to_matrix(qa)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] XA = _vec(xa, M)
+    cdef double[:, ::1] RA = R
+    cdef double[:, ::1] XB = _vec(xb, M)
+    cdef double[::1] RBd = np.array(np.broadcast_to(np.asarray(sphere_radius, float), (M,)))
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, ck.capsule_sphere(&s, &XA[i, 0], &RA[i, 0], RBd[i], &XB[i, 0], &c))
+    return out.o
+
+
+def capsule_tablet(cshape, xa, qa, tshape, xb, qb):
+    """Capsule A vs tablet B for M pose pairs."""
+    cdef CapsuleShape s = _cshape(cshape)
+    cdef TabletShape t = _shape(tshape)
+    XA_, RA_, XB_, RB_ = _pose_pairs(xa, qa, xb, qb)
+    cdef Py_ssize_t M = RA_.shape[0], i
+    cdef double[:, ::1] XA = XA_
+    cdef double[:, ::1] XB = XB_
+    cdef double[:, ::1] RA = RA_
+    cdef double[:, ::1] RB = RB_
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, ck.capsule_tablet(&s, &XA[i, 0], &RA[i, 0], &t, &XB[i, 0], &RB[i, 0],
+                                         &c))
+    return out.o
+
+
+def capsule_plane(shape, x, q, p0, nw):
+    """Capsule vs the plane through p0 with unit normal nw (into the free side)."""
+    cdef CapsuleShape s = _cshape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] RR = R
+    cdef double[:, ::1] P0 = _vec(p0, M)
+    cdef double[:, ::1] NW = _vec(nw, M)
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, ck.capsule_plane(&s, &X[i, 0], &RR[i, 0], &P0[i, 0], &NW[i, 0], &c))
+    return out.o
+
+
+def capsule_drum(shape, x, q, double drum_radius):
+    """Capsule inside the drum (cylinder of radius drum_radius about world y)."""
+    cdef CapsuleShape s = _cshape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = R.shape[0], i
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] RR = R
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, ck.capsule_drum(&s, &X[i, 0], &RR[i, 0], drum_radius, &c))
+    return out.o

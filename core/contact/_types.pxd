@@ -4,8 +4,9 @@
 # Frames: a body's orientation is passed as its body->world rotation matrix R, row-major
 # (R[3*i + j]), so  world = x + R @ body.  Tablet body frame: symmetry axis = body z.
 
-# Features of a tablet (docs/physics.md §1-2).  A sphere is a single FEAT_SPHERE; walls are
-# FEAT_PLANE or FEAT_DRUM.
+# Features of a tablet (docs/physics.md §1-2).  A sphere is a single FEAT_SPHERE, a capsule
+# a single FEAT_CAPSULE (its contacts are PAIR_PATCH_PATCH unless a tablet rim is
+# involved); walls are FEAT_PLANE or FEAT_DRUM.
 cdef enum:
     FEAT_TOP_CAP = 0      # cap sphere centred at (0,0,-Z), radius R2 (flat face if flat)
     FEAT_BAND = 1         # band sphere centred at the body centre, radius R1
@@ -15,6 +16,7 @@ cdef enum:
     FEAT_SPHERE = 5
     FEAT_PLANE = 6
     FEAT_DRUM = 7
+    FEAT_CAPSULE = 8      # a capsule (spherocylinder): segment body z in [-l, l] plus ball r
 
 # Feature-pair classes counted per frame (HDF5 /contacts/counts columns).
 cdef enum:
@@ -61,6 +63,11 @@ cdef struct TabletShape:
     double feat_radius[5]
     double ball_u[5]
     double ball_R[5]
+
+cdef struct CapsuleShape:
+    double radius          # r = diameter / 2
+    double half_segment    # l = length/2 - r: the axis segment is body z in [-l, l]
+    double bounding_radius # length / 2 (length overall, cap to cap; length >= diameter)
 
 cdef struct Contact:
     double depth         # overlap (> 0 in contact); for nearby separated pairs -gap
