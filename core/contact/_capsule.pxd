@@ -8,11 +8,12 @@
 # (depth > 0) and always fills every Contact field: when apart, depth = -gap exactly (the
 # liquid-bridge model reads the gap).
 #
-# Line contacts (a capsule lying on a plane, in the drum or beside a parallel capsule):
-# the segment's deepest point is not unique, so the contact point is the depth-weighted
-# mean  (d0 p0 + d1 p1) / (d0 + d1)  of the contact points at the two ends of the contact
-# line when both ends penetrate (the middle when they are equally deep, a restoring torque
-# when tilted).  Depth and normal are always those of the deepest point.
+# Line contacts (a capsule lying on a plane, on a flat tablet face, in the drum or beside
+# a parallel capsule): the segment's deepest point is not unique, so the contact point is
+# the depth-weighted mean  (d0 p0 + d1 p1) / (d0 + d1)  of the contact points at the two
+# ends of the contact line when both ends penetrate (the middle when they are equally
+# deep, a restoring torque when tilted; at the single penetrating end otherwise).  Depth
+# and normal are always those of the deepest point.
 from libc.math cimport sqrt, fabs
 from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport _tb_pair_class, _tb_feat_radius
@@ -65,12 +66,16 @@ cdef inline double _cp_dir(const double* xa, const double* a, double s, const do
 cdef inline bint capsule_capsule(const CapsuleShape* s, const double* xa, const double* Ra,
                                  const double* xb, const double* Rb,
                                  Contact* c) noexcept nogil:
-    """Two capsules of the same shape.  Closest points of the two axis segments
-    (Ericson, Real-Time Collision Detection §5.1.9, centred parameters s, t in [-l, l]);
-    when both ends of the overlap of B's projection onto A's axis penetrate (parallel or
-    nearly parallel capsules side by side), the contact point is the depth-weighted mean
-    of the contact points at those two ends (the overlap's middle when parallel).
-    Coincident / crossing axes (zero distance): normal a x b, else perpendicular to a."""
+    """Two capsules of the same shape.  Depth and normal from the closest points of the
+    two axis segments (Ericson, Real-Time Collision Detection §5.1.9, in centred
+    parameters s, t in [-l, l]).  Contact point: let [lo, hi] be the overlap of B's
+    projection onto A's axis; when it is not empty and the pairs (A at s, B nearest to
+    it) at both its ends s = lo, hi penetrate (capsules side by side, parallel or
+    nearly), the point is the depth-weighted mean of those two pairs' contact points:
+    the overlap's middle when parallel, moving continuously toward the deeper end as
+    they tilt; otherwise the midpoint of the exact closest points.
+    Zero distance (crossing or coincident axes): normal unit(a x b), or when parallel a
+    fixed perpendicular of a (_cp_perp); depth = 2r."""
     cdef double l = s.half_segment, r = s.radius
     cdef double a[3]
     cdef double b[3]
@@ -365,7 +370,10 @@ cdef inline bint capsule_tablet(const CapsuleShape* s, const double* xa, const d
     segment's minimiser (from the capsule into the tablet), feature_b = the tablet
     feature carrying the nearest surface point.  Exact while the axis segment stays
     outside the tablet; if it enters (depth > r), depth = r - (most negative SDF along
-    the segment), a lower bound of the penetration, and the normal of the nearest face."""
+    the segment), a lower bound of the penetration, and the normal of the nearest face.
+    When both segment ends penetrate, the point follows the line-contact rule (a capsule
+    lying on a flat face gets its force at the middle, not at an arbitrary point of the
+    flat stretch where the SDF is constant)."""
     cdef double l = s.half_segment, r = s.radius
     cdef double p0[3]
     cdef double ab[3]
@@ -374,9 +382,11 @@ cdef inline bint capsule_tablet(const CapsuleShape* s, const double* xa, const d
     cdef double g[3]
     cdef double n[3]
     cdef double p[3]
-    cdef double lo, hi, x1, x2, f1, f2, tt, sd, depth
+    cdef double lp[3]
+    cdef double lo, hi, x1, x2, f1, f2, tt, sd, depth, w
     cdef double gr = 0.6180339887498949
-    cdef int f, i, k
+    cdef int f, fe, i, k
+    lp[0] = 0.0; lp[1] = 0.0; lp[2] = 0.0
     # segment in the tablet's body frame: R^T (xa - xb) + t R^T a
     for k in range(3):
         v[k] = xa[k] - xb[k]
@@ -430,5 +440,19 @@ cdef inline bint capsule_tablet(const CapsuleShape* s, const double* xa, const d
     depth = r - sd
     for k in range(3):
         p[k] = xa[k] + tt * Ra[3 * k + 2] + 0.5 * (r + sd) * n[k]
+    if r - f1 > 0.0 and r - f2 > 0.0 and l > 0.0:
+        # line contact (a capsule lying on a flat face): the depth-weighted mean of the
+        # two ends' contact points end_i + (r + sdf_i)/2 n_i, weights r - sdf_i
+        w = 1.0 / ((r - f1) + (r - f2))
+        for i in range(2):
+            tt = -l if i == 0 else l
+            sd = f1 if i == 0 else f2
+            for k in range(3):
+                q[k] = p0[k] + tt * ab[k]
+            _cp_tablet_sdf(t, q, g, &fe)
+            for k in range(3):
+                v[k] = -(Rb[3 * k] * g[0] + Rb[3 * k + 1] * g[1] + Rb[3 * k + 2] * g[2])
+                lp[k] += (r - sd) * w * (xa[k] + tt * Ra[3 * k + 2] + 0.5 * (r + sd) * v[k])
+        p[0] = lp[0]; p[1] = lp[1]; p[2] = lp[2]
     _cp_fill(c, depth, n, p, r, _tb_feat_radius(t, f), f)
     return depth > 0.0

@@ -6,8 +6,10 @@ with the support functions written here independently of the kernels: capsule
 h(n) = n.x + l |n.a| + r, sphere n.x + r, tablet = the largest n.p over its candidate
 support points (rim points r_rim u +- (L1/2) a, band point R1 n, cap points -+Z a + R2 n,
 each kept only where it lies on its piece), checked against the kernels' own
-tablet_support.  f is minimised over a 20k-point Fibonacci grid, then by shrinking
-local re-sampling around the best direction; the normal is the minimiser.
+tablet_support.  f is minimised over a 20k-point Fibonacci grid and over the great
+circles n.a = 0 where a capsule's support has its kink (plus +-a x b for two capsules and
+a tablet's +-axis, a flat face's kink), then by shrinking local re-sampling around the
+best direction; the normal is the minimiser.
 Reference for the walls: the largest penetration over a sampled capsule surface
 (segment samples x ball directions), refined locally the same way.
 
@@ -363,10 +365,19 @@ def test_capsule_drum_random():
     a = axis_of(q)
     phi = rng.uniform(0, 2 * math.pi, M)
     target = rng.uniform(-0.1 * r, 0.05 * r, M)
-    # centre at radius Rd - r - target - (radial extent of the segment, roughly)
-    rad_ext = l * np.hypot(a[:, 0], a[:, 2])
-    rho = Rd - r - rad_ext + target
-    x = np.stack([rho * np.cos(phi), rng.uniform(-10, 10, M) * MM, rho * np.sin(phi)], 1)
+    # centre radius by bisection so that the segment ends' largest distance from the
+    # axis plus r is Rd + target (placement only; the reference below samples the surface)
+    e = np.stack([np.cos(phi), np.zeros(M), np.sin(phi)], 1)
+    ah = a * np.array([1.0, 0.0, 1.0])
+    lo, hi = np.zeros(M), np.full(M, Rd)
+    for _ in range(60):
+        rho = 0.5 * (lo + hi)
+        ext = np.maximum(np.linalg.norm(rho[:, None] * e + l * ah, axis=1),
+                         np.linalg.norm(rho[:, None] * e - l * ah, axis=1))
+        over = ext + r - Rd > target
+        hi = np.where(over, rho, hi)
+        lo = np.where(over, lo, rho)
+    x = rho[:, None] * e + np.array([0.0, 1.0, 0.0]) * rng.uniform(-10, 10, (M, 1)) * MM
     depth, pts = wall_ref(lambda Pt, idx: np.hypot(Pt[..., 0], Pt[..., 2]) - Rd, x, a, CAPSULE, M)
     normal = unit(pts * np.array([1.0, 0.0, 1.0]))
     res = P.capsule_drum(CAPSULE, x, q, Rd)
@@ -505,3 +516,21 @@ def test_capsule_shape_fields():
     assert s == {"radius": 2e-3, "half_segment": 3e-3, "bounding_radius": 5e-3}
     with pytest.raises(ValueError):
         P.capsule_shape(4e-3, 3e-3)
+
+
+def test_tablet_flat_face_line_contact_point():
+    """A capsule lying on a flat face: the force at the middle, toward the deeper end
+    when tilted (the SDF is constant along the flat stretch)."""
+    r, l = CAPSULE["radius"], CAPSULE["half_segment"]
+    L = tuple(v * MM for v in TABLETS["flat"])
+    ts = P.tablet_shape(*L)
+    d = 0.02 * r
+    x = np.array([0.5 * MM, -0.3 * MM, L[1] / 2 + r - d])
+    res = P.capsule_tablet(CAPSULE, x, _q_axis([1, 0, 0]), ts, [0, 0, 0], [1, 0, 0, 0])
+    assert res["depth"][0] == pytest.approx(d, rel=1e-9) and res["feature_b"][0] == F["top_cap"]
+    np.testing.assert_allclose(res["normal"][0], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(res["point"][0], [x[0], x[1], L[1] / 2 - d / 2], atol=1e-12)
+    ax = np.array([1.0, 0.0, 0.001])                 # +end higher: the -end is deeper
+    res = P.capsule_tablet(CAPSULE, x, _q_axis(ax), ts, [0, 0, 0], [1, 0, 0, 0])
+    assert res["depth"][0] == pytest.approx(d + l * ax[2] / np.linalg.norm(ax), rel=1e-9)
+    assert x[0] - l < res["point"][0][0] < x[0]
