@@ -81,10 +81,19 @@ cdef inline bint _sphere_pair_contact(Engine self, int k, Contact* c) noexcept n
     return sphere_sphere(self.sphere_radius, &self.pos[i, 0],
                          self.sphere_radius, &self.pos[j, 0], c)
 
+cdef inline bint _capsule_pair_contact(Engine self, int k, Contact* c) noexcept nogil:
+    cdef int i = self.pair_i[k], j = self.pair_j[k]
+    if _apart_by_bounds(self, i, j, c):
+        return 0
+    return capsule_capsule(&self.cshape, &self.pos[i, 0], &self.rot[i, 0],
+                           &self.pos[j, 0], &self.rot[j, 0], c)
+
 cdef inline bint _pair_contact(Engine self, int k, Contact* c) noexcept nogil:
     """Narrow phase of listed pair k: the contact table's particle-particle kernel."""
     if self.pair_kernel == KERNEL_TABLET_TABLET:
         return _tablet_pair_contact(self, k, c)
+    if self.pair_kernel == KERNEL_CAPSULE_CAPSULE:
+        return _capsule_pair_contact(self, k, c)
     return _sphere_pair_contact(self, k, c)
 
 cdef inline bint _pair_gap(Engine self, int k, Contact* g) noexcept nogil:
@@ -105,6 +114,9 @@ cdef inline bint _pair_gap(Engine self, int k, Contact* g) noexcept nogil:
                          &self.pos[j, 0], &self.rot[j, 0], &self.l_hint[k, 0], g,
                          self.liquid.rupture)
         return g.depth >= -self.liquid.rupture
+    if self.pair_kernel == KERNEL_CAPSULE_CAPSULE:
+        capsule_capsule(&self.cshape, &self.pos[i, 0], &self.rot[i, 0], &self.pos[j, 0], &self.rot[j, 0], g)
+        return 1
     sphere_sphere(self.sphere_radius, &self.pos[i, 0], self.sphere_radius, &self.pos[j, 0], g, 1)
     return 1
 
@@ -169,6 +181,11 @@ cdef void _pair_sphere(Engine self, int k, int tid) noexcept nogil:
     cdef Contact c
     _pair_settle(self, k, tid, _sphere_pair_contact(self, k, &c), &c)
 
+cdef void _pair_dry(Engine self, int k, int tid) noexcept nogil:
+    """Dry pair k of any other kernel (the table's, through _pair_contact)."""
+    cdef Contact c
+    _pair_settle(self, k, tid, _pair_contact(self, k, &c), &c)
+
 # (dry tablet pairs: _dry_contacts runs _tablet_pair_contact, then _pair_apart or,
 # in a loop of their own, _pair_response)
 
@@ -206,6 +223,10 @@ cdef inline bint _wall_kernel(Engine self, int w, const double* x, const double*
         if apart:
             return tablet_drum_ex(&self.tshape, x, R, self.drum_radius, c, self.liquid.rupture)
         return tablet_drum(&self.tshape, x, R, self.drum_radius, c)
+    if kern == KERNEL_CAPSULE_PLANE:
+        return capsule_plane(&self.cshape, x, R, self.wall_point[w], self.wall_normal[w], c)
+    if kern == KERNEL_CAPSULE_DRUM:
+        return capsule_drum(&self.cshape, x, R, self.drum_radius, c)
     if kern == KERNEL_SPHERE_PLANE:
         return sphere_plane(self.sphere_radius, x, self.wall_point[w], self.wall_normal[w], c, apart)
     return sphere_drum(self.sphere_radius, x, self.drum_radius, c, apart)
@@ -411,9 +432,12 @@ cdef void _dry_contacts(Engine self) noexcept nogil:
                     _pair_apart(self, k, &self.cbuf[nt])
             for kp in range(lo, nt):
                 _pair_response(self, self.touched[kp], tid, 1, &self.cbuf[kp])
-        else:
+        elif self.pair_kernel == KERNEL_SPHERE_SPHERE:
             for kp in range(lo, mm):
                 _pair_sphere(self, self.active[kp], tid)
+        else:
+            for kp in range(lo, mm):
+                _pair_dry(self, self.active[kp], tid)
         lo = <int>((<long long>n * tid) // team)
         hi = <int>((<long long>n * (tid + 1)) // team)
         for ip in range(lo, hi):

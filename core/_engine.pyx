@@ -90,6 +90,7 @@ VARIANT = ",".join(name for name, on in (("nooverlapguard", PANCOAT_GUARD_OVERLA
 from pancoat.core.contact._types cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
+from pancoat.core.contact._capsule cimport capsule_capsule, capsule_plane, capsule_drum
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
 from pancoat.core.contact._tablet cimport tablet_tablet_ex, tablet_drum_ex, _tb_dot, _tb_h, _tb_feat, _tb_offset, _tb_feat_radius, _tb_pair_class
@@ -104,11 +105,16 @@ cpdef enum:
     KERNEL_SPHERE_DRUM = 3
     KERNEL_TABLET_PLANE = 4
     KERNEL_TABLET_DRUM = 5
+    KERNEL_CAPSULE_CAPSULE = 6
+    KERNEL_CAPSULE_PLANE = 7
+    KERNEL_CAPSULE_DRUM = 8
 
 KERNELS = {"sphere_sphere": KERNEL_SPHERE_SPHERE, "tablet_tablet": KERNEL_TABLET_TABLET,
            "sphere_plane": KERNEL_SPHERE_PLANE, "sphere_drum": KERNEL_SPHERE_DRUM,
-           "tablet_plane": KERNEL_TABLET_PLANE, "tablet_drum": KERNEL_TABLET_DRUM}
-PAIR_KERNELS = (KERNEL_SPHERE_SPHERE, KERNEL_TABLET_TABLET)
+           "tablet_plane": KERNEL_TABLET_PLANE, "tablet_drum": KERNEL_TABLET_DRUM,
+           "capsule_capsule": KERNEL_CAPSULE_CAPSULE, "capsule_plane": KERNEL_CAPSULE_PLANE,
+           "capsule_drum": KERNEL_CAPSULE_DRUM}
+PAIR_KERNELS = (KERNEL_SPHERE_SPHERE, KERNEL_TABLET_TABLET, KERNEL_CAPSULE_CAPSULE)
 
 # The stages of a step, by the names core/stages.py builds the scene's list from.  The
 # engine runs that list, in its order, every step (Engine.stages reads it back).
@@ -214,6 +220,7 @@ cdef class Engine:
     cdef public long long step
     cdef public int rebuilds
     cdef TabletShape tshape
+    cdef CapsuleShape cshape
     cdef double gravity[3]
     cdef double bound_radius
     cdef NormalLaw normal_law
@@ -403,6 +410,9 @@ cdef class Engine:
             self.tshape.sin_alpha = kp["sin_alpha"]; self.tshape.bounding_radius = kp["bounding_radius"]
             self.tshape.flat = kp["flat"]
             tablet_shape_finish(&self.tshape)
+        elif self.pair_kernel == KERNEL_CAPSULE_CAPSULE:
+            self.cshape.radius = kp["radius"]; self.cshape.half_segment = kp["half_segment"]
+            self.cshape.bounding_radius = kp["bounding_radius"]
 
     def _set_stages(self, names):
         """The step's stages, in order (core/stages.py builds them from the scene).  The

@@ -36,6 +36,13 @@ PARTICLE_PAIRS = {
     ("tablet", "tablet"): Kernel(
         "tablet_tablet", "_tablet.pxd",
         "exact bi-convex tablets: 3 sphere patches and 2 rims each, with a certificate per pair"),
+    ("capsule", "capsule"): Kernel(
+        "capsule_capsule", "_capsule.pxd",
+        "two capsules: closest points of their axis segments (line contact at the overlap's middle)"),
+    # mixed beds are not yet a scene option: these rows' kernels are checked through
+    # core/contact/_probe.pyx (tests/core/test_capsule_kernels.py), not run by the engine
+    ("capsule", "sphere"): Kernel("", "_capsule.pxd", "capsule axis segment to the sphere centre"),
+    ("capsule", "tablet"): Kernel("", "_capsule.pxd", "capsule axis segment to the tablet's nearest piece"),
     ("multisphere", "multisphere"): Kernel(
         "sphere_sphere", "_sphere.pxd",
         "member spheres of two clumps (members of one body never listed; history per member pair)",
@@ -48,6 +55,10 @@ WALL_PAIRS = {
     ("sphere", "drum"): Kernel("sphere_drum", "_sphere.pxd", "sphere inside the drum cylinder"),
     ("tablet", "plane"): Kernel("tablet_plane", "_tablet.pxd", "support point of the tablet along the plane normal"),
     ("tablet", "drum"): Kernel("tablet_drum", "_tablet.pxd", "farthest tablet point from the drum axis"),
+    ("capsule", "plane"): Kernel("capsule_plane", "_capsule.pxd",
+                                 "capsule ends against a plane (line contact: depth-weighted point)"),
+    ("capsule", "drum"): Kernel("capsule_drum", "_capsule.pxd",
+                                "capsule ends against the drum cylinder (line contact: depth-weighted point)"),
     ("multisphere", "plane"): Kernel("sphere_plane", "_sphere.pxd", "member spheres on a plane",
                                      gap=False, on="members"),
     ("multisphere", "drum"): Kernel("sphere_drum", "_sphere.pxd", "member spheres inside the drum cylinder",
@@ -56,7 +67,8 @@ WALL_PAIRS = {
 
 
 #: the kernel files, and what --explain calls a scene that uses none of them
-KERNEL_FILES = {"_sphere.pxd": "sphere geometry", "_tablet.pxd": "tablet geometry"}
+KERNEL_FILES = {"_sphere.pxd": "sphere geometry", "_tablet.pxd": "tablet geometry",
+                "_capsule.pxd": "capsule geometry"}
 
 
 class ContactTableError(ValueError):
