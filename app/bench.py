@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from pancoat.console import EXIT_INPUT
 from pancoat.core import _engine
 from pancoat.core.scene import load_scene
 from pancoat.core.simulation import Simulation
@@ -26,9 +27,17 @@ from pancoat.core.simulation import Simulation
 DT = 5e-6
 
 
+#: the [particles] of each case: the 8 mm bi-convex tablet, and the sphere and the capsule
+#: (5.6 x 11.1 mm) of its volume
+PARTICLES = {
+    "tablet": 'shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032',
+    "sphere": 'shape = "sphere"\ndiameter = 0.00756',
+    "capsule": 'shape = "capsule"\ndiameter = 0.0056\nlength = 0.0111',
+}
+
+
 def drum_scene(shape: str, count: int) -> str:
-    part = ('shape = "tablet"\ndiameter = 0.008\ncenter_thickness = 0.0051\nedge_thickness = 0.0032'
-            if shape == "tablet" else 'shape = "sphere"\ndiameter = 0.00756')
+    part = PARTICLES[shape]
     return f"""
 gravity = [0, 0, -9.81]
 [run]
@@ -99,7 +108,8 @@ def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) 
                 particle_steps_per_second=sim.n * steps / wall,
                 chunk_particle_steps_per_second=rates,
                 neighbour_rebuilds=int(sim.engine.rebuilds - r0),
-                contacts=[int(c) for c in sim.counts()], pairs=int(sim.engine.npairs),
+                contacts=[int(c) for c in sim.counts()], columns=list(sim.count_columns),
+                pairs=int(sim.engine.npairs),
                 chunk_contacts=touching, mean_contacts=float(np.mean(touching)))
 
 
@@ -115,10 +125,15 @@ def ratio_line(sphere: dict, tablet: dict) -> str:
 
 def main(args) -> int:
     threads = [int(t) for t in str(args.threads).split(",") if t]
+    shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
+    unknown = [s for s in shapes if s not in PARTICLES]
+    if unknown:
+        print(f"pancoat bench: --shapes {','.join(unknown)}: unknown case (the cases are "
+              f"{', '.join(PARTICLES)})", file=sys.stderr)
+        return EXIT_INPUT
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
           f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}; core built for "
           f"{_engine.INSTRUCTION_SET}{', profile-guided' if _engine.PGO == 'use' else ''}", file=sys.stderr)
-    shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
     results = {}
     for shape in shapes:
         sim = prepare(shape, args.count, args.settle, args.spin)
@@ -128,8 +143,8 @@ def main(args) -> int:
     for shape in shapes:
         for r in results[shape]:
             c = r["contacts"]
-            pp = sum(c[:-2]) if shape == "tablet" else c[0]
-            pw = sum(c[-2:]) if shape == "tablet" else c[1]
+            pp = sum(k for k, name in zip(c, r["columns"]) if name.startswith("particle-particle"))
+            pw = sum(k for k, name in zip(c, r["columns"]) if name.startswith("particle-wall"))
             lo, hi = min(r["chunk_particle_steps_per_second"]), max(r["chunk_particle_steps_per_second"])
             print(f"{shape:<8} {r['threads']:>7} {r['wall_seconds']:8.2f} {r['particle_steps_per_second']:17.3e}"
                   f" {lo:10.3e} - {hi:<9.3e} {pp:>12d} / {pw:<8d} {r['pairs']:>6d} {r['neighbour_rebuilds']:>8d}")

@@ -198,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "Yade decks of the same drum prepare theirs, a bed already flowing)")
     b.add_argument("--count", type=int, default=1500)
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
-    b.add_argument("--shapes", default="sphere,tablet", help="which cases to time")
+    b.add_argument("--shapes", default="sphere,tablet", help="which cases to time: sphere, tablet, capsule "
+                   "(comma-separated)")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
     a.add_argument("file", help="output file of pancoat run (.h5)")

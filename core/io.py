@@ -73,18 +73,9 @@ class RunWriter:
         p.create_dataset("mass", data=sim.state["mass"])
         p.create_dataset("inertia", data=sim.state["inertia"])
         p.create_dataset("fixed", data=sim.state["fixed"].astype(bool))
-        geom = scene.particles.geometry
         p.attrs["shape"] = scene.particles.shape
-        if scene.particles.shape == "multisphere":
-            p.attrs["spheres"] = scene.particles.spheres
-            p.attrs["mass_properties"] = scene.particles.mass_properties or "tablet"
-            p.attrs["member_radius"] = scene.particles.clump().radius
-        if scene.particles.tablet_like:
-            p.attrs["diameter"] = geom.diameter
-            p.attrs["center_thickness"] = geom.center_thickness
-            p.attrs["edge_thickness"] = geom.edge_thickness
-        else:
-            p.attrs["diameter"] = geom.diameter
+        for key, value in scene.particles.body_shape.attrs().items():   # the shape's scene keys
+            p.attrs[key] = value
         fr = f.create_group("frames")
         self.time = _series(fr, "time")
         self.fields = tuple(scene.output.fields)

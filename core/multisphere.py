@@ -316,6 +316,12 @@ class ClumpShape(ParticleShape):
         """Member centres (body frame) and their common radius."""
         return {"members": np.asarray(self.clump.centres, float), "radius": self.clump.radius}
 
+    def attrs(self) -> dict:
+        """The tablet's dimensions, the member count, the mass properties' source and the
+        members' radius."""
+        return {**self.tablet.attrs(), "spheres": self.clump.count, "mass_properties": self.mass_properties,
+                "member_radius": self.clump.radius}
+
     def describe(self) -> str:
         return (f"{self.clump.count} spheres of r = {self.clump.radius * 1e3:.3g} mm filling the tablet "
                 f"{self.tablet.describe()}; mass properties: {self.mass_properties}")

@@ -204,6 +204,9 @@ class ParticleShape:
         and the form's sketch).
     ``kernel_params()``
         the numbers of the shape's kernel struct.
+    ``attrs()``, ``describe()``, ``glyph()``, ``depth_limit(share)``
+        its scene keys for the HDF5 file, one line for --explain, the GUI's glyph, and
+        the overlap guard's limit (defaults below).
     ``isotropic``
         isotropic inertia: the engine steps the spin in the world frame.
     ``oriented``
@@ -231,6 +234,10 @@ class ParticleShape:
         """How the GUI draws it: ``{"kind": "profile", "outline": (r, z)}`` (revolved
         about body z) or ``{"kind": "sphere", "radius": r}``."""
         return {"kind": "profile", "outline": tuple(map(tuple, self.outline(points_per_arc)))}
+
+    def attrs(self) -> dict:
+        """The shape's scene keys and values, as the HDF5 file's /particles attributes."""
+        return {k: getattr(self, k) for k in self.scene_keys}
 
     def depth_limit(self, share: float) -> float:
         """The overlap guard's limit [m]: ``share`` of guard_size."""
