@@ -42,7 +42,8 @@ Conventions
   "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
   lattice), rounded up to whole output intervals, and does not settle placed bodies.
 - A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
-- The tablet shape rules live in :func:`pancoat.core.shapes.validate_tablet` only.
+- The shape rules live in core/shapes.py only (each shape's ``check``; the tablet's
+  :func:`pancoat.core.shapes.validate_tablet`).
 """
 
 from __future__ import annotations
@@ -59,8 +60,7 @@ from typing import Any, Callable
 
 from . import derived
 from .contact import table as contact_table
-from .shapes import (SHAPES, ParticleShape, ShapeError, SphereGeometry, TabletGeometry, validate_capsule,
-                     validate_sphere, validate_tablet)
+from .shapes import SHAPES, ParticleShape, ShapeError, TabletGeometry
 
 __all__ = [
     "SceneError",
@@ -892,43 +892,37 @@ def _check_material(v, path):
 
 
 def _check_particles(v, path):
-    tablet_only = ("center_thickness", "edge_thickness")
-    for k in ("spheres", "mass_properties"):
-        if v["shape"] != "multisphere" and v[k] is not None:
-            raise _err(f"{path}.{k}", v[k], 'only for shape = "multisphere"')
-    if v["shape"] == "multisphere" and v["spheres"] is None:
-        raise _err(f"{path}.spheres", _ABSENT, 'required for shape = "multisphere" (members per '
-                   'tablet, e.g. 10, 26, 66 or 178)')
-    if v["shape"] != "capsule" and v["length"] is not None:
-        raise _err(f"{path}.length", v["length"], 'only for shape = "capsule" (its overall length)')
-    if v["shape"] in ("sphere", "capsule"):
-        for k in tablet_only:
-            if v[k] is not None:
-                raise _err(f"{path}.{k}", v[k], f'only for shape = "tablet" (a {v["shape"]} has '
-                           + ('only a diameter)' if v["shape"] == "sphere" else 'a diameter and a length)'))
-        if v["shape"] == "capsule" and v["length"] is None:
-            raise _err(f"{path}.length", _ABSENT, 'required for shape = "capsule" (overall length, '
-                       'cap to cap, in metres)')
+    """Each shape takes exactly its own keys (core/shapes.py ``scene_keys``; a multi-sphere
+    tablet: the tablet's and ``spheres``), and its own rules check their values."""
+    shape = v["shape"]
+    cls = SHAPES["tablet" if shape == "multisphere" else shape]
+    own = set(cls.scene_keys) | ({"spheres", "mass_properties"} if shape == "multisphere" else set())
+    for k in _SHAPE_KEYS:
+        if v[k] is not None and k not in own:
+            takers = [n for n in _SHAPE_KEYS[k] if n != shape]
+            raise _err(f"{path}.{k}", v[k], f"only for shape = {' or '.join(map(repr, takers))} (a {shape} "
+                       f"takes {', '.join(sorted(own))})".replace("'", '"'))
+    for k in cls.scene_keys + (("spheres",) if shape == "multisphere" else ()):
+        if v[k] is None:
+            what = ("members per tablet, e.g. 10, 26, 66 or 178" if k == "spheres" else "a number in metres")
+            raise _err(f"{path}.{k}", _ABSENT, f'required for shape = "{shape}" ({what})')
+    try:
+        cls.check(*(v[k] for k in cls.scene_keys), prefix=f"{path}.")
+    except ShapeError as e:
+        raise SceneError(str(e), key=e.field) from None
+    if shape == "multisphere":
         try:
-            if v["shape"] == "sphere":
-                validate_sphere(v["diameter"], prefix=f"{path}.")
-            else:
-                validate_capsule(v["diameter"], v["length"], prefix=f"{path}.")
-        except ShapeError as e:
-            raise SceneError(str(e), key=e.field) from None
-    else:
-        for k in tablet_only:
-            if v[k] is None:
-                raise _err(f"{path}.{k}", _ABSENT, f'required for shape = "{v["shape"]}" (a number in metres)')
-        try:
-            validate_tablet(v["edge_thickness"], v["center_thickness"], v["diameter"], prefix=f"{path}.")
-        except ShapeError as e:
-            raise SceneError(str(e), key=e.field) from None
-        if v["shape"] == "multisphere":
-            try:
-                _clump(v["edge_thickness"], v["center_thickness"], v["diameter"], v["spheres"])
-            except ValueError as e:
-                raise _err(f"{path}.spheres", v["spheres"], str(e).split(": ", 1)[-1]) from None
+            _clump(v["edge_thickness"], v["center_thickness"], v["diameter"], v["spheres"])
+        except ValueError as e:
+            raise _err(f"{path}.spheres", v["spheres"], str(e).split(": ", 1)[-1]) from None
+
+
+#: the [particles] keys that only some shapes take, and which
+_SHAPE_KEYS = {k: tuple(n for n, c in SHAPES.items() if k in c.scene_keys)
+               for k in ("center_thickness", "edge_thickness", "length")}
+_SHAPE_KEYS.update(center_thickness=_SHAPE_KEYS["center_thickness"] + ("multisphere",),
+                   edge_thickness=_SHAPE_KEYS["edge_thickness"] + ("multisphere",),
+                   spheres=("multisphere",), mass_properties=("multisphere",))
 
 
 @functools.lru_cache(maxsize=32)

@@ -184,8 +184,9 @@ class ParticleShape:
     ``name``
         the ``particles.shape`` value; the contact table (core/contact/table.py) is keyed
         by it.
-    ``scene_keys``
-        the ``[particles]`` length keys the shape takes (all required).
+    ``scene_keys``, ``check(*values, prefix)``
+        the ``[particles]`` length keys the shape takes (all required), and the check of
+        their values the scene loader calls (a ShapeError names the key).
     ``volume``, ``mass(density)``, ``inertia(density)``
         exact mass properties, principal moments in the body frame (symmetry axis z).
     ``bounding_radius``
@@ -297,6 +298,11 @@ class TabletGeometry(ParticleShape):
 
     name = "tablet"
     scene_keys = ("diameter", "center_thickness", "edge_thickness")
+
+    @staticmethod
+    def check(diameter, center_thickness, edge_thickness, *, prefix="particles."):
+        """The scene loader's check of the keys (:func:`validate_tablet`)."""
+        return validate_tablet(edge_thickness, center_thickness, diameter, prefix=prefix)
     has_rims = True
 
     def __post_init__(self):
@@ -529,6 +535,7 @@ class SphereGeometry(ParticleShape):
 
     name = "sphere"
     scene_keys = ("diameter",)
+    check = staticmethod(validate_sphere)
     isotropic = True
     oriented = False
 
@@ -611,6 +618,7 @@ class CapsuleGeometry(ParticleShape):
 
     name = "capsule"
     scene_keys = ("diameter", "length")
+    check = staticmethod(validate_capsule)
 
     def __post_init__(self):
         d, L = validate_capsule(self.diameter, self.length, prefix="")
