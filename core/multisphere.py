@@ -316,6 +316,12 @@ class ClumpShape(ParticleShape):
         """Member centres (body frame) and their common radius."""
         return {"members": np.asarray(self.clump.centres, float), "radius": self.clump.radius}
 
+    @property
+    def contacts_at_once(self) -> int:
+        """Members of the outer layer: a flat landing puts all of them on the wall at once."""
+        c = self.clump.centres
+        return int(np.sum(np.abs(c[:, 2] - c[:, 2].min()) < 1e-9 * self.tablet.diameter))
+
     def attrs(self) -> dict:
         """The tablet's dimensions, the member count, the mass properties' source and the
         members' radius."""

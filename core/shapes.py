@@ -236,6 +236,10 @@ class ParticleShape:
         about body z) or ``{"kind": "sphere", "radius": r}``."""
         return {"kind": "profile", "outline": tuple(map(tuple, self.outline(points_per_arc)))}
 
+    #: contacts a landing can make at once on one wall (the stability check puts their
+    #: springs in parallel); a convex body touches at one point
+    contacts_at_once = 1
+
     def attrs(self) -> dict:
         """The shape's scene keys and values, as the HDF5 file's /particles attributes."""
         return {k: getattr(self, k) for k in self.scene_keys}

@@ -169,7 +169,7 @@ def check_scene(scene: Scene) -> Check:
     # arms of the exact tablet's surface (the members reach it); several members touching
     # at once stiffen the contact, so a flat landing has fewer steps per contact
     m, inertia = body_mass_properties(scene)
-    shape = scene.particles.shape
+    shape, body = scene.particles.shape, scene.particles.body_shape
     bodies = scene.bodies
     n_free = sum(1 for b in bodies if not b.fixed) if bodies else n
     n_fixed = sum(1 for b in bodies if b.fixed) if bodies else 0
@@ -199,17 +199,15 @@ def check_scene(scene: Scene) -> Check:
             lever = f", lever arm lowers it from {m / movers * 1e6:.4g} mg" if w_n > 0 else ""
             limits.append(Limit(f"{label} normal", derived.critical_time_step(m_eff, k2),
                                 f"2 sqrt(m_eff/k2), k2 = k1/e^2 = {k2:.4g} N/m, m_eff = {m_eff * 1e6:.4g} mg{lever}"))
-            if shape == "multisphere":
-                # a flat landing: every member of the outer layer touches at once, their
-                # springs in parallel (k2 times that many); stable well past auto's dt
-                c = scene.particles.clump().centres
-                k_at_once = int(np.sum(np.abs(c[:, 2] - c[:, 2].min()) < 1e-9 * scene.particles.diameter))
-                if k_at_once > 1:
-                    limits.append(Limit(f"{label} normal, {k_at_once} members at once",
-                                        derived.critical_time_step(m / movers, k_at_once * k2),
-                                        f"2 sqrt(m_eff/(n k2)), the {k_at_once} members of the outer layer "
-                                        f"landing flat together, m_eff = {m / movers * 1e6:.4g} mg "
-                                        f"(no lever arm)"))
+            # a shape that can land on several contacts at once (a clump's outer layer,
+            # flat): their springs in parallel, k2 times that many
+            k_at_once = body.contacts_at_once
+            if k_at_once > 1:
+                limits.append(Limit(f"{label} normal, {k_at_once} members at once",
+                                    derived.critical_time_step(m / movers, k_at_once * k2),
+                                    f"2 sqrt(m_eff/(n k2)), the {k_at_once} members of the outer layer "
+                                    f"landing flat together, m_eff = {m / movers * 1e6:.4g} mg "
+                                    f"(no lever arm)"))
             if mu > 0:
                 m_t = 1.0 / (movers * (1.0 / m + w_t))
                 limits.append(Limit(f"{label} tangential", derived.critical_time_step(m_t, k0),
