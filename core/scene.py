@@ -950,7 +950,7 @@ def _check_scene(v, path):
                               liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls))
     except contact_table.ContactTableError as e:
         raise SceneError(str(e), key=e.key) from None
-    if mat.normal_model == "hertz" and part.shape in ("tablet", "capsule"):
+    if mat.normal_model == "hertz" and part.shape in SHAPES and not SHAPES[part.shape].hertz:
         raise _err("material.normal_model", "hertz", f'hertz is for spheres (particles.shape = '
                    f'"{part.shape}"); use "walton-braun"')
     fill = drum.fill_fraction if drum is not None else None
@@ -1058,7 +1058,7 @@ MATERIAL = Table("material", (
 ), build=lambda v: Material(**v), checks=(_check_material,))
 
 PARTICLES = Table("particles", (
-    Row("shape", Choice("tablet", "sphere", "multisphere", "capsule"), REQUIRED, "particle shape"),
+    Row("shape", Choice(*SHAPES, "multisphere"), REQUIRED, "particle shape"),
     Row("diameter", Real(), REQUIRED, "L3, sphere or capsule diameter [m] (range checked by shapes)"),
     Row("center_thickness", Real(), None, "L2 [m], tablet only"),
     Row("edge_thickness", Real(), None, "L1 [m], tablet only"),

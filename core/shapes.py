@@ -214,10 +214,13 @@ class ParticleShape:
         a random fill draws random orientations (False: orientation does not matter).
     ``has_rims``
         contacts can involve a rim (the rim-patch and rim-rim count columns apply).
+    ``hertz``
+        the Hertz normal law may be chosen (it is written for one sphere per body).
     """
 
     name = ""
     scene_keys: tuple = ()
+    hertz = False           # the Hertz law (its damping and dt rule) is written for it
     isotropic = False
     oriented = True
     has_rims = False
@@ -540,6 +543,7 @@ class SphereGeometry(ParticleShape):
     name = "sphere"
     scene_keys = ("diameter",)
     check = staticmethod(validate_sphere)
+    hertz = True
     isotropic = True
     oriented = False
 
