@@ -9,7 +9,7 @@ of them is guarded by the compile-time option PANCOAT_LIQUID (core/_engine.pyx),
 liquid-free build (setup.py's PANCOAT_VARIANT=noliquid; cached under build/variants/) is
 the engine as it would be without the liquid model.  This script runs the dry sphere
 and tablet beds with both: CPU time in interleaved rounds (median and quartiles of the
-paired ratios, and the ratio of the minima) and instructions inside Engine._advance
+paired ratios, and the ratio of the minima) and instructions inside Engine.advance
 under callgrind (load-independent).  The liquid methods themselves stay in the
 liquid-free build as dead code; only what a dry step executes is compiled out.
 """

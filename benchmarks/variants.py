@@ -10,7 +10,7 @@ both engines.  This module holds what the two share:
 - `baseline`: what a variant is compared with (the installed engine, or its plain build
   when the installed one is profile-guided);
 - `paired_times` / `timing_summary`: CPU time of the two engines in alternating rounds;
-- `callgrind_counts`: instructions executed inside `Engine._advance` (callgrind,
+- `callgrind_counts`: instructions executed inside `Engine.advance` (callgrind,
   toggled on that one function), which do not depend on the machine's load;
 - `prepared_bed`: the settled and turning drum bed, cached under build/bench-beds/ by
   the scene, the preparation and the engine build, because preparing it costs minutes;
@@ -38,10 +38,12 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-#: callgrind collects only inside this function (and what it calls: the OpenMP
-#: regions, the kernels); the pattern must not match the ``._omp_fn.N`` children, or
-#: entering one would toggle collection off again
-ADVANCE_SYMBOL = "*Engine__advance"
+#: callgrind collects only inside this function, the C wrapper of the Python method
+#: Engine.advance (and what it calls: the stage loop, the OpenMP regions, the kernels).
+#: Not Engine._advance itself: the C compiler may inline it into the wrapper, and then
+#: nothing calls its symbol.  The pattern matches no ``._omp_fn.N`` child, whose
+#: entering would toggle collection off again.
+ADVANCE_SYMBOL = "__pyx_pw_*_engine*Engine_*advance"
 
 
 def build_core():
@@ -171,10 +173,10 @@ def callgrind_available() -> bool:
 
 def callgrind_counts(sim_state, scene_text: str, steps: int, engines: dict, log=sys.stderr,
                      parallel: int = 1, keep_dir: str | None = None, extra_args=()) -> dict:
-    """Instructions executed inside Engine._advance over ``steps`` steps from the
+    """Instructions executed inside Engine.advance over ``steps`` steps from the
     prepared bed ``sim_state``, for each engine in ``engines`` (label -> (path of the
     .so, module name), or None for the installed engine), each in its own process under
-    ``valgrind --tool=callgrind --collect-atstart=no --toggle-collect=*Engine__advance``.
+    ``valgrind --tool=callgrind --collect-atstart=no --toggle-collect=ADVANCE_SYMBOL``.
     Instruction counts do not depend on the machine's load; one run per engine is the
     whole measurement.  Returns label -> dict(instructions, particle_steps, per_particle_step,
     checksum of the final positions, status).  ``keep_dir``: copy the callgrind output
@@ -278,7 +280,7 @@ def check_args(ap: argparse.ArgumentParser, args) -> list[str]:
 
 
 def callgrind_for(engines: dict, shape: str, state: dict, args, log=sys.stderr) -> dict | None:
-    """Instruction counts inside Engine._advance for each engine (label -> (path,
+    """Instruction counts inside Engine.advance for each engine (label -> (path,
     module) or None for the installed one), or None when valgrind is missing or
     --callgrind-steps 0."""
     from pancoat import bench
@@ -311,7 +313,7 @@ def print_comparison(title: str, a_name: str, b_name: str, cost_name: str, out: 
     worst = None
     c0 = next(iter(counted.values()))
     steps = next(iter(c0.values()))["steps"]
-    print(f"\n{title}: instructions per particle-step inside Engine._advance (callgrind, {steps} steps "
+    print(f"\n{title}: instructions per particle-step inside Engine.advance (callgrind, {steps} steps "
           f"from the same bed; load-independent, one run is the measurement):")
     print(f"{'case':<8} {a_name:>14} {b_name:>14} {cost_name:>12}  same end state  rebuilds")
     for shape, c in counted.items():

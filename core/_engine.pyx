@@ -1,25 +1,12 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
 """The hot loop: broad phase, narrow phase, force laws and the integrator, GIL-free.
 
-A step runs the scene's stage list (core/stages.py builds it once, from the scene; the
-engine checks it fits and `Engine.stages` reads it back for `pancoat run --explain`).
-The stages, in the order they can run:
-  place_members    clumps: members follow their bodies' poses;
-  neighbours       the Verlet list, rebuilt from a cell list when a particle has moved
-                   more than half the skin since the last build (pair history carried);
-  contacts_*       particle-particle contacts over the list and particle-wall contacts,
-                   each through the kernel the contact table (core/contact/table.py)
-                   gave its shape pair: dry; wet (with the liquid bridges' capillary
-                   forces, core/_liquid.pxd); or on clump members;
-  overlap_guard    the deepest overlap of the step against the limit;
-  liquid_dashpots  [liquid] only: the bridges' viscous dashpots, each integrated exactly
-                   against the forces above, then added to them;
-  integrate        leapfrog translation (Eq. 2.3-2.4); body-frame Euler equations with
-                   the predictor-corrector of Eq. 2.8-2.16 and the quaternion turned by
-                   the body-frame increment (Eq. 2.50-2.52), or for isotropic inertia the
-                   spin in the world frame; the speed bound is folded in;
-  end_of_step      the motion budget, the drum's turn, the guard's verdict (non-finite
-                   state, runaway speed) and the list's displacement check.
+A step runs the scene's stage list: core/stages.py builds it once from the scene, the
+engine checks that it fits (`_set_stages`), runs it in order (`_run_stage`) and reads it
+back (`Engine.stages`, which `pancoat run --explain` prints).  Each stage's functions are
+in an included file: `_broad_phase.pxi` (neighbours), `_contacts.pxi` (the contact
+stages through the contact table's kernels, core/contact/table.py; the overlap guard),
+`_bridges.pxi` (liquid bridges) and `_integration.pxi` (integrate, end_of_step).
 State is structure-of-arrays numpy memory owned by the Python `Simulation`.
 """
 cimport cython
@@ -88,12 +75,13 @@ VARIANT = ",".join(name for name, on in (("nooverlapguard", PANCOAT_GUARD_OVERLA
                                           ("noliquid", PANCOAT_LIQUID)) if not on)
 
 from pancoat.core.contact._types cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet_cached, tablet_plane, tablet_drum, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish
+# the contact table's kernels (core/contact/table.py), by the file that holds them
+from pancoat.core.contact._tablet cimport (tablet_tablet_cached, tablet_tablet_ex, tablet_plane, tablet_drum,
+                                           tablet_drum_ex, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish)
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core.contact._capsule cimport capsule_capsule, capsule_plane, capsule_drum
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
-from pancoat.core.contact._tablet cimport tablet_tablet_ex, tablet_drum_ex, _tb_dot, _tb_h, _tb_feat, _tb_offset, _tb_feat_radius, _tb_pair_class
 
 # The narrow-phase kernels, by the names core/contact/table.py resolves a scene's shape
 # pairs to.  The engine holds one particle-particle kernel and one per wall, fixed at
