@@ -1,4 +1,4 @@
-"""Tablet and sphere mass properties against an independent quadrature written here."""
+"""Tablet, sphere and capsule mass properties against independent quadratures written here."""
 
 import math
 
@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from pancoat.core.shapes import (
+    CapsuleGeometry,
     ShapeError,
     SphereGeometry,
     TabletGeometry,
     equal_volume_sphere_diameter,
+    lever_terms,
     validate_tablet,
 )
 
@@ -239,3 +241,94 @@ def test_outline_revolves_to_the_exact_volume(dims):
     # solid of revolution of the piecewise-linear profile: sum of frustum volumes
     vol = np.sum(np.pi * np.diff(z) * (r[1:] ** 2 + r[1:] * r[:-1] + r[:-1] ** 2) / 3)
     assert g.volume * 0.999 < vol <= g.volume * (1 + 1e-12)
+
+
+# -- capsule ---------------------------------------------------------------------------
+# (diameter, length) in mm: a sphere, short, the drum test's and a long capsule
+CAPSULES = [(6.0, 6.0), (6.0, 9.0), (6.0, 15.0), (4.0, 20.0)]
+
+
+def _capsule_slices(d, L, density):
+    """Volume, I_perp, I_axis of the capsule as a stack of discs in z (Gauss-Legendre on
+    each smooth piece of r(z)^2 = r^2 - max(|z| - l, 0)^2, the distance-to-segment
+    definition of the solid; degree <= 6 integrands, so 8 nodes are exact)."""
+    r = d / 2
+    l = L / 2 - r
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    total = np.zeros(3)
+    pieces = [(-l, l), (l, l + r), (-l - r, -l)] if l > 0 else [(-r, r)]
+    for z0, z1 in pieces:
+        z = 0.5 * (z1 - z0) * nodes + 0.5 * (z1 + z0)
+        w = 0.5 * (z1 - z0) * weights
+        r2 = r * r - np.maximum(np.abs(z) - l, 0.0) ** 2
+        total += [math.pi * np.sum(w * r2),
+                  density * np.sum(w * (math.pi * r2**2 / 4 + math.pi * r2 * z**2)),
+                  density * np.sum(w * math.pi * r2**2 / 2)]
+    return total
+
+
+def _capsule_monte_carlo(d, L, density, n=2_000_000, seed=12345):
+    """Volume and the three moments about the centre from points uniform in the bounding
+    box, kept when within r of the axis segment (a 3-d integral independent of any
+    decomposition).  With 2e6 points the relative standard error is below 1e-3."""
+    r = d / 2
+    l = L / 2 - r
+    rng = np.random.default_rng(seed)
+    p = (rng.random((n, 3)) - 0.5) * np.array([d, d, L])
+    zc = np.clip(p[:, 2], -l, l)
+    inside = p[:, 0] ** 2 + p[:, 1] ** 2 + (p[:, 2] - zc) ** 2 <= r * r
+    box = d * d * L
+    q = p[inside]
+    cell = density * box / n
+    x2, y2, z2 = (q * q).T
+    return (box * inside.mean(), cell * np.sum(y2 + z2), cell * np.sum(x2 + z2), cell * np.sum(x2 + y2))
+
+
+@pytest.mark.parametrize("dims", CAPSULES)
+def test_capsule_mass_properties_match_slice_quadrature(dims):
+    d, L = (x * MM for x in dims)
+    rho = 1200.0
+    c = CapsuleGeometry(d, L)
+    vol, i_perp, i_axis = _capsule_slices(d, L, rho)
+    ixx, iyy, izz = c.inertia(rho)
+    assert c.volume == pytest.approx(vol, rel=1e-12)
+    assert ixx == pytest.approx(i_perp, rel=1e-12)
+    assert iyy == ixx
+    assert izz == pytest.approx(i_axis, rel=1e-12)
+    assert c.mass(rho) == pytest.approx(rho * vol, rel=1e-12)
+
+
+@pytest.mark.parametrize("dims", [(6.0, 15.0), (4.0, 20.0)])
+def test_capsule_mass_properties_match_monte_carlo(dims):
+    d, L = (x * MM for x in dims)
+    rho = 1200.0
+    c = CapsuleGeometry(d, L)
+    vol, ixx, iyy, izz = _capsule_monte_carlo(d, L, rho)
+    got = c.inertia(rho)
+    assert c.volume == pytest.approx(vol, rel=5e-3)
+    assert got[0] == pytest.approx(ixx, rel=1e-2)
+    assert got[1] == pytest.approx(iyy, rel=1e-2)
+    assert got[2] == pytest.approx(izz, rel=1e-2)
+
+
+def test_capsule_of_length_equal_to_diameter_is_the_sphere():
+    rho = 1100.0
+    c, s = CapsuleGeometry(6 * MM, 6 * MM), SphereGeometry(6 * MM)
+    assert c.half_segment == 0.0
+    assert c.volume == pytest.approx(s.volume, rel=1e-13)
+    assert c.inertia(rho) == pytest.approx(s.inertia(rho), rel=1e-13)
+    assert c.bounding_radius == pytest.approx(s.bounding_radius, rel=1e-15)
+    assert lever_terms(c, c.inertia(rho))[0] == pytest.approx(0.0, abs=1e-12 / c.mass(rho))
+
+
+@pytest.mark.parametrize("dims", CAPSULES[1:])
+def test_capsule_normal_lever_term_is_l2_over_i_perp(dims):
+    """The worst normal lever arm is at the rim where cylinder meets cap: r x n = l
+    (perpendicular to the axis), so w_n = l^2 / I_perp (closed form, I_perp from the
+    slice quadrature)."""
+    d, L = (x * MM for x in dims)
+    rho = 1100.0
+    c = CapsuleGeometry(d, L)
+    l = L / 2 - d / 2
+    i_perp = _capsule_slices(d, L, rho)[1]
+    assert lever_terms(c, c.inertia(rho))[0] == pytest.approx(l * l / i_perp, rel=1e-9)
