@@ -194,7 +194,7 @@ def test_slides_down_a_steep_incline_at_g_sin_minus_mu_cos():
 
 
 # -- a capsule drum through the command line --------------------------------------------
-@pytest.mark.slow          # about 25 s: 80,000 steps of 500 capsules on one core
+@pytest.mark.slow          # about 25 s on one core (80,000 steps of 500 capsules); two threads here
 def test_capsule_drum_runs_and_analyses(tmp_path):
     """500 capsules in a 29 cm x 8 cm drum at 6 rpm: 0.3 s of settling, then 0.9 s of
     rotation (the drum turns 32 deg, enough to tilt the bed past its angle of repose).
@@ -202,7 +202,7 @@ def test_capsule_drum_runs_and_analyses(tmp_path):
     (pancoat check)."""
     scene = tmp_path / "drum.toml"
     scene.write_text(scene_toml(
-        run={"duration": 0.9, "dt": 1.5e-5, "output_interval": 0.05},
+        run={"duration": 0.9, "dt": 1.5e-5, "output_interval": 0.05, "threads": 2},
         particles=CAPSULE | {"count": 500},
         drum={"diameter": 0.29, "width": 0.08, "speed_rpm": 6.0, "settle_time": 0.3}))
     chk = pancoat("check", str(scene))
