@@ -162,4 +162,19 @@ cdef inline void walton_tangential(const double* n, const double* v_rel, double 
         if tmag > mu_fn:
             limit = mu_fn / tmag
             Tx *= limit; Ty *= limit; Tz *= limit
+            # Sliding: Eq. 2.41's part across the force, k0 (ds - dpar t), turns it toward
+            # the slip ds by atan(k0 |ds| sin(phi) / |T|), phi the angle between them; once
+            # k0 |ds| > mu F_n that passes the slip, and from step to step the force swings
+            # across it, taking up to 1 - cos 45 deg of the friction against the slip
+            # (physics.md §3, §9).  Turned past the slip, the force is set along it.
+            s = dsx * dsx + dsy * dsy + dsz * dsz
+            dpar = Tx * dsx + Ty * dsy + Tz * dsz          # the new force along the slip
+            if s > 0.0 and dpar > 0.0:
+                base = (tx * dsx + ty * dsy + tz * dsz) / s
+                vn = dpar / s
+                # the old and the new force's parts across the slip point opposite ways
+                if ((tx - base * dsx) * (Tx - vn * dsx) + (ty - base * dsy) * (Ty - vn * dsy)
+                        + (tz - base * dsz) * (Tz - vn * dsz)) < 0.0:
+                    limit = mu_fn / sqrt(s)
+                    Tx = limit * dsx; Ty = limit * dsy; Tz = limit * dsz
     T[0] = Tx; T[1] = Ty; T[2] = Tz
