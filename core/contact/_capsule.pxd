@@ -62,6 +62,26 @@ cdef inline double _cp_dir(const double* xa, const double* a, double s, const do
     return q
 
 
+cdef inline double _cp_end(const double* xa, const double* a, double sa, const double* xb,
+                          const double* b, double tb, double r, const double* n0,
+                          double* p) noexcept nogil:
+    """Depth 2r - |pb - pa| of the pair pa = xa + sa a, pb = xb + tb b (two capsules of
+    radius r) and, when it is > 0, its contact point into p (midway between the
+    surfaces along unit(pb - pa), or along n0 when the two coincide)."""
+    cdef double pbk[3]
+    cdef double m[3]
+    cdef double d
+    cdef int k
+    for k in range(3):
+        pbk[k] = xb[k] + tb * b[k]
+        m[k] = n0[k]
+    d = 2.0 * r - _cp_dir(xa, a, sa, pbk, m)
+    if d > 0.0:
+        for k in range(3):
+            p[k] = xa[k] + sa * a[k] + (r - 0.5 * d) * m[k]
+    return d
+
+
 # ---------------------------------------------------------------- capsule - capsule
 cdef inline bint capsule_capsule(const CapsuleShape* s, const double* xa, const double* Ra,
                                  const double* xb, const double* Rb,
@@ -85,7 +105,7 @@ cdef inline bint capsule_capsule(const CapsuleShape* s, const double* xa, const 
     cdef double p[3]
     cdef double pb[3]
     cdef double p0[3]
-    cdef double e, da, db, den, sa, tb, q, depth, lo, hi, ae, s0, s1, t0, t1, q0, q1
+    cdef double e, da, db, den, sa, tb, q, depth, lo, hi, ae
     cdef double d0, d1, w
     cdef int k
     a[0] = Ra[2]; a[1] = Ra[5]; a[2] = Ra[8]
@@ -129,26 +149,13 @@ cdef inline bint capsule_capsule(const CapsuleShape* s, const double* xa, const 
     lo = da - ae if da - ae > -l else -l
     hi = da + ae if da + ae < l else l
     if depth > 0.0 and hi > lo:
-        s0 = lo; s1 = hi
-        t0 = _cp_clamp(s0 * e - db, -l, l)
-        t1 = _cp_clamp(s1 * e - db, -l, l)
-        for k in range(3):
-            pb[k] = xb[k] + t0 * b[k]
-        m[0] = n[0]; m[1] = n[1]; m[2] = n[2]
-        q0 = _cp_dir(xa, a, s0, pb, m)
-        d0 = 2.0 * r - q0
+        d0 = _cp_end(xa, a, lo, xb, b, _cp_clamp(lo * e - db, -l, l), r, n, p0)
         if d0 > 0.0:
-            for k in range(3):
-                p0[k] = xa[k] + s0 * a[k] + (r - 0.5 * d0) * m[k]
-            for k in range(3):
-                pb[k] = xb[k] + t1 * b[k]
-            m[0] = n[0]; m[1] = n[1]; m[2] = n[2]
-            q1 = _cp_dir(xa, a, s1, pb, m)
-            d1 = 2.0 * r - q1
+            d1 = _cp_end(xa, a, hi, xb, b, _cp_clamp(hi * e - db, -l, l), r, n, pb)
             if d1 > 0.0:
                 w = 1.0 / (d0 + d1)
                 for k in range(3):
-                    p[k] = (d0 * p0[k] + d1 * (xa[k] + s1 * a[k] + (r - 0.5 * d1) * m[k])) * w
+                    p[k] = (d0 * p0[k] + d1 * pb[k]) * w
     _cp_fill(c, depth, n, p, r, r, FEAT_CAPSULE)
     return depth > 0.0
 

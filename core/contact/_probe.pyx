@@ -344,11 +344,8 @@ def _tt_piece_bounds(shape, xa, qa, xb, qb):
 def capsule_shape(diameter, length):
     """CapsuleShape fields (SI) for a capsule of this diameter and overall length
     (cap to cap, length >= diameter; length == diameter is a sphere)."""
-    d = float(diameter)
-    L = float(length)
-    if not (d > 0.0 and L >= d):
-        raise ValueError("invalid capsule dimensions (need diameter > 0, length >= diameter)")
-    return {"radius": 0.5 * d, "half_segment": 0.5 * L - 0.5 * d, "bounding_radius": 0.5 * L}
+    from pancoat.core.shapes import CapsuleGeometry
+    return CapsuleGeometry(float(diameter), float(length)).kernel_params()
 
 
 cdef CapsuleShape _cshape(object d) except *:
