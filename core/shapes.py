@@ -53,6 +53,8 @@ __all__ = [
     "validate_capsule",
     "equal_volume_sphere_diameter",
     "lever_terms",
+    "revolved_surface",
+    "GLYPH_AROUND",
 ]
 
 
@@ -716,3 +718,67 @@ SHAPES = {cls.name: cls for cls in (TabletGeometry, SphereGeometry, CapsuleGeome
 def equal_volume_sphere_diameter(tablet: TabletGeometry) -> float:
     """Diameter [m] of the sphere with the same volume as ``tablet``: (6 V / pi)^(1/3)."""
     return (6.0 * tablet.volume / math.pi) ** (1.0 / 3.0)
+
+
+# --------------------------------------------------------------------- drawing
+#: the profile turns by more than this at a crease (a tablet's rim): the surface gets two
+#: normals there; smooth profiles (a capsule: 15 deg a segment at 6 points per quarter arc)
+#: are shaded smooth
+GLYPH_CREASE_DEG = 20.0
+#: points around the axis: ~700 triangles a tablet, smooth at drum scale, cheap on software GL
+GLYPH_AROUND = 20
+
+
+def revolved_surface(outline, around: int = GLYPH_AROUND, crease_deg: float = GLYPH_CREASE_DEG):
+    """The surface of a half-profile ``(r, z)`` revolved about z, with its normals: a
+    shape's drawn surface in its body frame from its ``outline()`` (the GUI's glyph, and
+    the surfaces and glyph file of ``pancoat export``).
+
+    Each profile vertex becomes a ring of ``around`` points.  Its normal is that of the
+    profile there: the mean of its two segments' outward normals, the axis at a pole
+    (r = 0), and where the segments' normals differ by more than ``crease_deg`` the
+    vertex is doubled, one copy with each segment's normal (a crease, not smoothed over).
+
+    Returns
+    -------
+    points : (M, 3) array, normals : (M, 3) array of unit vectors, triangles : (T, 3) int array
+        Triangles wind counter-clockwise seen from outside.
+    """
+    r = np.asarray(outline[0], float)
+    z = np.asarray(outline[1], float)
+    seg = np.c_[np.diff(r), np.diff(z)]
+    seg_n = np.c_[seg[:, 1], -seg[:, 0]]                # outward: (dz, -dr) walking up the profile
+    seg_n /= np.linalg.norm(seg_n, axis=1)[:, None]
+    cos_crease = math.cos(math.radians(crease_deg))
+    prof, nrm, ends = [], [], []                        # ends[i]: (first, last) copy of vertex i
+    for i in range(len(r)):
+        if r[i] == 0.0 and i in (0, len(r) - 1):        # a pole: the normal is the axis
+            cand = [np.array([0.0, -1.0 if i == 0 else 1.0])]
+        elif i == 0 or i == len(r) - 1:
+            cand = [seg_n[min(i, len(seg_n) - 1)]]
+        elif float(seg_n[i - 1] @ seg_n[i]) < cos_crease:
+            cand = [seg_n[i - 1], seg_n[i]]
+        else:
+            m = seg_n[i - 1] + seg_n[i]
+            cand = [m / np.linalg.norm(m)]
+        ends.append((len(prof), len(prof) + len(cand) - 1))
+        for c in cand:
+            prof.append((r[i], z[i]))
+            nrm.append(c)
+    prof, nrm = np.array(prof), np.array(nrm)
+    phi = 2.0 * math.pi * np.arange(around) / around
+    cos, sin = np.cos(phi), np.sin(phi)
+    points = np.stack([np.outer(prof[:, 0], cos), np.outer(prof[:, 0], sin),
+                       np.repeat(prof[:, 1:2], around, axis=1)], axis=2).reshape(-1, 3)
+    normals = np.stack([np.outer(nrm[:, 0], cos), np.outer(nrm[:, 0], sin),
+                        np.repeat(nrm[:, 1:2], around, axis=1)], axis=2).reshape(-1, 3)
+    tris = []
+    k = np.arange(around)
+    k1 = (k + 1) % around
+    for i in range(len(r) - 1):
+        a, b = ends[i][1], ends[i + 1][0]              # this segment's ends
+        if r[i] > 0.0:                                 # (a pole ring is one point: no sliver)
+            tris.append(np.c_[a * around + k, a * around + k1, b * around + k1])
+        if r[i + 1] > 0.0:
+            tris.append(np.c_[a * around + k, b * around + k1, b * around + k])
+    return points, normals, np.concatenate(tris).astype(np.int64)
