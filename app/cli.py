@@ -106,6 +106,11 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+def cmd_export(args) -> int:
+    from pancoat import export
+    return export.main(args)
+
+
 def cmd_check(args) -> int:
     from pancoat import check
     return check.main(args)
@@ -185,6 +190,18 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="summarise an output file")
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
+    ex = sub.add_parser("export", help="a run for ParaView: XDMF over its HDF5 file, or VTK PolyData surfaces")
+    ex.add_argument("run", help="run file (.h5)")
+    ex.add_argument("--xdmf", action="store_true",
+                    help="write RUN.xdmf beside RUN.h5: XDMF pointing into the run's datasets (no copy), "
+                         "and RUN.glyph.vtk, the particle's surface for ParaView's glyph filters")
+    ex.add_argument("-o", "--output", metavar="OUT.xdmf", help="where --xdmf writes (implies --xdmf)")
+    ex.add_argument("--vtp", metavar="DIR", help="DIR/RUN_00000.vtp ...: each particle's surface placed by "
+                    "its pose, one file a frame, and DIR/RUN.pvd with the times (needs VTK: the gui extra)")
+    ex.add_argument("--every", type=int, default=1, metavar="K", help="every K-th frame")
+    ex.add_argument("--frames", metavar="A:B", help="the frames A to B-1 (Python slice bounds; A alone: one frame)")
+    ex.add_argument("--quiet", action="store_true", help="no progress line or summary")
+    ex.set_defaults(func=cmd_export)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
     v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere"])
     v.add_argument("--json", action="store_true")
