@@ -21,7 +21,7 @@ with the frame times as the time steps.  Fields a scene's ``[output].fields`` le
 are simply absent; ``position`` is needed.  A small legacy VTK file ``RUN.glyph.vtk``
 beside it holds the particle's surface (its symmetry axis along x, as ParaView's Glyph
 filter orients a glyph's x axis along the chosen vector) for *Glyph With Custom Source*
-oriented by ``body_z`` (docs/architecture.md, "Looking at runs in ParaView").
+oriented by ``body_z`` (docs/paraview.md).
 
 ``--vtp DIR`` writes ``DIR/RUN_00000.vtp`` ... (VTK XML PolyData, appended raw binary,
 zlib-compressed): each particle's surface placed by its pose, with its normals, its

@@ -21,7 +21,7 @@ from pancoat import __version__
 from pancoat.cli import main
 from pancoat.core.runner import run_to_file
 from pancoat.core.scene import load_scene
-from pancoat.core.shapes import TabletGeometry, revolved_surface
+from pancoat.core.shapes import SphereGeometry, TabletGeometry, revolved_surface
 from pancoat.core.simulation import Simulation
 from pancoat.export import select_frames
 
@@ -210,7 +210,7 @@ def test_vtp_series_holds_each_tablets_surface_at_its_pose(run_file, tmp_path, c
 
 @needs_vtk
 def test_glyph_file_through_vtks_glyph_filter_gives_the_vtp_surfaces(run_file, tmp_path, capsys):
-    """The ParaView recipe of docs/architecture.md: the XDMF points, the glyph file as the
+    """The ParaView recipe of docs/paraview.md: the XDMF points, the glyph file as the
     custom source, oriented by body_z, unscaled (vtkGlyph3D, which ParaView's Glyph filter
     is).  The tablet is a solid of revolution: each glyph is its .vtp surface up to a turn
     about the axis, so their points' heights along the axis and distances from it agree."""
@@ -249,6 +249,26 @@ def test_glyph_file_through_vtks_glyph_filter_gives_the_vtp_surfaces(run_file, t
 
     for i in range(N):
         np.testing.assert_allclose(profile(glyphs, i), profile(surf, i), atol=2e-7)
+
+
+@needs_vtk
+def test_spheres_need_no_orientation(tmp_path, capsys):
+    """A sphere's surface does not turn: a run that wrote no orientation still gets its
+    .vtp surfaces, the sphere's half circle revolved."""
+    text = scene_toml(run={"duration": 0.01, "output_interval": 0.005},
+                      particles={"shape": "sphere", "diameter": 0.008, "count": N},
+                      drum={"diameter": 0.08, "width": 0.03, "speed_rpm": 30, "settle_time": 0.0},
+                      output={"fields": ["position", "velocity"]})
+    run = _run(tmp_path / "spheres.h5", text)
+    rc, err = export(run, "--vtp", tmp_path / "v", "--frames", "-1", capsys=capsys)
+    assert rc == 0, err
+    points, arrays, _ = _read_vtp(tmp_path / "v" / "spheres_00002.vtp")
+    m = len(revolved_surface(SphereGeometry(0.008).outline(6))[0])
+    with h5py.File(run, "r") as f:
+        x = f["frames/position"][2]
+    assert points.shape == (N * m, 3)
+    dist = np.linalg.norm(points.reshape(N, m, 3) - x[:, None, :], axis=2)
+    np.testing.assert_allclose(dist, 0.004, rtol=1e-6)                   # on each sphere, about its centre
 
 
 # ------------------------------------------------------------------------ refusals
