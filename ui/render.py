@@ -1,16 +1,18 @@
 """Off-screen VTK view of the drum: arrays in, an RGB image (numpy) out.
 
-The one VTK module of pancoat.  The GUI shows its images in a label; ``pancoat render``
-writes them as PNG frames.  Nothing here knows Qt, and nothing outside imports VTK.
+The GUI's VTK module.  The GUI shows its images in a label; ``pancoat render`` writes
+them as PNG frames.  Nothing here knows Qt; outside this module only ``pancoat export
+--vtp`` imports VTK (inside its function, to write files).
 
 A particle is drawn as its shape's glyph (:meth:`pancoat.core.shapes.ParticleShape.glyph`):
 a tablet or a capsule is its exact surface, the half-profile ``outline`` revolved about
-body z (the symmetry axis of both), a sphere is a sphere.  The glyph is instanced once
-per particle by a glyph mapper oriented by the particle's quaternion (w, x, y, z,
-body -> world) and coloured by its speed.  The camera looks down the drum axis from +y
-(so a positive ``speed_rpm`` turns counter-clockwise on screen); the far end wall is a
-disc with marks that turn with the drum, the near rim is a ring, and the cylinder wall
-is drawn faintly, so the fill and its free surface are seen through the open end.
+body z (the symmetry axis of both; :func:`pancoat.core.shapes.revolved_surface`), a
+sphere is a sphere.  The glyph is instanced once per particle by a glyph mapper oriented
+by the particle's quaternion (w, x, y, z, body -> world) and coloured by its speed.  The
+camera looks down the drum axis from +y (so a positive ``speed_rpm`` turns
+counter-clockwise on screen); the far end wall is a disc with marks that turn with the
+drum, the near rim is a ring, and the cylinder wall is drawn faintly, so the fill and its
+free surface are seen through the open end.
 
 Without a display (no DISPLAY or WAYLAND_DISPLAY) VTK >= 9.4 is told to use its EGL
 render window (Mesa's software EGL needs no X server); set VTK_DEFAULT_OPENGL_WINDOW
