@@ -148,6 +148,57 @@ cdef enum:
     THREAD_PAD = 16    # 128 bytes of doubles: a cache line and its prefetched neighbour
 
 
+
+# The state an Engine carries from one step to the next, declared so that it can be
+# checked: get_state() returns every CARRIED_STATE field and set_state() restores them,
+# so that the next step is the one the saving engine would have taken (a checkpoint,
+# core/checkpoint.py, saves them).  Each cdef attribute of Engine is in CARRIED_STATE,
+# STATE_VIEWS or NOT_CARRIED with the reason; tests/core/test_checkpoint.py parses the
+# class's declarations and fails on one in none of them.
+CARRIED_STATE = (
+    "step", "rebuilds", "drum_angle", "omega", "need_rebuild", "npairs", "capacity",
+    "pos_built", "mpos", "mpos_built",                      # where the list was built
+    "pair_i", "pair_j", "pair_split",                       # the list and its threads' shares
+    "h_dmax", "h_tstar", "h_T", "h_hint", "h_dir", "h_cert", "h_plb",   # pair history
+    "w_dmax", "w_tstar", "w_T", "w_dir", "wall_near",      # wall history, walls in reach
+    "l_on", "l_hint", "lw_on",                              # liquid bridges
+    "counts_t", "lq_diss_t", "pair_evals", "liquid_stage_runs",  # read-outs and tallies
+)
+#: the engine's views of Simulation.state arrays, by state key: the Simulation saves them
+STATE_VIEWS = {"pos": "position", "vel": "velocity", "omb": "omega_body", "omw": "omega_world",
+               "domega": "domega", "quat": "orientation", "rot": "rotation", "ft": "force_torque"}
+_SETTING = "a setting: built from the scene with the engine"
+_SCENE_STATE = "Simulation.state built from the scene (mass properties, fixed bodies)"
+_SCRATCH = "per-step scratch: written before it is read in every step"
+_SPARE = "the rebuild's spare copy of the list and its history, filled before use"
+_TALLY = "a per-step, per-thread tally, reset before use in every step"
+_ALIAS = "an alias of pos/pos_built (bodies) or mpos/mpos_built (clumps), saved under those names"
+_ADVANCE = ("reset by advance() at each call (every pair is evaluated again), so a run does "
+            "not depend on how it is cut into chunks")
+_FAILED = "set only when the guard stops a step; a failed state is never saved"
+NOT_CARRIED = {
+    **{k: _SETTING for k in (
+        "n", "pair_kernel", "nthreads", "nwalls", "isotropic", "clump", "pair_cached", "stage",
+        "nstages", "dt", "skin", "drum_radius", "sphere_radius", "drum_r_star", "depth_limit",
+        "speed_limit2", "tshape", "cshape", "gravity", "bound_radius", "normal_law",
+        "pair_tangent", "wall_tangent", "wall_kind", "wall_kernel", "wall_moves", "wall_point",
+        "wall_normal", "nmembers", "moff", "mbody", "mfixed", "bp_n", "bp_radius",
+        "inv_inertia", "rot_reach", "wait_apart", "liquid_on", "liquid_walls", "liquid",
+        "liquid_reach")},
+    **{k: _SCENE_STATE for k in ("inertia", "mass", "inv_mass", "fixed")},
+    **{k: _ALIAS for k in ("bp_pos", "bp_built", "bp_fixed")},
+    **{k: _SPARE for k in ("old_i", "old_j", "o_dmax", "o_tstar", "o_T", "o_hint", "o_cert",
+                           "o_plb", "o_dir", "lo_on", "lo_hint")},
+    **{k: _SCRATCH for k in ("active", "touched", "cbuf_store", "cbuf", "l_geo", "lw_geo", "lq_k")},
+    **{k: _TALLY for k in ("vmax2_t", "wmax2_t", "evals_t", "maxdepth_t", "maxdisp_t", "bad_t")},
+    "ft_extra": "the other threads' forces, folded into ft and zeroed within the step",
+    "lq_ft": "the dashpots' forces per thread, folded into ft and zeroed within the step",
+    "motion": _ADVANCE, "h_skip": _ADVANCE,
+    "fail_status": _FAILED, "fail_particle": _FAILED, "fail_value": _FAILED,
+    "liquid_capacity": "equals capacity with [liquid] (_allocate_pairs sets both)",
+}
+
+
 cdef inline void quat_to_rot(const double* q, double* R) noexcept nogil:
     cdef double w = q[0], x = q[1], y = q[2], z = q[3]
     R[0] = 1.0 - 2.0 * (y * y + z * z); R[1] = 2.0 * (x * y - w * z); R[2] = 2.0 * (x * z + w * y)
@@ -625,6 +676,104 @@ cdef class Engine:
                 self._allocate_pairs(2 * self.capacity)
                 continue
             return st, total
+
+    # ------------------------------------------------------------------ state
+    def get_state(self):
+        """The state this engine carries between steps: every CARRIED_STATE field, as
+        copies (numpy arrays, Python numbers).  The pair arrays hold the npairs listed
+        pairs; counts_t is the last step's counts summed over threads (COUNT_COLUMNS),
+        lq_diss_t each thread's share of the bridges' dissipation so far [J]; nthreads says which thread count
+        pair_split was made for.  Liquid and clump fields are empty when the engine has
+        none."""
+        cdef int m = self.npairs
+        empty3 = np.zeros((0, 3))
+        d = dict(step=int(self.step), rebuilds=int(self.rebuilds), drum_angle=float(self.drum_angle),
+                 omega=float(self.omega), need_rebuild=int(self.need_rebuild), npairs=m,
+                 capacity=int(self.capacity), pair_evals=int(self.pair_evals),
+                 liquid_stage_runs=int(self.liquid_stage_runs), nthreads=int(self.nthreads),
+                 pos_built=np.array(self.pos_built),
+                 mpos=np.array(self.mpos) if self.clump else empty3,
+                 mpos_built=np.array(self.mpos_built) if self.clump else empty3,
+                 pair_i=np.array(self.pair_i[:m]), pair_j=np.array(self.pair_j[:m]),
+                 pair_split=np.array(self.pair_split),
+                 h_dmax=np.array(self.h_dmax[:m]), h_tstar=np.array(self.h_tstar[:m]),
+                 h_T=np.array(self.h_T[:m]), h_hint=np.array(self.h_hint[:m]), h_dir=np.array(self.h_dir[:m]),
+                 h_cert=np.array(self.h_cert[:m if self.pair_cached else 0]),
+                 h_plb=np.array(self.h_plb[:m if self.pair_cached else 0]),
+                 w_dmax=np.array(self.w_dmax), w_tstar=np.array(self.w_tstar), w_T=np.array(self.w_T),
+                 w_dir=np.array(self.w_dir), wall_near=np.array(self.wall_near),
+                 counts_t=np.asarray(self.counts()).copy(),
+                 lq_diss_t=np.array(self.lq_diss_t[:, 0]) if self.liquid_on else np.zeros(0),
+                 l_on=np.array(self.l_on[:m]) if self.liquid_on else np.zeros(0, np.int8),
+                 l_hint=np.array(self.l_hint[:m]) if self.liquid_on else empty3,
+                 lw_on=np.array(self.lw_on) if self.liquid_on else np.zeros((0, max(self.nwalls, 1)), np.int8))
+        return d
+
+    def set_state(self, dict d):
+        """Restore a get_state() dict: the next step is then the one the engine that gave
+        it would have taken, bit for bit (same scene, build and thread count).
+
+        The dict may also come from an engine of another scene with the same bodies (a
+        scene's [start]): liquid fields of a dry engine are ignored, and a wet engine
+        without them starts with no bridge; wall history whose shape does not fit (other
+        walls: the caller leaves it out) starts empty; a pair_split made for another
+        thread count, or wall history left out, makes the next step rebuild the list
+        (which changes no force: the history is merged on (i, j))."""
+        cdef int m = int(d["npairs"])
+        if np.shape(d["pos_built"]) != (self.n, 3) or (self.clump and np.shape(d["mpos"]) != (self.nmembers, 3)):
+            raise ValueError("the saved state holds another number of bodies than this engine")
+        if m > 0 and (np.max(d["pair_i"]) >= self.bp_n or np.max(d["pair_j"]) >= self.bp_n):
+            raise ValueError("the saved pair list names bodies this engine does not have")
+        if self.pair_cached and np.shape(d["h_cert"]) != (m, TT_CACHE):
+            raise ValueError("the saved pair history has no tablet certificates")
+        self.step = d["step"]; self.rebuilds = d["rebuilds"]; self.drum_angle = d["drum_angle"]
+        self.omega = d["omega"]; self.pair_evals = d["pair_evals"]
+        np.asarray(self.pos_built)[...] = d["pos_built"]
+        if self.clump:
+            np.asarray(self.mpos)[...] = d["mpos"]
+            np.asarray(self.mpos_built)[...] = d["mpos_built"]
+        self.npairs = 0
+        self._allocate_pairs(max(int(d["capacity"]), m, 16))
+        self.npairs = m
+        for name, view in (("pair_i", self.pair_i), ("pair_j", self.pair_j), ("h_dmax", self.h_dmax),
+                           ("h_tstar", self.h_tstar), ("h_dir", self.h_dir)):
+            np.asarray(view)[:m] = d[name]
+        np.asarray(self.h_T)[:m] = d["h_T"]
+        np.asarray(self.h_hint)[:m] = d["h_hint"]
+        if self.pair_cached:
+            np.asarray(self.h_cert)[:m] = d["h_cert"]
+            np.asarray(self.h_plb)[:m] = d["h_plb"]
+        self.need_rebuild = 1 if d["need_rebuild"] else 0
+        if int(d["nthreads"]) == self.nthreads and np.shape(d["pair_split"]) == (self.nthreads + 1,):
+            np.asarray(self.pair_split)[...] = d["pair_split"]
+        else:
+            self.need_rebuild = 1
+        walls = [np.asarray(self.w_dmax), np.asarray(self.w_tstar), np.asarray(self.w_T), np.asarray(self.w_dir),
+                 np.asarray(self.wall_near)]
+        names = ("w_dmax", "w_tstar", "w_T", "w_dir", "wall_near")
+        if all(k in d and np.shape(d[k]) == a.shape for k, a in zip(names, walls)):
+            for k, a in zip(names, walls):
+                a[...] = d[k]
+        else:
+            for a in walls:
+                a[...] = 0
+            self.need_rebuild = 1
+        counts = np.asarray(self.counts_t)
+        counts[...] = 0
+        counts[0, :NCOUNT] = d["counts_t"]
+        if self.liquid_on:
+            self.liquid_stage_runs = d["liquid_stage_runs"]
+            np.asarray(self.l_on)[:m] = d["l_on"] if len(d["l_on"]) == m else 0
+            np.asarray(self.l_hint)[:m] = d["l_hint"] if len(d["l_hint"]) == m else 0.0
+            lw = np.asarray(self.lw_on)
+            lw[...] = d["lw_on"] if np.shape(d["lw_on"]) == lw.shape else 0
+            # (per thread, as each thread sums its own; from another thread count, the total)
+            diss, saved = np.asarray(self.lq_diss_t), np.asarray(d["lq_diss_t"], float)
+            diss[...] = 0.0
+            if saved.shape == (self.nthreads,):
+                diss[:, 0] = saved
+            else:
+                diss[0, 0] = float(np.sum(saved))
 
     # ------------------------------------------------------------------ read-outs
     def counts(self):
