@@ -16,10 +16,15 @@ from pancoat.console import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_
 
 def cmd_run(args) -> int:
     from pancoat import __version__
-    from pancoat.core.runner import DONE, FAILED, run_to_file
+    from pancoat.core.runner import run_to_file
     from pancoat.core.scene import SceneError
     from pancoat.core.simulation import Simulation
     from pancoat.core.stability import check_scene
+    if args.resume is not None:
+        return _cmd_resume(args)
+    if args.scene is None:
+        print("pancoat run: a scene file is required (or --resume OUT.h5)", file=sys.stderr)
+        return EXIT_INPUT
     try:
         scene = load_scene_args(args)
         # the same verdict as `pancoat check`, before anything is allocated
@@ -45,10 +50,51 @@ def cmd_run(args) -> int:
     os.makedirs(out_dir, exist_ok=True)
     if not args.quiet:
         print(f"pancoat: {sim.n} {scene.particles.shape}s, {sim.timestep.reason}", file=sys.stderr)
+    return _run_reported(lambda **kw: run_to_file(sim, args.output, __version__, **kw), args)
+
+
+def _cmd_resume(args) -> int:
+    """pancoat run --resume OUT.h5 [SCENE]: continue an interrupted run from its checkpoint."""
+    from pancoat import __version__
+    from pancoat.core.checkpoint import CheckpointError, prepare_resume
+    from pancoat.core.runner import resume_to_file
+    from pancoat.core.scene import SceneError
+    target = args.resume if isinstance(args.resume, str) else args.output
+    if target is None:
+        print("pancoat run --resume: name the run file (--resume OUT.h5, or -o OUT.h5 --resume)", file=sys.stderr)
+        return EXIT_INPUT
+    if args.output is not None and os.path.abspath(args.output) != os.path.abspath(target):
+        print(f"pancoat run --resume: -o {args.output} and --resume {target} name two files; a resumed run "
+              f"continues in its own file", file=sys.stderr)
+        return EXIT_INPUT
+    if args.set:
+        print(f"pancoat run --resume: --set is not allowed: a resumed run keeps the scene of {target} "
+              f"(start a new scene from it with [start] instead)", file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        scene = load_scene_args(args) if args.scene is not None else None
+        sim, ck = prepare_resume(target, __version__, scene)
+    except (CheckpointError, SceneError) as e:
+        print(f"pancoat run --resume: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    args.output = target
+    if args.explain:
+        print(sim.explain())
+    if not args.quiet:
+        print(f"pancoat: resuming {target} at t = {ck.time:.6g} s ({ck.frames} frames kept) to "
+              f"t = {sim.total_duration:.6g} s", file=sys.stderr)
+    return _run_reported(lambda **kw: resume_to_file(sim, ck, target, __version__, **kw), args)
+
+
+def _run_reported(go, args) -> int:
+    """Run ``go(on_progress=..., should_stop=...)`` under the progress bar and the
+    Ctrl-C/SIGTERM handler, and report how it ended (the exit code)."""
+    from pancoat.core.checkpoint import checkpoint_path
+    from pancoat.core.runner import DONE, FAILED
     stop = StopRequest().install()
     bar = ProgressBar(args.quiet)
     try:
-        res = run_to_file(sim, args.output, __version__, on_progress=bar.update, should_stop=stop.requested)
+        res = go(on_progress=bar.update, should_stop=stop.requested)
     finally:
         stop.restore()
         bar.finish()
@@ -63,6 +109,8 @@ def cmd_run(args) -> int:
         return EXIT_NUMERICAL
     print(f"pancoat: interrupted at t = {res.time:.4g} s; {res.frames} frames kept in "
           f"{args.output} (complete = false)", file=sys.stderr)
+    if os.path.exists(checkpoint_path(args.output)):
+        print(f"pancoat: continue it with: pancoat run --resume {args.output}", file=sys.stderr)
     return EXIT_INTERRUPTED
 
 
@@ -99,11 +147,29 @@ def cmd_info(args) -> int:
             print(f"  of the wall time: engine {a['engine_seconds']:.2f} s, frames {a['output_seconds']:.2f} s")
         if "failure" in a:
             print(f"  failure: {a['failure']}")
+        if a.get("resumed"):
+            print(f"  resumed {int(a['resumed'])} time(s) from its checkpoint")
+        _info_checkpoint(args.file, resumable=not a["complete"] and "failure" not in a)
         if fr["time"].shape[0]:
             cols = [c.decode() if isinstance(c, bytes) else str(c) for c in f["contacts"].attrs["pairs"]]
             last = f["contacts/counts"][-1]
             print("  contacts in the last frame: " + ", ".join(f"{c} {v}" for c, v in zip(cols, last)))
     return EXIT_OK
+
+
+def _info_checkpoint(path, resumable: bool) -> None:
+    """pancoat info's line on the run's checkpoint (OUT.checkpoint.h5), when there is one."""
+    from pancoat.core.checkpoint import CheckpointError, checkpoint_path, read_checkpoint
+    cp = checkpoint_path(path)
+    if not os.path.exists(cp):
+        return
+    try:
+        ck = read_checkpoint(cp)
+    except CheckpointError as e:
+        print(f"  checkpoint: unusable: {e}")
+        return
+    print(f"  checkpoint: {cp} at t = {ck.time:.6g} s (step {int(ck.attrs['step']) - int(ck.attrs['start_step'])}, "
+          f"{ck.frames} frames)" + (f"; continue with: pancoat run --resume {path}" if resumable else ""))
 
 
 def cmd_check(args) -> int:
@@ -152,8 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"pancoat {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scene headless, writing HDF5")
-    r.add_argument("scene", help="scene file (TOML)")
-    r.add_argument("-o", "--output", help="output file (.h5)")
+    r.add_argument("scene", nargs="?", help="scene file (TOML); with --resume, checked against the run's own")
+    r.add_argument("-o", "--output", help="output file (.h5); its checkpoint goes beside it (OUT.checkpoint.h5)")
+    r.add_argument("--resume", nargs="?", const=True, metavar="OUT.h5",
+                   help="continue the interrupted run OUT.h5 (or -o's) from its checkpoint to its "
+                        "run.duration, appending frames; the scene is the file's")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene key, e.g. --set run.dt=1e-6 (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

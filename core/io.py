@@ -5,7 +5,9 @@ root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_second
              taking and writing frames);
              drum runs add settle_time = rotation_start (s the drum stood still first),
              settle_reason, and once the settle ends fill_fraction_reached (from the
-             settled bed's free surface), settled_angle_deg, settled_mean_speed
+             settled bed's free surface), settled_angle_deg, settled_mean_speed;
+             resumed = how many times `pancoat run --resume` continued the run (absent
+             when never)
 /particles   mass (N), inertia (N,3) body frame, fixed (N); attrs shape + its dimensions [m]
 /frames      time (F), position (F,N,3), orientation (F,N,4) w,x,y,z body->world,
              velocity (F,N,3), angular_velocity (F,N,3) world frame, drum_angle (F);
@@ -18,6 +20,11 @@ Datasets are chunked one frame per chunk, shuffled and gzip-compressed, and resi
 along F.  The file is flushed after every frame, so a run stopped by Ctrl-C, SIGTERM or
 a numerical failure leaves a readable file with ``complete = False``.
 Velocities are leapfrog half-step values v(t - dt/2).
+
+Beside the run, ``OUT.h5`` -> ``OUT.checkpoint.h5`` holds its checkpoint: the complete
+state at one step, written atomically every run.checkpoint_interval of wall time, when
+the run is stopped and at its end (its layout: core/checkpoint.py).  A resumed run cuts
+the frames written after the checkpoint and appends from there (RunWriter.append).
 """
 from __future__ import annotations
 
@@ -92,6 +99,49 @@ class RunWriter:
         self.kinetic = _series(e, "kinetic")
         self.potential = _series(e, "potential")
         self.frames = 0
+        self.last_time = None        # the time of the last frame written [s]
+        self._base = (0.0, 0.0)      # engine and frame seconds of earlier sessions
+
+    @classmethod
+    def append(cls, path, sim, frames: int) -> "RunWriter":
+        """Reopen the run file ``path`` of ``sim``'s scene to continue it (a resume from
+        its checkpoint): the frames from index ``frames`` on (written after the
+        checkpoint) are cut, the next write appends, the wall-time attrs go on adding up,
+        and the root attr ``resumed`` counts the resumes."""
+        self = cls.__new__(cls)
+        self.path = str(path)
+        self.sim = sim
+        self.f = f = h5py.File(self.path, "r+")
+        fr, c, e = f["frames"], f["contacts"], f["energy"]
+        self.fields = tuple(str(x.decode() if isinstance(x, bytes) else x) for x in fr.attrs["fields"])
+        self.time, self.drum_angle = fr["time"], fr["drum_angle"]
+        self.framed = {name: fr[name] for name in self.fields}
+        self.counts = c["counts"]
+        self.e_time, self.kinetic, self.potential = e["time"], e["kinetic"], e["potential"]
+        for ds in (self.time, self.drum_angle, self.e_time, self.kinetic, self.potential, self.counts,
+                   *self.framed.values()):
+            if ds.shape[0] < frames:
+                f.close()
+                raise ValueError(f"{path}: {ds.name} holds {ds.shape[0]} frames, fewer than {frames}")
+            ds.resize((frames,) + ds.shape[1:])
+        self.frames = frames
+        self.last_time = float(self.time[frames - 1]) if frames else None
+        a = f.attrs
+        self.wall_seconds = float(a.get("wall_seconds", 0.0))
+        self.t0 = _time.perf_counter() - self.wall_seconds
+        self._base = (float(a.get("engine_seconds", 0.0)), float(a.get("output_seconds", 0.0)))
+        self.engine_seconds, self.output_seconds = self._base
+        a["resumed"] = int(a.get("resumed", 0)) + 1
+        a["complete"] = False
+        # the settle report comes with the frame that ends the settle: gone with it if cut
+        self._settled_written = bool(getattr(sim, "settled", None))
+        if not self._settled_written:
+            for k in ("fill_fraction_reached", "settled_angle_deg", "settled_mean_speed", "settled_surface",
+                      "settled_time"):
+                if k in a:
+                    del a[k]
+        f.flush()
+        return self
 
     def write(self, frame: dict) -> None:
         i = self.frames
@@ -109,6 +159,7 @@ class RunWriter:
         self.kinetic[i] = frame["kinetic"]
         self.potential[i] = frame["potential"]
         self.frames = i + 1
+        self.last_time = frame["time"]
         settled = getattr(self.sim, "settled", None)
         if settled and not self._settled_written:
             for k, v in settled.items():
@@ -119,7 +170,8 @@ class RunWriter:
 
     def note_timing(self, engine_seconds: float, output_seconds: float) -> None:
         """The runner's split of the wall time so far (stamped with the next frame)."""
-        self.engine_seconds, self.output_seconds = engine_seconds, output_seconds
+        self.engine_seconds = self._base[0] + engine_seconds
+        self.output_seconds = self._base[1] + output_seconds
 
     def _stamp(self) -> None:
         self.f.attrs["steps"] = self.sim.step

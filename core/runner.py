@@ -6,6 +6,8 @@ interrupt (Ctrl-C, SIGTERM, a GUI's Stop) takes effect promptly, and yields a
 runs it into an HDF5 file and closes the file as done, failed or interrupted, returning
 a :class:`RunResult`: ``pancoat run``, the sweep's and the study's cases, the GUI and
 the convergence study's drum runs all use it, each adding only its own presentation.
+:func:`run_to_file` also writes the run's checkpoint (core/checkpoint.py) at chunk
+boundaries, and :func:`resume_to_file` continues a run from it.
 It imports no Qt and no VTK.
 """
 from __future__ import annotations
@@ -46,10 +48,10 @@ def run_chunks(sim: Simulation, writer=None, duration: float | None = None):
     total = int(round(duration / sim.dt))
     # [output].interval (default run.output_interval), as a whole number of steps
     every = max(1, int(round(scene.output.frame_interval(scene.run) / sim.dt)))
-    frames = 0
+    frames = getattr(writer, "frames", 0) if writer is not None else 0
     engine_s = output_s = 0.0
     timing = getattr(writer, "note_timing", None)
-    if writer is not None and sim.step == 0:
+    if writer is not None and sim.step == 0 and frames == 0:
         t0 = time.perf_counter()
         writer.write(sim.frame(getattr(writer, "fields", None)))
         output_s += time.perf_counter() - t0
@@ -110,15 +112,35 @@ class RunResult:
         return self.status == DONE
 
 
-def run_to_file(sim: Simulation, path, version: str, *, on_progress=None, should_stop=None) -> RunResult:
+def run_to_file(sim: Simulation, path, version: str, *, on_progress=None, should_stop=None,
+                checkpoint: bool = True) -> RunResult:
     """Run ``sim`` to its duration into a new HDF5 file at ``path`` (the layout of
-    :mod:`pancoat.core.io`); see :func:`run_to_writer`.  An OSError opening the file
-    propagates before any step is taken."""
+    :mod:`pancoat.core.io`); see :func:`run_to_writer`.  With ``checkpoint`` its
+    checkpoint goes to ``checkpoint_path(path)`` (one left there by an earlier run is
+    removed first).  An OSError opening the file propagates before any step is taken."""
+    from .checkpoint import Checkpointer
     from .io import RunWriter
-    return run_to_writer(sim, RunWriter(path, sim, version), on_progress=on_progress, should_stop=should_stop)
+    writer = RunWriter(path, sim, version)
+    cp = None
+    if checkpoint:
+        cp = Checkpointer(path, version, sim.scene.run.checkpoint_interval)
+        cp.discard()
+    return run_to_writer(sim, writer, on_progress=on_progress, should_stop=should_stop, checkpoint=cp)
 
 
-def run_to_writer(sim: Simulation, writer, *, on_progress=None, should_stop=None) -> RunResult:
+def resume_to_file(sim: Simulation, ck, path, version: str, *, on_progress=None, should_stop=None) -> RunResult:
+    """Continue the run in ``path`` from its checkpoint ``ck`` (``sim`` and ``ck`` from
+    :func:`pancoat.core.checkpoint.prepare_resume`): the frames written after the
+    checkpoint are cut and the run goes on to its duration, appending (see
+    :func:`run_to_writer`), its frames bit-identical to those of a run never stopped."""
+    from .checkpoint import Checkpointer
+    from .io import RunWriter
+    writer = RunWriter.append(path, sim, ck.frames)
+    cp = Checkpointer(path, version, sim.scene.run.checkpoint_interval)
+    return run_to_writer(sim, writer, on_progress=on_progress, should_stop=should_stop, checkpoint=cp)
+
+
+def run_to_writer(sim: Simulation, writer, *, on_progress=None, should_stop=None, checkpoint=None) -> RunResult:
     """Run ``sim`` to its duration through :func:`run_chunks`, writing to the open
     ``writer`` (a :class:`pancoat.core.io.RunWriter`), and close it.
 
@@ -127,6 +149,12 @@ def run_to_writer(sim: Simulation, writer, *, on_progress=None, should_stop=None
     run as interrupted.  A NumericalFailure ends it as failed and a KeyboardInterrupt
     as interrupted; both are returned, not raised.  Any other exception closes the file
     (``complete = false``, ``failure`` naming the exception) and propagates.
+
+    With a ``checkpoint`` (a :class:`pancoat.core.checkpoint.Checkpointer`) the run's
+    checkpoint is written at the first chunk boundary after each interval, when
+    ``should_stop`` ends the run and at the end (before ``complete = true``); not after
+    a numerical failure, nor after a KeyboardInterrupt, which may land between a step
+    and its frame (the last checkpoint stays).
     """
     from .simulation import NumericalFailure
     status, failure = None, None
@@ -137,8 +165,12 @@ def run_to_writer(sim: Simulation, writer, *, on_progress=None, should_stop=None
             if should_stop is not None and should_stop():
                 status = INTERRUPTED
                 break
+            if checkpoint is not None and checkpoint.due():
+                checkpoint.write(sim, writer)
         else:
             status = DONE
+        if checkpoint is not None:
+            checkpoint.write(sim, writer)
     except NumericalFailure as e:
         status, failure = FAILED, e
     except KeyboardInterrupt:

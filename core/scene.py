@@ -8,7 +8,7 @@ the value as written and what is allowed.
 Schema (SI units throughout)::
 
     gravity = [0, 0, -9.81]     # optional, m/s^2
-    [run]        duration, dt, output_interval, seed, threads
+    [run]        duration, dt, output_interval, seed, threads, checkpoint_interval
     [material]   density, poisson_ratio, friction, wall_friction, restitution,
                  normal_model, loading_stiffness, youngs_modulus,
                  tangential_stiffness, plastic_limit
@@ -19,6 +19,7 @@ Schema (SI units throughout)::
     [liquid]     viscosity, surface_tension, bridge_volume_ratio, contact_angle_deg,
                  limiting_separation, rupture_distance, wet_walls      (optional)
     [output]     fields, interval   (which frame fields to write, and how often)
+    [start]      from, frame        (start from a saved state of another run; optional)
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -41,6 +42,11 @@ Conventions
   under gravity), then turns for ``run.duration`` (the thesis's "rotation time").
   "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
   lattice), rounded up to whole output intervals, and does not settle placed bodies.
+- ``[start] from = "RUN.h5"`` (relative to the scene file), ``frame = -1`` takes the
+  bodies and their state from a saved run instead (core/checkpoint.py): from its
+  checkpoint, with the contact history, when that holds the frame, else from the frame
+  (position, orientation, velocity, spin, drum angle).  The scene's own settings apply
+  from there; settle_time "auto" does not settle it.
 - A scene with no particles (no count, count = 0, no bodies) is valid: an empty run.
 - The shape rules live in core/shapes.py only (each shape's ``check``; the tablet's
   :func:`pancoat.core.shapes.validate_tablet`).
@@ -74,6 +80,7 @@ __all__ = [
     "Output",
     "FRAME_FIELDS",
     "Liquid",
+    "Start",
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
@@ -328,6 +335,19 @@ class ChoiceList(Kind):
         return list(value)
 
 
+class FilePath(Kind):
+    """A file's path, stored absolute (load_scene first makes a relative one relative to
+    the scene file; a scene given as text is relative to the working directory)."""
+
+    allowed = "a file path (a string)"
+
+    def parse(self, value, path):
+        if not isinstance(value, str) or not value.strip():
+            raise _err(path, value, f"must be {self.allowed} (got {_type_name(value) if not isinstance(value, str) else 'an empty string'})")
+        import os
+        return os.path.abspath(value)
+
+
 class SubTable(Kind):
     """A nested table, e.g. ``[run]`` or ``orientation = {axis = ..., angle_deg = ...}``."""
 
@@ -467,6 +487,9 @@ class RunSettings:
     seed : int
         Random seed of the drum fill.
     threads : int
+    checkpoint_interval : float [s]
+        Wall time between checkpoints (core/checkpoint.py); 0 writes one only when the
+        run ends or is stopped.
     """
 
     duration: float
@@ -474,6 +497,7 @@ class RunSettings:
     output_interval: float
     seed: int
     threads: int
+    checkpoint_interval: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -828,6 +852,32 @@ class Liquid:
 
 
 @dataclass(frozen=True)
+class Start:
+    """``[start]``: begin from a saved state of another run instead of placing bodies.
+
+    Attributes
+    ----------
+    source : str
+        ``from``: the run file (HDF5 of ``pancoat run``), as an absolute path (written
+        relative to the scene file, or to the working directory for a scene given as text).
+    frame : int
+        The frame to start from, an index (negative counts from the end; -1 = the last).
+        When the run's checkpoint (core/checkpoint.py) holds that state it is taken
+        instead, with the contact history; frame = -1 then takes the checkpoint when it
+        is at or after the last frame (a stopped run's latest state).
+    count, checkpoint, index
+        What the check at load found: the number of bodies, whether the checkpoint is
+        used, and the frame index (counted from 0; -1 for a checkpoint between frames).
+    """
+
+    source: str
+    frame: int = -1
+    count: int = field(default=0, compare=False)
+    checkpoint: bool = field(default=False, compare=False)
+    index: int = field(default=-1, compare=False)
+
+
+@dataclass(frozen=True)
 class Scene:
     """A validated scene; build it with :func:`load_scene`.
 
@@ -842,6 +892,8 @@ class Scene:
     gravity : tuple of float [m/s^2]
     liquid : Liquid or None
         Liquid bridges; None = a dry scene (no liquid code runs).
+    start : Start or None
+        Start from a saved state of another run (no [[body]], no random fill).
     source_path : pathlib.Path or None
         The file it came from (not part of equality).
     """
@@ -855,11 +907,15 @@ class Scene:
     gravity: tuple
     liquid: Liquid | None = None
     output: Output = field(default_factory=lambda: Output(FRAME_FIELDS, None))
+    start: Start | None = None
     source_path: Path | None = field(default=None, compare=False)
 
     @property
     def particle_count(self) -> int:
-        """How many particles the run has: the bodies, the count, the fill, or 0."""
+        """How many particles the run has: the saved state's, the bodies, the count,
+        the fill, or 0."""
+        if self.start is not None:
+            return self.start.count
         if self.bodies:
             return len(self.bodies)
         if self.particles.count is not None:
@@ -963,7 +1019,7 @@ def _check_scene(v, path):
     if count is not None and fill is not None:
         raise _err("particles.count", count, f"cannot be given together with drum.fill_fraction = "
                    f"{_toml_value(fill)} (give one of them)")
-    if count and drum is None and not bodies:
+    if count and drum is None and not bodies and v["start"] is None:
         raise _err("particles.count", count, "needs a [drum] to fill (random fill is only inside a drum) "
                    "or explicit [[body]] entries")
     liquid = v["liquid"]
@@ -1041,6 +1097,8 @@ RUN = Table("run", (
     Row("output_interval", Real(0, lo_open=True), 0.01, "time between recorded frames [s]"),
     Row("seed", Integer(0), 0, "random seed"),
     Row("threads", Integer(1), 1, "worker threads"),
+    Row("checkpoint_interval", Real(0), 300.0,
+        "wall time between checkpoints [s]; 0 = only when the run ends or is stopped"),
 ), build=lambda v: RunSettings(**v), checks=(_check_run,))
 
 MATERIAL = Table("material", (
@@ -1124,10 +1182,36 @@ OUTPUT = Table("output", (
 ), build=lambda v: Output(**v))
 
 
+START = Table("start", (
+    Row("from", FilePath(), REQUIRED, "the run file (HDF5) to start from, relative to the scene file",
+        attr="source"),
+    Row("frame", Integer(), -1, "frame index (negative from the end; -1 = the last); the checkpoint "
+        "when it holds that state"),
+), build=lambda v: Start(source=v["from"], frame=v["frame"]))
+
+
+def _check_start(v, path):
+    """[start]: the saved state exists and fits this scene's particles (read by
+    core/checkpoint.py ``resolve_start``, which raises the SceneError); the resolved
+    start (count, checkpoint or frame) takes the place of the one written."""
+    st = v["start"]
+    if st is None:
+        return
+    if v["body"]:
+        raise _err("start.from", st.source, "cannot be combined with [[body]] (the bodies come from the "
+                   "saved state)")
+    drum = v["drum"]
+    if drum is not None and drum.fill_fraction is not None:
+        raise _err("drum.fill_fraction", drum.fill_fraction, "cannot be combined with [start] (the bodies "
+                   "come from start.from)")
+    from .checkpoint import resolve_start
+    v["start"] = resolve_start(st, v["particles"])
+
+
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
                  floor=v["floor"], drum=v["drum"], gravity=v["gravity"], liquid=v["liquid"],
-                 output=v["output"])
+                 output=v["output"], start=v["start"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -1141,7 +1225,8 @@ SCHEMA = Table("", (
     Row("drum", SubTable(DRUM), None),
     Row("liquid", SubTable(LIQUID), None),
     Row("output", SubTable(OUTPUT), {}),
-), build=_build_scene, checks=(_check_scene,))
+    Row("start", SubTable(START), None),
+), build=_build_scene, checks=(_check_start, _check_scene))
 
 
 # --------------------------------------------------------------------- TOML writing
@@ -1293,5 +1378,8 @@ def load_scene(source, overrides=()) -> Scene:
         overrides = (overrides,)
     for item in overrides:
         _apply_override(raw, item)
+    start = raw.get("start")
+    if path is not None and isinstance(start, dict) and isinstance(start.get("from"), str) and start["from"]:
+        start["from"] = str(path.parent / Path(start["from"]).expanduser())   # relative to the scene file
     scene = SCHEMA.parse(raw, "")
     return dataclasses.replace(scene, source_path=path)

@@ -167,6 +167,8 @@ def _body_count(scene: Scene) -> int:
 
 
 def particle_count(scene: Scene) -> int:
+    if scene.start is not None:
+        return scene.start.count
     if scene.bodies:
         return len(scene.bodies)
     p = scene.particles
@@ -228,6 +230,9 @@ class Simulation:
 
     def __init__(self, scene: Scene):
         self.scene = scene
+        #: the engine's step count when this run began (0, or a [start] checkpoint's)
+        self.start_step = 0
+        self._start = None
         self.timestep = choose_dt(scene)
         self.dt = self.timestep.dt
         mat, part = scene.material, scene.particles
@@ -292,6 +297,9 @@ class Simulation:
                 rupture_distance=liq.rupture_distance_value(geom.volume), wet_walls=liq.wet_walls,
                 face_radius=geom.bridge_radius[0] if geom.bridge_radius[2] else 0.0)
         self.engine = Engine(params)
+        if self._start is not None:
+            from .checkpoint import apply_start
+            apply_start(self, self._start)
         # the rim columns only for shapes with rims (clump members touching count as patch-patch)
         self._count_index = [0, 1, 2, 3, 4] if body.has_rims else [0, 3]
         self.count_columns = tuple(COUNT_COLUMNS[k] for k in self._count_index)
@@ -336,6 +344,12 @@ class Simulation:
                   inertia=np.tile(inertia, (n, 1)), force_torque=np.zeros((n, 6)),
                   mass=np.full(n, m), inv_mass=np.full(n, 1.0 / m), fixed=np.zeros(n, np.uint8))
         st["orientation"][:, 0] = 1.0
+        if scene.start is not None:
+            # the bodies and their state from a saved run (core/checkpoint.py): the
+            # velocities there are already the half-step ones
+            from .checkpoint import load_start
+            self._start = load_start(scene, st, self.dt)
+            return st
         if scene.bodies:
             for k, b in enumerate(scene.bodies):
                 st["position"][k] = b.position
@@ -368,7 +382,9 @@ class Simulation:
             # whole frame intervals ([output].interval, default run.output_interval)
             every = max(1, int(round(s.output.frame_interval(s.run) / self.dt)))
             if drum.settle_time == "auto":
-                if s.bodies or self.n == 0:
+                if s.start is not None:
+                    want, why = 0.0, "auto: started from a saved state, no settling"
+                elif s.bodies or self.n == 0:
                     want, why = 0.0, "auto: bodies placed as given, no settling"
                 else:
                     z = self.state["position"][:, 2]
@@ -405,11 +421,12 @@ class Simulation:
     # ---------------------------------------------------------------- running
     @property
     def step(self) -> int:
-        return int(self.engine.step)
+        """Steps of this run (the engine's count less start_step)."""
+        return int(self.engine.step) - self.start_step
 
     @property
     def time(self) -> float:
-        return self.engine.step * self.dt
+        return self.step * self.dt
 
     def run(self, steps: int) -> None:
         """Advance ``steps`` steps (GIL released inside); raise NumericalFailure on trouble.
