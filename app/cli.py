@@ -189,6 +189,9 @@ def cmd_validate(args) -> int:
     from pancoat import validate
     if args.case == "multisphere":
         return validate.main_multisphere(args)
+    if args.case == "restart":
+        from pancoat import validate_restart
+        return validate_restart.main_restart(args)
     return validate.main(args)
 
 
@@ -255,8 +258,11 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.set_defaults(func=cmd_info)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
-    v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere"])
+    v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere", "restart"])
     v.add_argument("--json", action="store_true")
+    v.add_argument("--scene", help="restart: the bed's scene (default resources/scenes/drum_tablets_1500.toml)")
+    v.add_argument("--settle", type=float, default=1.0, help="restart: settling time with the drum still [s]")
+    v.add_argument("--set", action="append", metavar="KEY=VALUE", help="restart: override a scene key (repeatable)")
     v.set_defaults(func=cmd_validate)
     b = sub.add_parser("bench", help="particle-steps per second on the 1500-particle drum")
     b.add_argument("--steps", type=int, default=2000, help="timed steps per case")

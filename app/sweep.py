@@ -25,7 +25,9 @@ Output directory (``-o DIR``)::
 
 ``<name>`` is spelled from the parameters (``drum.speed_rpm=6__material.friction=0.3``),
 so a re-run finds its cases again: a case whose file says ``complete = true`` and whose
-row says ``done`` is skipped.  Everything else (failed, interrupted, missing) runs.
+row says ``done`` is skipped.  Everything else (failed, interrupted, missing) runs: an
+interrupted case whose checkpoint (``<name>.checkpoint.h5``, core/checkpoint.py) holds
+the same scene resumes from it, the others start at t = 0.
 
 The engine work happens in :func:`run_case`, which a Dask worker imports from this
 module; the client only validates, submits (:func:`run_cases`, the batch driver that
@@ -287,7 +289,7 @@ def run_case(spec: dict) -> dict:
         and exceptions are recorded in the row, never raised, so the sweep goes on.
     """
     from pancoat import __version__
-    from pancoat.core.runner import FAILED, INTERRUPTED, run_to_file
+    from pancoat.core.runner import FAILED, INTERRUPTED, resume_to_file, run_to_file
     from pancoat.core.scene import load_scene
     from pancoat.core.simulation import Simulation
 
@@ -310,8 +312,13 @@ def run_case(spec: dict) -> dict:
 
     try:
         scene = load_scene(spec["scene"])
-        sim = Simulation(scene)
-        res = run_to_file(sim, out, __version__, on_progress=on_progress, should_stop=lambda: stop)
+        resumed = _resumable(out, scene, __version__)
+        if resumed is not None:
+            sim, ck = resumed
+            res = resume_to_file(sim, ck, out, __version__, on_progress=on_progress, should_stop=lambda: stop)
+        else:
+            sim = Simulation(scene)
+            res = run_to_file(sim, out, __version__, on_progress=on_progress, should_stop=lambda: stop)
         if res.status == INTERRUPTED:
             row.update(status="interrupted", exit_code=EXIT_INTERRUPTED,
                        error=f"stopped at t = {res.time:.4g} s by the sweep's interrupt")
@@ -328,6 +335,19 @@ def run_case(spec: dict) -> dict:
         except Exception as e:
             row["error"] = (row["error"] + "; " if row["error"] else "") + f"reading outputs: {type(e).__name__}: {e}"
     return row
+
+
+def _resumable(out, scene, version):
+    """(Simulation, Checkpoint) when the case's file is an interrupted run of ``scene``
+    with a usable checkpoint (core/checkpoint.py prepare_resume), else None: it then
+    runs from t = 0."""
+    if not os.path.exists(out):
+        return None
+    from pancoat.core.checkpoint import CheckpointError, prepare_resume
+    try:
+        return prepare_resume(out, version, scene)
+    except CheckpointError:
+        return None
 
 
 # ------------------------------------------------------------------ the client

@@ -775,6 +775,47 @@ cdef class Engine:
             else:
                 diss[0, 0] = float(np.sum(saved))
 
+    def settle_overlaps(self):
+        """Take every overlap there is now as the permanent set of a Walton-Braun contact
+        at rest (a scene's [start] from a frame, which holds no contact history): each
+        touching pair and wall contact gets delta_max = delta k2 / (k2 - k1), on whose
+        unloading line the force is nil at delta, and climbs it only when pressed
+        further.  On the loading line k1 delta instead, overlaps that are mostly plastic
+        (delta_0 = delta_max (1 - k1/k2) of the run that made them) would spring apart.
+        Builds the neighbour list; returns the number of contacts set.  Hertz keeps no
+        history: nothing to set."""
+        cdef int k, i, w, a, set_ = 0
+        cdef bint touching
+        cdef Contact c
+        cdef double r_star, f
+        if self.normal_law.model != NORMAL_WALTON_BRAUN or self.normal_law.k2 <= self.normal_law.k1:
+            return 0
+        f = self.normal_law.k2 / (self.normal_law.k2 - self.normal_law.k1)
+        self.neighbour_pairs()          # the list now (members placed first for clumps)
+        for k in range(self.npairs):
+            if self.clump:
+                touching = sphere_sphere(self.sphere_radius, &self.mpos[self.pair_i[k], 0], self.sphere_radius,
+                                         &self.mpos[self.pair_j[k], 0], &c)
+            else:
+                touching = _pair_contact(self, k, &c)
+            if touching and c.depth > 0.0:
+                self.h_dmax[k] = c.depth * f
+                set_ += 1
+        for a in range(self.bp_n):
+            i = self.mbody[a] if self.clump else a
+            if self.fixed[i]:
+                continue
+            for w in range(self.nwalls):
+                if self.clump:
+                    touching = (_wall_reach(self, w, &self.mpos[a, 0], self.sphere_radius)
+                                and _wall_kernel(self, w, &self.mpos[a, 0], &self.rot[i, 0], &c, 0))
+                else:
+                    touching = _wall_contact(self, i, w, &c, &r_star)
+                if touching and c.depth > 0.0:
+                    self.w_dmax[a, w] = c.depth * f
+                    set_ += 1
+        return set_
+
     # ------------------------------------------------------------------ read-outs
     def counts(self):
         """Active contacts of the last step per COUNT_COLUMNS entry."""

@@ -253,9 +253,10 @@ def restore(sim, ck: Checkpoint) -> None:
     sim.settled = ck.settled
 
 
-def scene_difference(a, b) -> str | None:
-    """The first key in which scenes ``a`` and ``b`` differ, as ``key (x vs y)``, or None.
-    run.checkpoint_interval does not count: it changes nothing in the run."""
+def scene_difference(a, b) -> tuple | None:
+    """The first key in which scenes ``a`` and ``b`` differ, as (key, a's value, b's
+    value) in TOML ("absent" when one lacks it), or None.  run.checkpoint_interval does
+    not count: it changes nothing in the run."""
     from .scene import SCHEMA, _toml_value
 
     def flat(doc, prefix=""):
@@ -271,8 +272,7 @@ def scene_difference(a, b) -> str | None:
         if k == "run.checkpoint_interval":
             continue
         if fa.get(k) != fb.get(k):
-            show = lambda d: _toml_value(d[k]) if k in d else "absent"
-            return f"{k} ({show(fa)} vs {show(fb)})"
+            return (k,) + tuple(_toml_value(d[k]) if k in d else "absent" for d in (fa, fb))
     return None
 
 
@@ -327,7 +327,8 @@ def prepare_resume(run_path, version: str, scene=None):
         diff = scene_difference(scene, own)
         if diff:
             src = getattr(scene, "source_path", None) or "the scene given"
-            raise CheckpointError(f"{run_path} holds another scene than {src}: {diff}")
+            raise CheckpointError(f"{run_path} holds another scene than {src}: {diff[0]} = {diff[2]} in the "
+                                  f"run, {diff[1]} in {src}")
     sim = Simulation(own)
     restore(sim, ck)
     return sim, ck
@@ -437,8 +438,10 @@ def load_start(scene, st: dict, dt: float) -> dict:
         st["velocity"][:] = frame["velocity"]
         w = np.asarray(frame["angular_velocity"], float)
         st["omega_world"][:] = w
-        st["omega_body"][:] = np.einsum("nji,nj->ni", _rotations(st["orientation"]), w)
-        out["drum_angle"] = frame["drum_angle"]
+        # a sphere's spin is stepped in the world frame (its body-frame copy is the same)
+        st["omega_body"][:] = w if scene.particles.body_shape.isotropic else \
+            np.einsum("nji,nj->ni", _rotations(st["orientation"]), w)
+        out.update(drum_angle=frame["drum_angle"], omega_world=w)
     else:
         ck = read_checkpoint(checkpoint_path(start.source))
         for k in SIM_CARRIED:
@@ -462,11 +465,16 @@ def apply_start(sim, loaded: dict) -> None:
     counts its time from (Simulation.start_step: the quaternions' renormalisation keeps
     its phase, so that an unchanged scene continues bit for bit); wall history only when
     the walls are the same, and a new neighbour list when the list's cutoff or the
-    thread count differ.  From a frame, the drum angle."""
+    thread count differ.  From a frame, the drum angle, and each overlap is taken as the
+    permanent set of a contact at rest (Engine.settle_overlaps): a frame holds no
+    history, and most of a settled bed's overlap is Walton-Braun's plastic part."""
     ck = loaded["checkpoint"]
     eng = sim.engine
     if ck is None:
         eng.drum_angle = loaded["drum_angle"]
+        if sim.body.isotropic:          # the engine's set-up turned it through R and back
+            sim.state["omega_world"][...] = loaded["omega_world"]
+        eng.settle_overlaps()
         return
     for k in SIM_CARRIED:               # the engine's set-up recomputed rotation and spin
         sim.state[k][...] = loaded["state"][k]
