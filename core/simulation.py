@@ -510,6 +510,10 @@ class Simulation:
         engine), the state it holds, and what it leaves out."""
         s, mat, body = self.scene, self.scene.material, self.body
         lines = [f"scene: {self.n} {s.particles.shape}s ({body.describe()}), {self.timestep.reason}"]
+        if s.start is not None:
+            lines.append(f"start: from {s.start.source}, " + (
+                "its checkpoint (with the contact history)" if s.start.checkpoint else
+                f"frame {s.start.index} (no contact history: each overlap taken as a contact at rest)"))
         if s.drum is not None:
             lines.append(f"drum: {self.settle_reason}; then {s.run.duration:g} s of rotation")
         tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
