@@ -118,9 +118,9 @@ class RunFile:
 
     def geometry(self):
         """The particle shape the GUI draws (the scene stored in the file)."""
-        from pancoat.core.scene import SceneError, load_scene
+        from pancoat.core.scene import SceneError, load_particles
         try:
-            return load_scene(self.f.attrs["scene"]).particles.geometry
+            return load_particles(self.f.attrs["scene"]).geometry
         except (KeyError, SceneError) as e:
             raise ExportError(f"the scene stored in {self.path} cannot be read: {e}") from None
 

@@ -58,6 +58,7 @@ import dataclasses
 import difflib
 import functools
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -1343,6 +1344,17 @@ def _read(source) -> tuple[str, str, Path | None]:
     raise TypeError(f"load_scene: source must be a path or TOML text, not {type(source).__name__}")
 
 
+def load_particles(text: str) -> Particles:
+    """The ``[particles]`` table alone of a scene's TOML text: what a run file's reader
+    needs to draw its bodies, without the rest of the scene (whose ``[start]`` may name a
+    run that is no longer there)."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"TOML syntax error: {e}", key="particles") from None
+    return PARTICLES.parse(raw.get("particles", {}), "particles")
+
+
 def load_scene(source, overrides=()) -> Scene:
     """Read, check and build a scene.
 
@@ -1380,6 +1392,8 @@ def load_scene(source, overrides=()) -> Scene:
         _apply_override(raw, item)
     start = raw.get("start")
     if path is not None and isinstance(start, dict) and isinstance(start.get("from"), str) and start["from"]:
-        start["from"] = str(path.parent / Path(start["from"]).expanduser())   # relative to the scene file
+        # relative to the scene file, stored absolute so that the run's own copy of the
+        # scene finds it from any working directory
+        start["from"] = os.path.abspath(path.parent / Path(start["from"]).expanduser())
     scene = SCHEMA.parse(raw, "")
     return dataclasses.replace(scene, source_path=path)
