@@ -15,6 +15,7 @@ dissertation.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "shear_modulus", "rayleigh_time", "hertz_effective_modulus", "hertz_damping_ratio",
     "loading_half_period", "unloading_half_period", "walton_braun_contact_time",
     "critical_time_step", "dashpot_coefficient", "dashpot_explicit_limit",
+    "walton_braun_release", "hertz_spring_energy", "hertz_release_fraction",
 ]
 
 
@@ -84,6 +86,80 @@ def hertz_damping_ratio(restitution: float) -> float:
     """
     e = restitution
     return (math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi ** 2)) if e < 1 else 0.0
+
+
+# -- the energy a start overlap releases (docs/numerics.md "Start overlaps") ------------
+
+def walton_braun_release(k1, k2, delta):
+    """Energy a Walton-Braun contact releases from a start overlap delta [J]:
+    k1^2 delta^2 / (2 k2) = e^2 k1 delta^2 / 2.
+
+    The contact's first step loads it along k1 (delta_max = delta); it then unloads along
+    k2 and leaves the surfaces at delta (1 - k1/k2), having pushed with
+    (1/2) k2 (delta k1/k2)^2.  No path releases more: a reload along k1 stores less than
+    it took.  Works on arrays.
+
+    Parameters
+    ----------
+    k1, k2 : float
+        Loading and unloading stiffness [N/m].
+    delta : float or ndarray
+        Start overlap [m].
+    """
+    return 0.5 * k1 * k1 * delta * delta / k2
+
+
+def hertz_spring_energy(e_star, r_star, delta):
+    """Elastic energy of a Hertz contact at overlap delta, the integral of
+    (4/3) E* sqrt(R*) d^(3/2) from 0 to delta: (8/15) E* sqrt(R*) delta^(5/2) [J].
+    Works on arrays.
+
+    Parameters
+    ----------
+    e_star : float
+        Effective modulus E* [Pa].
+    r_star : float or ndarray
+        Effective radius R* [m].
+    delta : float or ndarray
+        Overlap [m].
+    """
+    return (8.0 / 15.0) * e_star * r_star ** 0.5 * delta ** 2.5
+
+
+@functools.lru_cache(maxsize=64)
+def hertz_release_fraction(beta: float) -> float:
+    """Share of :func:`hertz_spring_energy` that a free push-apart from rest releases
+    under the damped Hertz law of core/_laws.pxd (the damping takes the rest) [-].
+
+    With u = delta/delta0 and the time in units of sqrt(m*/(K delta0^(1/2))),
+    K = (4/3) E* sqrt(R*), the law is u'' = -max(0, u^(3/2) + sqrt(5) |beta| u^(1/4) u'),
+    free of delta0, m* and R*.  As the kinetic energy w(u) = u'^2/2 (units K delta0^(5/2))
+    of the separation, dw/d(-u) = max(0, u^(3/2) - sqrt(5) |beta| u^(1/4) sqrt(2 w)),
+    integrated here from u = 1 (w = 0) to u = 0 (RK4, 2000 steps, 1e-5 relative), and
+    divided by the spring's 2/5.  1 for beta = 0 (e = 1); 0.724 for e = 0.707.
+
+    Parameters
+    ----------
+    beta : float
+        :func:`hertz_damping_ratio` (<= 0).
+    """
+    c = math.sqrt(5.0) * abs(beta)
+
+    def force(u, w):
+        f = u ** 1.5 - c * u ** 0.25 * math.sqrt(2.0 * max(w, 0.0))
+        return f if f > 0.0 else 0.0
+
+    steps = 2000
+    h = 1.0 / steps
+    w = 0.0
+    for k in range(steps):
+        u = 1.0 - k * h
+        a = force(u, w)
+        b = force(u - 0.5 * h, w + 0.5 * h * a)
+        c2 = force(u - 0.5 * h, w + 0.5 * h * b)
+        d = force(max(u - h, 0.0), w + h * c2)
+        w += h / 6.0 * (a + 2.0 * b + 2.0 * c2 + d)
+    return w / 0.4
 
 
 # -- tangential spring (§3, Eq. 2.34, 4.12) --------------------------------------------
