@@ -37,6 +37,10 @@ Conventions
 - With [drum] and no [[body]], ``particles.count`` or ``drum.fill_fraction`` asks for a
   random fill inside the drum.  With [drum] and [[body]] both present the bodies are
   placed as given inside the drum (no random fill).
+- A [[body]] may start touching the walls and other bodies, as in a settled bed: the
+  exact depth of its shape against each wall and each neighbour is refused only beyond
+  the run-time guard's limit, 10 % of the particle size (core/overlaps.py); its centre
+  must lie inside the drum.
 - ``drum.settle_time`` [s]: the drum stands still this long first (the bed settles
   under gravity), then turns for ``run.duration`` (the thesis's "rotation time").
   "auto" settles a random fill for max(0.3 s, 4 free-fall times across the initial
@@ -57,6 +61,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from . import derived
 from .contact import table as contact_table
@@ -946,8 +952,8 @@ def _check_scene(v, path):
                    'Hertz dt rule and damping are written for one sphere per body)')
     try:          # the contact table: every shape pair of the scene has a kernel
         liq = v["liquid"]
-        contact_table.resolve(part.shape, contact_table.scene_walls(v["floor"], drum),
-                              liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls))
+        table = contact_table.resolve(part.shape, contact_table.scene_walls(v["floor"], drum),
+                                      liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls))
     except contact_table.ContactTableError as e:
         raise SceneError(str(e), key=e.key) from None
     if mat.normal_model == "hertz" and part.shape in SHAPES and not SHAPES[part.shape].hertz:
@@ -972,8 +978,6 @@ def _check_scene(v, path):
         if liquid.rupture_distance > 2.0 * rb:
             raise _err("liquid.rupture_distance", liquid.rupture_distance,
                        f"must be <= the particle bounding diameter {2 * rb:.6g} m")
-    if len(bodies) >= 2:
-        _check_bodies_apart(bodies, part)
     out, run = v["output"], v["run"]
     if out.interval is not None:
         if out.interval > run.duration:
@@ -986,18 +990,55 @@ def _check_scene(v, path):
         if rb >= drum.radius:
             raise _err("drum.diameter", drum.diameter, f"must be larger than the particle bounding "
                        f"diameter {2 * rb:.6g}")
-        r_max, y_max = drum.radius - rb, drum.width / 2.0 - rb
+    if bodies:
+        _check_start_pose(bodies, part, table, drum)
+
+
+def _check_start_pose(bodies, part, table, drum) -> None:
+    """The [[body]] poses: each centre inside the drum, and no overlap deeper than the
+    run-time guard's limit (core/overlaps.py OVERLAP_LIMIT of the particle size).
+    Touching is allowed, against a wall or another body, as in a settled bed.
+
+    Depths are the exact ones of the engine's kernels (core/overlaps.py ``find``: the
+    body's shape against each wall of the contact table, and every pair whose bounding
+    balls meet), so a tablet lying flat on the drum wall, its centre R - L2/2 from the
+    axis, is admitted.  Coincident and near-coincident bodies are refused first, by their
+    centres (:func:`_check_bodies_apart`)."""
+    from . import overlaps
+    if drum is not None:
         for i, b in enumerate(bodies):
             x, y, z = b.position
-            if math.hypot(x, z) > r_max or abs(y) > y_max:
+            if math.hypot(x, z) >= drum.radius or abs(y) >= drum.width / 2.0:
                 raise _err(f"body[{i}].position", list(b.position),
-                           f"must lie inside the drum: distance from the axis (y) <= {r_max:.6g} "
-                           f"and |y| <= {y_max:.6g} (drum radius or half-width minus the "
-                           f"particle bounding radius {rb:.6g})")
-
-
-#: the run-time guard's overlap limit, as a share of the particle size (simulation.py)
-_OVERLAP_SHARE = 0.10
+                           f"must lie inside the drum: its centre is {math.hypot(x, z) * 1e3:.6g} mm from the "
+                           f"axis (y) and at |y| = {abs(y) * 1e3:.6g} mm, the drum's radius is "
+                           f"{drum.radius * 1e3:.6g} mm and its half-width {drum.width / 2 * 1e3:.6g} mm")
+    if len(bodies) >= 2:
+        _check_bodies_apart(bodies, part)
+    body = part.body_shape
+    ov = overlaps.find(body, table, [b.position for b in bodies], [b.orientation for b in bodies],
+                       [b.fixed for b in bodies], drum.radius if drum is not None else 0.0)
+    limit = body.depth_limit(overlaps.OVERLAP_LIMIT)
+    deep = np.flatnonzero(ov.depth > limit * (1.0 + 1e-9))
+    if not len(deep):
+        return
+    k = int(deep[np.argmax(ov.depth[deep])])
+    i, j = int(ov.body[k]), int(ov.other[k])
+    size = body.guard_size
+    why = (f"deeper than the limit {limit * 1e3:.4g} mm ({overlaps.OVERLAP_LIMIT:.0%} of the particle size "
+           f"{size * 1e3:.4g} mm{'' if limit == overlaps.OVERLAP_LIMIT * size else ', at most one member radius'}"
+           f", where the run-time overlap guard stops a run)")
+    more = (ov.depth[k] - limit) * 1e3
+    if j >= 0:
+        i, j = max(i, j), min(i, j)
+        whose = " (two of their member spheres)" if table.pair.on == "members" else ""
+        raise _err(f"body[{i}].position", list(bodies[i].position),
+                   f"body[{i}] and body[{j}] overlap by {ov.depth[k] * 1e3:.4g} mm{whose}, {why}; move them "
+                   f"at least {more:.3g} mm further apart")
+    wall = ov.names(k)[1]
+    raise _err(f"body[{i}].position", list(bodies[i].position),
+               f"body[{i}] reaches {ov.depth[k] * 1e3:.4g} mm into {wall}, {why}; move it at least "
+               f"{more:.3g} mm away from {wall}")
 
 
 def _check_bodies_apart(bodies, part) -> None:
@@ -1005,13 +1046,15 @@ def _check_bodies_apart(bodies, part) -> None:
     overlap guard: every shape holds a centred ball of radius min(L2, L3)/2 (the caps'
     centres are its closest surface points; d/2 for a sphere), so two centres closer
     than (1 - 0.1) x that size overlap by more than 10 % in any orientation.  Coincident
-    bodies are the extreme case.  Shallower overlaps are left to the guard (exit 3).
-    Cell hashing keeps it linear in the number of bodies."""
+    bodies are the extreme case (where no kernel has a contact normal).  The exact depths
+    of the rest are :func:`_check_start_pose`'s.  Cell hashing keeps it linear in the
+    number of bodies."""
+    from .overlaps import OVERLAP_LIMIT
     size = part.geometry.guard_size
-    limit = (1.0 - _OVERLAP_SHARE) * size
+    limit = (1.0 - OVERLAP_LIMIT) * size
     if part.shape == "multisphere":
         # a clump need not hold a centred ball (N = 10 is one ring, thinner than the
-        # tablet): only coincident bodies are sure to overlap; the rest is the guard's
+        # tablet): only coincident bodies are sure to overlap; the rest is the members'
         limit = 1e-6 * size
     cells: dict = {}
     for i, b in enumerate(bodies):
@@ -1029,8 +1072,9 @@ def _check_bodies_apart(bodies, part) -> None:
                                            f"move the bodies apart")
                             raise _err(f"body[{i}].position", list(b.position),
                                        f"is {where} body[{j}]: centres closer than {limit * 1e3:.4g} mm "
-                                       f"(90 % of the particle size {size * 1e3:.4g} mm) overlap by more than "
-                                       f"10 % in any orientation; move the bodies apart")
+                                       f"({1 - OVERLAP_LIMIT:.0%} of the particle size {size * 1e3:.4g} mm) "
+                                       f"overlap by more than {OVERLAP_LIMIT:.0%} in any orientation; move "
+                                       f"the bodies apart")
         cells.setdefault(key, []).append(i)
 
 

@@ -325,19 +325,23 @@ def test_bodies_inside_drum():
 
 
 @pytest.mark.parametrize(
-    "position, index",
+    "position, says",
     [
-        ("[0, 0, -0.142]", 3),  # radius 0.145 minus bounding radius 4.31 mm = 0.1407
-        ("[0.12, 0, 0.09]", 3),
-        ("[0, 0.051, 0]", 3),  # end wall at 0.0525 minus 4.31 mm
-        ("[0, -0.06, 0]", 3),  # beyond the end wall
+        # flat, its cap apex 0.1436 + 2.55 mm from the axis: 1.15 mm into the 145 mm wall
+        ("[0, 0, -0.1436]", "reaches 1.15 mm into the drum wall"),
+        ("[0.12, 0, 0.09]", "inside the drum"),        # centre 150 mm from the axis
+        # the band is a sphere zone of radius R1 = 4.308 mm (the bounding radius), wall at 52.5 mm
+        ("[0, 0.051, 0]", "reaches 2.808 mm into the end wall +y"),
+        ("[0, -0.06, 0]", "inside the drum"),          # beyond the end wall
     ],
 )
-def test_bodies_outside_drum(position, index):
+def test_bodies_outside_drum(position, says):
     bodies = "".join(f"[[body]]\nposition = [{0.02 * i - 0.03}, 0, 0]\n" for i in range(3))
     text = TABLET + DRUM + bodies + f"[[body]]\nposition = {position}\n"
-    msg = fails_at(f"body[{index}].position", text)
-    assert "inside the drum" in msg
+    msg = fails_at("body[3].position", text)
+    assert says in msg
+    if "reaches" in msg:             # the guard's limit, 10 % of min(L2, L3) = 5.1 mm
+        assert "limit 0.51 mm" in msg
 
 
 def test_particle_larger_than_drum():
