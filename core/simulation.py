@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import derived, stages
+from . import derived, overlaps, stages
 from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP
 from .contact import table as contact_table
 from .scene import Scene, SceneError
@@ -25,8 +25,9 @@ from .shapes import lever_terms
 AUTO_DT_FRACTION_OF_CONTACT = 1.0 / 50.0
 #: ... and, for Hertz spheres, this fraction of the Rayleigh time.
 AUTO_DT_FRACTION_OF_RAYLEIGH = 0.1
-#: the run stops when an overlap exceeds this fraction of the particle size.
-OVERLAP_LIMIT = 0.10
+#: the run stops when an overlap exceeds this fraction of the particle size (the loader
+#: refuses start poses deeper than that: core/overlaps.py holds the one value)
+OVERLAP_LIMIT = overlaps.OVERLAP_LIMIT
 #: drum.settle_time = "auto": at least SETTLE_MIN, and SETTLE_FALLS free-fall times across
 #: the start lattice (the fall, then the bounces dying out at e ~ 0.7-0.8)
 SETTLE_MIN = 0.3
@@ -246,21 +247,15 @@ class Simulation:
         drum = scene.drum
         g = np.asarray(scene.gravity, float)
         self.omega = drum.omega if drum is not None else 0.0
-        # A bound no real run approaches: free fall across the scene, the drum's rim
-        # speed and the fastest start, each far exceeded only when energy comes from
-        # nowhere (an unstable step).
-        v0 = float(np.max(np.linalg.norm(state["velocity"], axis=1))) if n else 0.0
-        w0 = float(np.max(np.linalg.norm(state["omega_world"], axis=1))) * rb if n else 0.0
-        extent = self._scene_extent()
-        v_fall = math.sqrt(2.0 * float(np.linalg.norm(g)) * extent)
-        v_drum = abs(self.omega) * (drum.radius if drum is not None else 0.0)
-        self.speed_limit = 10.0 * (v_fall + v_drum + v0 + w0) + 1.0
         normal = {"model": mat.normal_model}
         if mat.normal_model == "walton-braun":
             normal.update(k1=mat.loading_stiffness, k2=mat.unloading_stiffness)
         else:
             normal.update(e_star=derived.hertz_effective_modulus(mat.youngs_modulus, mat.poisson_ratio),
                           beta=derived.hertz_damping_ratio(mat.restitution))
+        self.normal_law = normal
+        self.start_overlaps, self.start_overlap_energy = self._start_overlaps()
+        self.speed_limit = self._speed_limit()
         self.skin = 0.25 * rb
 
         def tangent(mu):
@@ -296,16 +291,59 @@ class Simulation:
         self._count_index = [0, 1, 2, 3, 4] if body.has_rims else [0, 3]
         self.count_columns = tuple(COUNT_COLUMNS[k] for k in self._count_index)
         self._plan_settling()
-        self.initial_energy = sum(self.energy())
-        # Without a moving wall nothing feeds the system: kinetic + potential energy can
-        # only fall (contacts store or dissipate).  Allow a margin for the energy held in
-        # springs and integration error, scaled by the scene's own energies.
         self.energy_source = drum is not None and self.omega != 0.0
-        m_total = float(np.sum(state["mass"][state["fixed"] == 0])) if n else 0.0
-        ke0 = self.energy()[0]
-        self.energy_margin = 0.05 * (ke0 + m_total * float(np.linalg.norm(g)) * self.size) + 1e-12
+        self.initial_energy, self.energy_margin = self._energy_budget()
+        self.pose_step = 0               # the step whose pose start_overlaps measured
+
+    def recount_start_pose(self) -> None:
+        """Take the current state as the start: measure its overlaps again and set the
+        guards' budget from it (the energy check's start and margin, the speed bound).
+        For a state set after construction (a saved frame)."""
+        self.pose_step = self.step
+        self.start_overlaps, self.start_overlap_energy = self._start_overlaps()
+        self.speed_limit = self._speed_limit()
+        self.engine.speed_limit2 = self.speed_limit ** 2
+        self.initial_energy, self.energy_margin = self._energy_budget()
 
     # ---------------------------------------------------------------- set-up
+    def _start_overlaps(self) -> tuple:
+        """(Overlaps, energy [J]): the contacts of the current state's pose through the
+        contact table's kernels (core/overlaps.py), and what their normal springs can
+        release (Walton-Braun e^2 k1 delta^2 / 2, Hertz at most (8/15) E* sqrt(R*)
+        delta^(5/2) each; docs/numerics.md "Start overlaps")."""
+        st, drum = self.state, self.scene.drum
+        ov = overlaps.find(self.scene.particles.body_shape, self.contact_table, st["position"],
+                           st["orientation"], st["fixed"].astype(bool),
+                           drum.radius if drum is not None else 0.0)
+        return ov, ov.energy(self.normal_law)
+
+    def _speed_limit(self) -> float:
+        """The speed bound [m/s] no real run approaches: 10 x (free fall across the
+        scene + the drum's rim speed + the fastest start + the start overlaps' release,
+        all of it in the lightest body) + 1 m/s, far exceeded only when energy comes from
+        nowhere (an unstable step)."""
+        st, drum, n = self.state, self.scene.drum, self.n
+        rb = self.scene.particles.geometry.bounding_radius
+        v0 = float(np.max(np.linalg.norm(st["velocity"], axis=1))) if n else 0.0
+        w0 = float(np.max(np.linalg.norm(st["omega_world"], axis=1))) * rb if n else 0.0
+        v_fall = math.sqrt(2.0 * float(np.linalg.norm(self.scene.gravity)) * self._scene_extent())
+        v_drum = abs(self.omega) * (drum.radius if drum is not None else 0.0)
+        v_pose = math.sqrt(2.0 * self.start_overlap_energy / float(np.min(st["mass"]))) if n else 0.0
+        return 10.0 * (v_fall + v_drum + v0 + w0 + v_pose) + 1.0
+
+    def _energy_budget(self) -> tuple[float, float]:
+        """(initial energy, margin) [J] of the energy check.  Without a moving wall
+        nothing feeds the system but the start overlaps: kinetic + potential energy can
+        only fall (contacts store or dissipate) below the start's plus what those springs
+        release (start_overlap_energy, a bound).  The margin adds 5 % of the scene's own
+        energies for the energy held in springs and integration error."""
+        st = self.state
+        m_total = float(np.sum(st["mass"][st["fixed"] == 0])) if self.n else 0.0
+        ke0, pe0 = self.energy()
+        e_pose = self.start_overlap_energy
+        g = float(np.linalg.norm(self.scene.gravity))
+        return ke0 + pe0, e_pose + 0.05 * (ke0 + m_total * g * self.size + e_pose) + 1e-12
+
     def _depth_limit(self) -> float:
         """The guard's overlap limit [m]: 10 % of the particle size; for a multi-sphere
         tablet also at most one member radius (deeper, two members' centres would pass
@@ -441,9 +479,12 @@ class Simulation:
                         f"or use dt = \"auto\".", self.time)
             if not self.energy_source and self.n:
                 if e - self.initial_energy > self.energy_margin:
+                    k = len(self.start_overlaps)
+                    counted = (f" (counting the {self.start_overlap_energy:.4g} J the start pose's {k} "
+                               f"overlap{'s' if k != 1 else ''} can release)" if self.start_overlap_energy else "")
                     raise NumericalFailure(
                         f"energy grew from {self.initial_energy:.4g} J to {e:.4g} J with no source "
-                        f"in the scene", f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) "
+                        f"in the scene{counted}", f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) "
                         f"or use dt = \"auto\".", self.time)
             return
         t = self.time
@@ -452,6 +493,9 @@ class Simulation:
             limit = (f"the limit {self.engine.depth_limit * 1e3:.3g} mm ({OVERLAP_LIMIT:.0%} of the particle "
                      f"size {self.size * 1e3:.3g} mm" + (")" if self.engine.depth_limit == OVERLAP_LIMIT * self.size
                                                          else ", at most one member radius)"))
+            pose = self._pose_overlap_failure(depth, limit)
+            if pose is not None:
+                raise NumericalFailure(*pose, t)
             raise NumericalFailure(
                 f"overlap {depth * 1e3:.3g} mm exceeds {limit}",
                 f"The time step is too large for the contact stiffness or the speeds: "
@@ -465,6 +509,37 @@ class Simulation:
             f"particle {i} moves faster than {self.speed_limit:.3g} m/s, which no energy source "
             f"in this scene can explain",
             f"The integration is unstable: lower run.dt (now {self.dt:.3g} s) or use dt = \"auto\".", t)
+
+    #: a start overlap deeper than this share of the guard's limit may be what the first
+    #: steps push past it (its neighbours' springs releasing)
+    POSE_NEAR_LIMIT = 0.5
+
+    def _pose_overlap_failure(self, depth: float, limit: str):
+        """(what, advice) when the overlap guard stopped the run and the start pose may be
+        the cause, or None.  At step 0 the guard saw the pose itself (the contacts come
+        before the first move), and dt played no part.  Later, within the first contact
+        time, a start overlap near the limit is one cause and a step too large another:
+        both are named."""
+        ov, lim = self.start_overlaps, self.engine.depth_limit
+        since = self.step - self.pose_step
+        if since == 0:
+            deep = np.flatnonzero(ov.depth > lim)
+            if len(deep):
+                deep = deep[np.argsort(-ov.depth[deep])]
+                told = "; ".join(ov.describe(k) for k in deep[:3]) + (
+                    f"; and {len(deep) - 3} more" if len(deep) > 3 else "")
+                what = f"the start pose overlaps deeper than {limit}: {told}"
+            else:
+                what = f"the start pose overlaps by {depth * 1e3:.3g} mm, deeper than {limit}"
+            return what, ("The time step is not the cause: move the bodies apart until every start "
+                          "overlap is within the limit (a settled bed's are far below it).")
+        if since * self.dt > self.timestep.contact_time or ov.max_depth <= self.POSE_NEAR_LIMIT * lim:
+            return None
+        return (f"overlap {depth * 1e3:.3g} mm exceeds {limit}, {since} steps after a start whose "
+                f"overlaps come close to it ({ov.describe(ov.deepest())})",
+                f"Start from a pose with shallower overlaps (below {self.POSE_NEAR_LIMIT * lim * 1e3:.3g} mm), "
+                f"or, if the step is too large for the contact stiffness or the speeds, lower run.dt "
+                f"(now {self.dt:.3g} s; contact time {self.timestep.contact_time:.3g} s).")
 
     def energy(self) -> tuple[float, float]:
         return self.engine.energy()
