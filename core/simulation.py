@@ -41,6 +41,29 @@ def body_mass_properties(scene: Scene) -> tuple[float, tuple]:
     return body.mass(rho), tuple(body.inertia(rho))
 
 
+def normal_law(material) -> dict:
+    """The engine's normal law for a [material]: Walton-Braun k1, k2 or Hertz E*, beta."""
+    normal = {"model": material.normal_model}
+    if material.normal_model == "walton-braun":
+        normal.update(k1=material.loading_stiffness, k2=material.unloading_stiffness)
+    else:
+        normal.update(e_star=derived.hertz_effective_modulus(material.youngs_modulus, material.poisson_ratio),
+                      beta=derived.hertz_damping_ratio(material.restitution))
+    return normal
+
+
+def start_overlaps(scene: Scene, position=None, orientation=None, fixed=None):
+    """The contacts a scene's [[body]] poses start with (or the pose given), through the
+    contact table's kernels: core/overlaps.py ``find``."""
+    b = scene.bodies
+    drum = scene.drum
+    return overlaps.find(scene.particles.body_shape, contact_table.for_scene(scene),
+                         [x.position for x in b] if position is None else position,
+                         [x.orientation for x in b] if orientation is None else orientation,
+                         [x.fixed for x in b] if fixed is None else fixed,
+                         drum.radius if drum is not None else 0.0)
+
+
 class NumericalFailure(RuntimeError):
     """The run-time guard tripped: non-finite state, runaway overlap or speed."""
 
@@ -247,13 +270,7 @@ class Simulation:
         drum = scene.drum
         g = np.asarray(scene.gravity, float)
         self.omega = drum.omega if drum is not None else 0.0
-        normal = {"model": mat.normal_model}
-        if mat.normal_model == "walton-braun":
-            normal.update(k1=mat.loading_stiffness, k2=mat.unloading_stiffness)
-        else:
-            normal.update(e_star=derived.hertz_effective_modulus(mat.youngs_modulus, mat.poisson_ratio),
-                          beta=derived.hertz_damping_ratio(mat.restitution))
-        self.normal_law = normal
+        self.normal_law = normal = normal_law(mat)
         self.start_overlaps, self.start_overlap_energy = self._start_overlaps()
         self.speed_limit = self._speed_limit()
         self.skin = 0.25 * rb
@@ -311,10 +328,8 @@ class Simulation:
         contact table's kernels (core/overlaps.py), and what their normal springs can
         release (Walton-Braun e^2 k1 delta^2 / 2, Hertz at most (8/15) E* sqrt(R*)
         delta^(5/2) each; docs/numerics.md "Start overlaps")."""
-        st, drum = self.state, self.scene.drum
-        ov = overlaps.find(self.scene.particles.body_shape, self.contact_table, st["position"],
-                           st["orientation"], st["fixed"].astype(bool),
-                           drum.radius if drum is not None else 0.0)
+        st = self.state
+        ov = start_overlaps(self.scene, st["position"], st["orientation"], st["fixed"].astype(bool))
         return ov, ov.energy(self.normal_law)
 
     def _speed_limit(self) -> float:

@@ -37,8 +37,9 @@ import numpy as np
 from . import derived
 from .scene import Scene
 from .shapes import lever_terms
+from .overlaps import OVERLAP_LIMIT
 from .simulation import (AUTO_DT_FRACTION_OF_CONTACT, body_mass_properties, choose_dt,
-                         liquid_stiffness, particle_count)
+                         liquid_stiffness, normal_law, particle_count, start_overlaps)
 
 #: fewer integration steps per contact than this is flagged (accuracy, not stability)
 MIN_STEPS_PER_CONTACT = 20
@@ -225,6 +226,13 @@ def check_scene(scene: Scene) -> Check:
                      "dt is bounded only by the output interval")
     if n == 0:
         notes.append("zero particles: an empty run")
+    if bodies:
+        ov = start_overlaps(scene)
+        if len(ov):
+            limit = body.depth_limit(OVERLAP_LIMIT)
+            notes.append(f"start pose: {len(ov)} contact{'s' if len(ov) != 1 else ''}, the deepest "
+                         f"{ov.max_depth * 1e3:.3g} mm ({ov.describe(ov.deepest())}; limit {limit * 1e3:.3g} mm); "
+                         f"their springs can release {ov.energy(normal_law(mat)):.3g} J, which the guard counts")
     fr, regime = _drum_froude(scene)
     chk = Check(dt=dt, dt_reason=ts.reason, contact_time=ts.contact_time if pairs else math.inf,
                 limits=tuple(limits), froude=fr, regime=regime, particles=n, notes=tuple(notes))

@@ -333,3 +333,12 @@ def test_a_1500_tablet_bed_touching_everywhere_loads_fast():
     assert on_wall == columns and len(ov) - on_wall == 1500 - columns
     assert np.allclose(ov.depth, 1e-6, rtol=1e-3)
     assert took < 5.0
+
+
+def test_the_check_reports_the_start_pose():
+    from pancoat.core.stability import check_scene
+    chk = check_scene(load_scene(touching_pair(1e-4, "auto")))
+    note = [n for n in chk.notes if n.startswith("start pose")]
+    assert note == ["start pose: 1 contact, the deepest 0.1 mm (body[0] and body[1] overlap by 0.1 mm; limit "
+                    "0.51 mm); their springs can release 7.29e-05 J, which the guard counts"]
+    assert not [n for n in check_scene(load_scene(touching_pair(-1e-4, "auto"))).notes if n.startswith("start")]
