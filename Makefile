@@ -30,8 +30,11 @@ run: build
 	  echo "output: $(abspath $(OUT))  (inspect with: $(VENV)/bin/pancoat info $(OUT))"; \
 	fi
 
+# Two pytest workers (pytest-xdist), each test file on one of them: the machine CI runs
+# on has two cores, and the suite's files are independent (fixtures write under tmp_path).
+TEST_WORKERS ?= 2
 test: build
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: build
 	$(VENV)/bin/pancoat bench
@@ -83,9 +86,9 @@ PORTABLE_VENV := build/portable-venv
 test-portable: wheel-smoke
 	@rm -rf $(PORTABLE_VENV)
 	@packaging/stage.sh portable-venv sh -c '$(PYTHON) -m venv $(PORTABLE_VENV) && \
-	  $(PORTABLE_VENV)/bin/python -m pip install -q dist/pancoat-*.whl "pytest>=8.0"'
+	  $(PORTABLE_VENV)/bin/python -m pip install -q dist/pancoat-*.whl "pytest>=8.0" "pytest-xdist>=3.5"'
 	$(PORTABLE_VENV)/bin/python -c "import pancoat.core._engine as e; print('pancoat: testing the core built for', e.INSTRUCTION_SET, 'from', e.__file__)"
-	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider -m "not slow" tests/core tests/validation
+	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile -m "not slow" tests/core tests/validation
 
 # The one-folder desktop build (not in CI): dist/bundle/pancoat/pancoat starts the GUI.
 # Installs the gui and bundle extras into .venv, then runs PyInstaller on
