@@ -67,14 +67,17 @@ def _reference(L1, L2, L3, density):
 def test_mass_properties_match_quadrature(name):
     L1, L2, L3 = (x * MM for x in CASES[name])
     rho = 1100.0
-    t = TabletGeometry(L1, L2, L3)
-    vol, i_x, i_z = _reference(L1, L2, L3, rho)
-    ixx, iyy, izz = t.inertia(rho)
-    assert t.volume == pytest.approx(vol, rel=1e-9)
-    assert ixx == pytest.approx(i_x, rel=1e-9)
+    assert_mass_properties(TabletGeometry(L1, L2, L3), rho, *_reference(L1, L2, L3, rho), rel=1e-9)
+
+
+def assert_mass_properties(shape, rho, vol, i_perp, i_axis, rel):
+    """A body of revolution about its z axis: volume, mass and inertia against a reference."""
+    ixx, iyy, izz = shape.inertia(rho)
+    assert shape.volume == pytest.approx(vol, rel=rel)
+    assert ixx == pytest.approx(i_perp, rel=rel)
     assert iyy == ixx
-    assert izz == pytest.approx(i_z, rel=1e-9)
-    assert t.mass(rho) == pytest.approx(rho * vol, rel=1e-9)
+    assert izz == pytest.approx(i_axis, rel=rel)
+    assert shape.mass(rho) == pytest.approx(rho * vol, rel=rel)
 
 
 def test_420mg_tablet():
@@ -288,14 +291,7 @@ def _capsule_monte_carlo(d, L, density, n=2_000_000, seed=12345):
 def test_capsule_mass_properties_match_slice_quadrature(dims):
     d, L = (x * MM for x in dims)
     rho = 1200.0
-    c = CapsuleGeometry(d, L)
-    vol, i_perp, i_axis = _capsule_slices(d, L, rho)
-    ixx, iyy, izz = c.inertia(rho)
-    assert c.volume == pytest.approx(vol, rel=1e-12)
-    assert ixx == pytest.approx(i_perp, rel=1e-12)
-    assert iyy == ixx
-    assert izz == pytest.approx(i_axis, rel=1e-12)
-    assert c.mass(rho) == pytest.approx(rho * vol, rel=1e-12)
+    assert_mass_properties(CapsuleGeometry(d, L), rho, *_capsule_slices(d, L, rho), rel=1e-12)
 
 
 @pytest.mark.parametrize("dims", [(6.0, 15.0), (4.0, 20.0)])
