@@ -196,6 +196,7 @@ NOT_CARRIED = {
     "motion": _ADVANCE, "h_skip": _ADVANCE,
     "fail_status": _FAILED, "fail_particle": _FAILED, "fail_value": _FAILED,
     "liquid_capacity": "equals capacity with [liquid] (_allocate_pairs sets both)",
+    "damping": "set by Simulation.run before every advance: drum.settle_damping in the settle phase, else 0",
 }
 
 
@@ -254,6 +255,7 @@ cdef class Engine:
     cdef int stage[MAXSTAGES]
     cdef public int nstages
     cdef public double dt, skin, omega, drum_angle, drum_radius, sphere_radius
+    cdef public double damping              # Cundall's local damping factor, 0 = off (settle phase)
     cdef double drum_r_star      # sphere against the concave drum wall: 1/R* = 1/r - 1/R_drum
     cdef public double depth_limit, speed_limit2
     cdef public long long step
@@ -367,6 +369,7 @@ cdef class Engine:
         self._set_tangent(0, p["pair_tangent"])
         self._set_tangent(1, p["wall_tangent"])
         self.omega = p.get("omega", 0.0)
+        self.damping = 0.0
         self.drum_angle = 0.0
         self.drum_radius = p.get("drum_radius", 0.0)
         self.drum_r_star = (1.0 / (1.0 / self.sphere_radius - 1.0 / self.drum_radius)

@@ -20,6 +20,8 @@ cdef void _integrate(Engine self, int i, int tid) noexcept nogil:
         self.ft_extra[t, i, 3] = 0.0; self.ft_extra[t, i, 4] = 0.0; self.ft_extra[t, i, 5] = 0.0
     if self.fixed[i]:
         return
+    if self.damping != 0.0:
+        _cundall_damping(self, i, o)
     if self.isotropic:
         _integrate_sphere(self, i, tid, o)
         return
@@ -85,6 +87,28 @@ cdef void _integrate_sphere(Engine self, int i, int tid, double* o) noexcept nog
     # the orientation only feeds the output: the world-frame increment on the left
     turn_quaternion(&self.quat[i, 0], wx, wy, wz, dt, False, (self.step & (RENORM_EVERY - 1)) == 0)
     _after_move(self, i, tid, v2, wx * wx + wy * wy + wz * wz)
+
+cdef inline void _cundall_damping(Engine self, int i, double* o) noexcept nogil:
+    """Cundall's local non-viscous damping (Cundall 1987; Yade's NewtonIntegrator): each
+    component of the net force F = m g + F_c and of the torque is scaled by
+    1 - alpha sign(F_k v_k), alpha = self.damping, against the velocity v(n-1/2) and the
+    world spin of the last step.  It takes energy out of every motion, rocking on a convex
+    face included, so a bed comes to rest; only the settle phase turns it on
+    (drum.settle_damping)."""
+    cdef double a = self.damping, m = self.mass[i], f
+    cdef const double* v = &self.vel[i, 0]
+    cdef const double* w = &self.omw[i, 0]
+    cdef int k
+    for k in range(3):
+        f = o[k] + m * self.gravity[k]
+        if f * v[k] > 0.0:
+            o[k] -= a * f
+        elif f * v[k] < 0.0:
+            o[k] += a * f
+        if o[3 + k] * w[k] > 0.0:
+            o[3 + k] -= a * o[3 + k]
+        elif o[3 + k] * w[k] < 0.0:
+            o[3 + k] += a * o[3 + k]
 
 cdef inline double _leapfrog(Engine self, int i, const double* o) noexcept nogil:
     """Eq. 2.3-2.4: v(n+1/2) = v(n-1/2) + (g + F/m) dt, x(n+1) = x(n) + v(n+1/2) dt.

@@ -722,6 +722,10 @@ class Drum:
         Bed volume / drum volume for a random fill.
     settle_time : float [s] or "auto"
         Time the drum stands still before it turns (the bed settles under gravity).
+    settle_damping : float
+        Cundall's local damping factor alpha in [0, 1) during the settle phase: each
+        force and torque component scaled by 1 - alpha sign(F v) (docs/physics.md), so a
+        bed prepared for a [start] comes to rest.  0 (the default): no damping.
     """
 
     diameter: float
@@ -729,6 +733,7 @@ class Drum:
     speed_rpm: float
     fill_fraction: float | None
     settle_time: Any = "auto"
+    settle_damping: float = 0.0
 
     @property
     def radius(self) -> float:
@@ -1205,6 +1210,8 @@ DRUM = Table("drum", (
     Row("fill_fraction", Real(0, 1, lo_open=True, hi_open=True), None, "bed volume / drum volume"),
     Row("settle_time", ChoiceOrReal(Choice("auto"), Real(0)), "auto",
         'still-drum settling before rotation [s] or "auto"'),
+    Row("settle_damping", Real(0, 1, hi_open=True), 0.0,
+        "Cundall's local damping factor while the bed settles (0 = none), e.g. 0.3"),
 ), build=lambda v: Drum(**v))
 
 

@@ -453,6 +453,9 @@ class Simulation:
                 self.settle_steps = int(math.ceil(want / self.dt / every - 1e-9)) * every
                 why += f", rounded up to whole output intervals"
             self.settle_reason = f"settle {self.settle_steps * self.dt:.4g} s with the drum still ({why})"
+            if drum.settle_damping:
+                self.settle_reason += (f", Cundall damping {drum.settle_damping:g}" if self.settle_steps else
+                                       "; drum.settle_damping has no effect without a settle phase")
         self.rotation_start = self.settle_steps * self.dt
         self.total_duration = self.rotation_start + s.run.duration
         if self.settle_steps:
@@ -489,11 +492,13 @@ class Simulation:
         steps = int(steps)
         while steps > 0 and self.step < self.settle_steps:
             k = min(steps, self.settle_steps - self.step)
+            self.engine.damping = self.scene.drum.settle_damping
             self._advance(k)
             steps -= k
             if self.step >= self.settle_steps:
                 self.settled = self.settle_report()
                 self.engine.omega = self.omega
+        self.engine.damping = 0.0
         if steps > 0:
             self._advance(steps)
 
