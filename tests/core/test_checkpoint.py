@@ -26,13 +26,14 @@ SERIES = (("frames", "time"), ("frames", "position"), ("frames", "orientation"),
 
 
 def drum(particles=TABLET_8MM, count=24, duration=0.1, settle=0.04, threads=1, liquid=None, start=None,
-         **run):
+         damping=0.0, **run):
     """Two dozen bodies in a 5 cm drum turning at 30 rpm after a short settle; a frame
     every 5 ms (250 steps)."""
     return scene_toml(run={"dt": 2e-5, "duration": duration, "output_interval": 0.005, "threads": threads,
                            "checkpoint_interval": 0} | run,
                       particles=particles | ({"count": count} if start is None else {}),
-                      drum={"diameter": 0.05, "width": 0.02, "speed_rpm": 30, "settle_time": settle},
+                      drum={"diameter": 0.05, "width": 0.02, "speed_rpm": 30, "settle_time": settle,
+                            "settle_damping": damping},
                       liquid=liquid, start=start)
 
 
@@ -95,10 +96,12 @@ def test_get_state_returns_every_carried_field(particles, liquid):
 
 
 # ------------------------------------------------------------ resume
-@pytest.mark.parametrize("case", ["tablets", "spheres", "multisphere", "wet tablets, 2 threads"])
+@pytest.mark.parametrize("case", ["tablets", "spheres", "multisphere", "wet tablets, 2 threads",
+                                  "tablets, settle damping"])
 def test_a_stopped_run_resumed_from_its_checkpoint_is_bit_identical(tmp_path, case):
     particles = {"tablets": TABLET_8MM, "spheres": sphere(0.008), "multisphere": MULTISPHERE}.get(case, TABLET_8MM)
-    text = drum(particles, liquid=WET if "wet" in case else None, threads=2 if "2 threads" in case else 1)
+    text = drum(particles, liquid=WET if "wet" in case else None, threads=2 if "2 threads" in case else 1,
+                damping=0.3 if "damping" in case else 0.0)
     ref = run_to_file(Simulation(load_scene(text)), tmp_path / "ref.h5", "test")
     assert ref.status == DONE
     out = tmp_path / "run.h5"
