@@ -1,14 +1,16 @@
 """``pancoat validate restart``: a settled bed started again from its saved state.
 
-The scene's bed settles with the drum still (``--settle`` seconds, no rotation) into a
-run file with its checkpoint.  Two new scenes then start from that file with the drum
-still (speed_rpm = 0) and run ``--watch`` seconds (0.1 s): one from the checkpoint, with
-the contact history, and one from the last frame alone (a copy of the run file without
-its checkpoint).  Every step records each body's speed and its distance from where it
-lay.  The start from the checkpoint continues the bed bit for bit, so its figures are
-the bed's own residual motion (a bed of tablets keeps a few rocking at its free surface:
-nothing in the model damps rolling); the start from the frame is also compared with it,
-body by body: how far it departs from the bed's own motion is the restart's jump.
+The scene's bed settles with the drum still (``--settle`` seconds, no rotation), with
+Cundall damping (``--damping``, drum.settle_damping: without it a few tablets keep
+rocking on their convex faces at the free surface, as nothing in the contact laws damps
+rolling), then TAIL s without it, into a run file with its checkpoint.  Two new scenes
+then start from that file with the drum still (speed_rpm = 0) and run 0.1 s: one from
+the checkpoint, with the contact history (what ``[start] frame = -1`` takes), and one from
+the last frame alone (a copy of the run file without its checkpoint).  Every step
+records each body's speed and its distance from where it lay.  The start from the
+checkpoint continues the bed bit for bit, so its figures are the bed's own residual
+motion; the start from the frame is also compared with it, body by body: how far it
+departs from the bed's own motion is the restart's jump.
 """
 from __future__ import annotations
 
@@ -24,24 +26,30 @@ import numpy as np
 #: the acceptance bounds the figures are set against: speed [m/s], share of the size
 SPEED_BOUND = 0.02
 MOVE_BOUND = 0.01
+#: the bed settles with Cundall damping (without it, tablets rocking on their convex faces
+#: at the free surface keep rocking: nothing in the contact laws damps rolling) ...
+SETTLE_DAMPING = 0.3
+#: ... and then this long [s] without it, at the end of which it is saved
+TAIL = 0.01
 
 
-def settle_bed(scene, path, settle: float) -> dict:
-    """Settle ``scene``'s bed with the drum still for ``settle`` s into run file ``path``
-    (its checkpoint beside it); the settled state's figures."""
+def settle_bed(scene, path, settle: float, damping: float = SETTLE_DAMPING) -> dict:
+    """Settle ``scene``'s bed with the drum still for ``settle`` s, with Cundall damping
+    ``damping`` (drum.settle_damping), then TAIL s more without it, into run file ``path``
+    (its checkpoint beside it, at the last frame); the settled state's figures."""
     from pancoat.core.runner import run_to_file
     from pancoat.core.scene import SCHEMA, dump_toml, load_scene
     from pancoat.core.simulation import Simulation
     doc = SCHEMA.emit(scene)
-    doc["drum"].update(speed_rpm=0.0, settle_time=0.0)
-    doc["run"].update(duration=float(settle), output_interval=float(settle) / 10, checkpoint_interval=0.0)
+    doc["drum"].update(speed_rpm=0.0, settle_time=float(settle), settle_damping=float(damping))
+    doc["run"].update(duration=TAIL, output_interval=TAIL, checkpoint_interval=0.0)
     sim = Simulation(load_scene(dump_toml(doc)))
     t0 = time.perf_counter()
     res = run_to_file(sim, path, "validate-restart")
     if not res.ok:
         raise RuntimeError(f"the bed did not settle: {res.status} {res.message}")
     v = np.linalg.norm(sim.state["velocity"], axis=1)
-    return dict(time=sim.time, bodies=sim.n, max_speed=float(v.max()), mean_speed=float(v.mean()),
+    return dict(time=sim.time, damping=float(damping), bodies=sim.n, max_speed=float(v.max()), mean_speed=float(v.mean()),
                 contacts=int(sim.counts().sum()), wall_seconds=time.perf_counter() - t0, dt=sim.dt,
                 size=sim.body.guard_size)
 
@@ -75,14 +83,15 @@ def watch_restart(scene, source, watch: float, samples: int = 100) -> dict:
                 wall_seconds=time.perf_counter() - t0)
 
 
-def restart_figures(scene, settle: float = 1.0, watch: float = 0.1, workdir=None) -> dict:
+def restart_figures(scene, settle: float = 1.0, watch: float = 0.1, workdir=None,
+                    damping: float = SETTLE_DAMPING) -> dict:
     """Settle ``scene``'s bed, start it again from its checkpoint and from its last frame,
     and compare (see the module docstring).  Figures in SI units."""
     own = workdir is None
     workdir = tempfile.mkdtemp(prefix="pancoat-restart-") if own else os.fspath(workdir)
     try:
         bed = os.path.join(workdir, "bed.h5")
-        settled = settle_bed(scene, bed, settle)
+        settled = settle_bed(scene, bed, settle, damping)
         frame_only = os.path.join(workdir, "bed_frame.h5")     # the same file without a checkpoint
         shutil.copyfile(bed, frame_only)
         runs = {"checkpoint": watch_restart(scene, bed, watch), "frame": watch_restart(scene, frame_only, watch)}
@@ -107,13 +116,15 @@ def main_restart(args) -> int:
     from pancoat.core.scene import load_scene
     from pancoat.resources import SCENES
     scene = load_scene(args.scene or SCENES / "drum_tablets_1500.toml", overrides=args.set or ())
-    res = restart_figures(scene, settle=args.settle, watch=0.1)
+    res = restart_figures(scene, settle=args.settle, watch=0.1,
+                          damping=SETTLE_DAMPING if args.damping is None else args.damping)
     if getattr(args, "json", False):
         json.dump(res, sys.stdout, indent=1)
         print()
         return 0
     s, size = res["settled"], res["size"]
-    print(f"{s['bodies']} {scene.particles.shape}s settled {s['time']:.3g} s with the drum still "
+    print(f"{s['bodies']} {scene.particles.shape}s settled {s['time']:.3g} s with the drum still, Cundall "
+          f"damping {s['damping']:g} but for the last {TAIL:g} s "
           f"(dt = {s['dt']:.3g} s, {s['wall_seconds']:.0f} s wall): largest speed {s['max_speed']:.3g} m/s, "
           f"mean {s['mean_speed']:.2g} m/s, {s['contacts']} contacts")
     print(f"then {res['watch']:g} s with the drum still, started from the saved state; bounds "

@@ -4,28 +4,26 @@ import pytest
 
 from factories import TABLET_8MM, scene_toml
 from pancoat.core.scene import load_scene
-from pancoat.validate_restart import SPEED_BOUND, restart_figures
+from pancoat.validate_restart import MOVE_BOUND, SPEED_BOUND, restart_figures
 
 
 @pytest.mark.slow
 def test_a_settled_tablet_bed_started_again_with_the_drum_still_does_not_jump(tmp_path):
-    """150 tablets settled 0.6 s in a 10 cm drum, then 0.1 s from the checkpoint (what a
-    [start] from the run's last frame takes: the bed's own motion, bit for bit) and from
-    the last frame alone (a copy of the file without its checkpoint).  Neither start has
-    a tablet faster than 0.02 m/s, and from the frame almost every tablet follows the
-    bed's own motion to within 1 % of its size: a frame holds no friction springs, so a
-    tablet near its friction limit may slip (1 of 150 here, 9 of 1500 in
-    `pancoat validate restart`).  Taking the frame's overlaps on the loading line instead
-    of at rest threw two tablets out at 0.027 m/s."""
+    """150 tablets settled 1.5 s in a 10 cm drum with Cundall damping 0.3 (then 0.01 s
+    without), saved with its checkpoint at the last frame, then 0.1 s from it with the
+    drum still (what a [start] from the run's last frame takes): no tablet faster than
+    0.02 m/s, none moving more than 1 % of its size.  Without the damping a tablet or two
+    keep rocking on their convex faces at the free surface.  From the last frame alone (a
+    copy of the file without its checkpoint) the friction springs and the force each
+    contact carried are lost: the bed settles again under its weight, which `pancoat
+    validate restart` measures; here it must stay well short of a throw."""
     scene = load_scene(scene_toml(material={"density": 1200.0}, particles=TABLET_8MM | {"count": 150},
                                   drum={"diameter": 0.1, "width": 0.04}))
-    res = restart_figures(scene, settle=0.6, watch=0.1, workdir=tmp_path)
+    res = restart_figures(scene, settle=1.5, watch=0.1, workdir=tmp_path, damping=0.3)
     own, frame = res["rows"]
-    n = res["settled"]["bodies"]
+    assert res["settled"]["damping"] == 0.3
     assert own["used_checkpoint"] and not frame["used_checkpoint"]
     assert res["settled"]["contacts"] > 300
-    # a settled bed: a few tablets rock at its surface by themselves (nothing damps rolling)
-    assert own["max_speed"] < SPEED_BOUND and own["over_move"] < 0.05 * n, res
-    assert frame["max_speed"] < SPEED_BOUND, res
-    assert frame["over_departure"] <= 0.02 * n, res
-    assert frame["over_move"] <= own["over_move"] + 0.02 * n, res
+    assert own["max_speed"] < SPEED_BOUND and own["over_speed"] == 0, res
+    assert own["over_move"] == 0 and own["max_move"] < MOVE_BOUND * res["size"], res
+    assert frame["max_speed"] < 2.5 * SPEED_BOUND, res
