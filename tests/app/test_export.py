@@ -322,3 +322,22 @@ def test_frame_selection_is_a_python_slice():
     assert select_frames(6, ":", every=4) == [0, 4]
     assert select_frames(6, "-1") == [5]
     assert select_frames(6, "2", every=3) == [2]
+
+
+@needs_vtk
+def test_a_run_started_from_another_exports_without_that_run(tmp_path, capsys):
+    """The glyph shape comes from the run's own [particles]: a [start] naming a run that
+    is gone does not stop the export (the source's path is stored absolute, and only
+    the resume needs it)."""
+    src = _run(tmp_path / "settled.h5", SCENE)
+    scene = tmp_path / "next.toml"
+    scene.write_text(scene_toml(run={"duration": 0.01, "output_interval": 0.005},
+                                particles={k: v for k, v in TABLET_8MM.items()},
+                                drum={"diameter": 0.08, "width": 0.03, "speed_rpm": 10},
+                                start={"from": "settled.h5"}))
+    out = _run(tmp_path / "next.h5", scene.read_text().replace('"settled.h5"', f'"{src}"'))
+    assert load_scene(scene).start.source == str(src)          # relative to the scene file, stored absolute
+    os.remove(src)
+    rc, err = export(out, "--xdmf", "--quiet", capsys=capsys)
+    assert rc == 0, err
+    assert (tmp_path / "next.xdmf").exists() and (tmp_path / "next.glyph.vtk").exists()
