@@ -608,7 +608,9 @@ class Simulation:
         if s.start is not None:
             lines.append(f"start: from {s.start.source}, " + (
                 "its checkpoint (with the contact history)" if s.start.checkpoint else
-                f"frame {s.start.index} (no contact history: each overlap taken as a contact at rest)"))
+                f"frame {s.start.index} (no contact history: each overlap taken as a contact at rest, "
+                "so the bed settles again under its weight, which pancoat validate restart measures; "
+                "the run's checkpoint, at its last state, starts it without that)"))
         if s.drum is not None:
             lines.append(f"drum: {self.settle_reason}; then {s.run.duration:g} s of rotation")
         tang = ("walton incremental slip, K0 = " + (str(mat.tangential_stiffness)
