@@ -666,6 +666,9 @@ class Simulation:
              "integrate": ("; spin in the world frame (isotropic inertia: no gyroscopic term)" if body.isotropic
                            else "; body-frame Euler predictor-corrector (Eq. 2.8-2.16), quaternion"),
              "end_of_step": f"; speed bound {self.speed_limit:.3g} m/s"}
+        if s.drum is not None and s.drum.settle_damping and self.settle_steps:
+            d["integrate"] += (f"; Cundall damping {s.drum.settle_damping:g} in the first {self.settle_steps} "
+                               "steps (the settle phase)")
         if self.contact_table.pair.on == "members":
             d["place_members"] = f"; {body.describe()}"
         liq = s.liquid

@@ -59,6 +59,9 @@ def test_the_damping_leaves_a_free_spin_alone_and_needs_the_settle_phase():
     none = one_sphere(0.5, settle=0.0)
     assert none.settle_steps == 0 and "settle_damping has no effect" in none.explain()
     assert "Cundall damping 0.5" in sim.explain()
+    integrate = [line for line in sim.explain().splitlines() if " integrate " in line]
+    assert len(integrate) == 1 and f"Cundall damping 0.5 in the first {sim.settle_steps} steps" in integrate[0]
+    assert "Cundall" not in [line for line in none.explain().splitlines() if " integrate " in line][0]
 
 
 def test_a_damped_settle_brings_a_bed_to_rest():
