@@ -187,20 +187,18 @@ def test_resume_runs_only_what_is_not_done(four_case, tmp_path):
     (out2 / "summary.csv").write_text("".join(l for l in lines if not l.startswith(no_row + ",")))
     (out2 / "cases" / f"{no_file}.h5").unlink()
     before = {n: (out2 / "cases" / f"{n}.h5").stat().st_mtime_ns for n in kept}
-    t0 = time.monotonic()
     r2 = pancoat("sweep", str(sweep), "-o", str(out2), "--workers", "2", "--json", "--quiet")
-    t_run = time.monotonic() - t0
     assert r2.returncode == 0, r2.stderr
     res = json_of(r2)
     assert (res["ran"], res["skipped"]) == (2, 2)
     assert {n: (out2 / "cases" / f"{n}.h5").stat().st_mtime_ns for n in kept} == before
     assert set(rows_of(out2 / "summary.csv")) == set(names)
-    # everything done now: nothing runs, no cluster is started (against the same machine's
-    # run of two cases on a cluster, so that a loaded machine does not fail it)
-    t0 = time.monotonic()
+    # everything done now: nothing runs, no cluster is started.  The cases phase's wall time
+    # against the same machine's run of two cases on a cluster (a fixed bound fails on a
+    # loaded machine): starting a cluster alone takes seconds.
     r3 = pancoat("sweep", str(sweep), "-o", str(out2), "--json", "--quiet")
     assert r3.returncode == 0 and (json_of(r3)["ran"], json_of(r3)["skipped"]) == (0, 4)
-    assert time.monotonic() - t0 < 0.5 * t_run, (time.monotonic() - t0, t_run)
+    assert json_of(r3)["wall_seconds"] < 0.1 * res["wall_seconds"], (json_of(r3)["wall_seconds"], res["wall_seconds"])
 
 
 def test_results_of_another_sweep_are_not_mistaken_for_this_one(four_case, tmp_path):
