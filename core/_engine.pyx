@@ -153,7 +153,7 @@ cdef enum:
 # checked: get_state() returns every CARRIED_STATE field and set_state() restores them,
 # so that the next step is the one the saving engine would have taken (a checkpoint,
 # core/checkpoint.py, saves them).  Each cdef attribute of Engine is in CARRIED_STATE,
-# STATE_VIEWS or NOT_CARRIED with the reason; tests/core/test_checkpoint.py parses the
+# STATE_VIEWS or NOT_CARRIED with the reason; the checkpoint tests parse the
 # class's declarations and fails on one in none of them.
 CARRIED_STATE = (
     "step", "rebuilds", "drum_angle", "omega", "need_rebuild", "npairs", "capacity",

@@ -40,7 +40,7 @@ PARTICLE_PAIRS = {
         "capsule_capsule", "_capsule.pxd",
         "two capsules: closest points of their axis segments (line contact at the overlap's middle)"),
     # mixed beds are not yet a scene option: these rows' kernels are checked through
-    # core/contact/_probe.pyx (tests/core/test_capsule_kernels.py), not run by the engine
+    # core/contact/_probe.pyx by the capsule kernel tests, not run by the engine
     ("capsule", "sphere"): Kernel("", "_capsule.pxd", "capsule axis segment to the sphere centre"),
     ("capsule", "tablet"): Kernel("", "_capsule.pxd", "capsule axis segment to the tablet's nearest piece"),
     ("multisphere", "multisphere"): Kernel(
