@@ -278,7 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere", "restart"])
     v.add_argument("--json", action="store_true")
     v.add_argument("--scene", help="restart: the bed's scene (default resources/scenes/drum_tablets_1500.toml)")
-    v.add_argument("--settle", type=float, default=3.0, help="restart: settling time with the drum still [s]")
+    v.add_argument("--settle", type=float, default=None,
+                   help="restart: settling time with the drum still [s] (default 3)")
     v.add_argument("--damping", type=float, default=None,
                    help="restart: drum.settle_damping while the bed settles (default 0.3; 0 = none)")
     v.add_argument("--set", action="append", metavar="KEY=VALUE", help="restart: override a scene key (repeatable)")

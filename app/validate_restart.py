@@ -29,6 +29,8 @@ MOVE_BOUND = 0.01
 #: the bed settles with Cundall damping (without it, tablets rocking on their convex faces
 #: at the free surface keep rocking: nothing in the contact laws damps rolling) ...
 SETTLE_DAMPING = 0.3
+#: how long [s] the bed settles by default (the 1500-tablet bed is at rest after 3 s)
+SETTLE = 3.0
 #: ... and then this long [s] without it, at the end of which it is saved
 TAIL = 0.01
 
@@ -83,7 +85,7 @@ def watch_restart(scene, source, watch: float, samples: int = 100) -> dict:
                 wall_seconds=time.perf_counter() - t0)
 
 
-def restart_figures(scene, settle: float = 1.0, watch: float = 0.1, workdir=None,
+def restart_figures(scene, settle: float = SETTLE, watch: float = 0.1, workdir=None,
                     damping: float = SETTLE_DAMPING) -> dict:
     """Settle ``scene``'s bed, start it again from its checkpoint and from its last frame,
     and compare (see the module docstring).  Figures in SI units."""
@@ -116,7 +118,7 @@ def main_restart(args) -> int:
     from pancoat.core.scene import load_scene
     from pancoat.resources import SCENES
     scene = load_scene(args.scene or SCENES / "drum_tablets_1500.toml", overrides=args.set or ())
-    res = restart_figures(scene, settle=args.settle, watch=0.1,
+    res = restart_figures(scene, settle=SETTLE if args.settle is None else args.settle, watch=0.1,
                           damping=SETTLE_DAMPING if args.damping is None else args.damping)
     if getattr(args, "json", False):
         json.dump(res, sys.stdout, indent=1)
