@@ -167,6 +167,7 @@ if variant is None:
     extensions = [
         ext("pancoat.core._engine", "core/_engine.pyx", pgo_compile, pgo_link),
         ext("pancoat.core.contact._probe", "core/contact/_probe.pyx"),
+        ext("pancoat.core._spray", "core/_spray.pyx"),
     ]
     # PANCOAT_ONLY=_probe builds only the extensions whose name contains that text (handy
     # while one kernel is being written); the default builds all.

@@ -1,7 +1,11 @@
-"""``pancoat analyze OUT.h5 [--json] [--plot DIR]``: the drum analysis of a run, printed.
+"""``pancoat analyze OUT.h5 [--json] [--plot DIR]``: the drum analysis of a run, and
+its coating when the scene has [[spray]], printed.
 
-Wiring only; the work is :func:`pancoat.core.analysis.analyze`, the PNGs
-:func:`pancoat.plots.drum_plots`.
+Wiring only; the work is :func:`pancoat.core.analysis.analyze` and
+:func:`pancoat.core.coating_analysis.analyze_coating`, the PNGs
+:func:`pancoat.plots.drum_plots` and :func:`pancoat.coating_plots.coating_plots`.
+``--json`` prints the drum analysis's fields at the top level, as before, and the
+coating's under ``"coating"``.
 """
 from __future__ import annotations
 
@@ -56,22 +60,88 @@ def summary(a) -> str:
     return "\n".join(lines)
 
 
+def _b_err(c) -> float:
+    """b's uncertainty: the larger of the log-log fit's standard error (too small alone:
+    the CoV of successive frames is correlated) and the bootstrap over tablets."""
+    errs = [e for e in (c.b_err, c.b_err_tablets) if e is not None and math.isfinite(e)]
+    return max(errs) if errs else math.nan
+
+
+def coating_summary(c) -> str:
+    """The coating analysis as a few readable lines."""
+    lines = [f"coating: {c.n_particles} {c.shape}s sprayed from t = {c.start_time:.3g} s for "
+             f"{c.spray_duration:.3g} s ({len(c.nozzles)} gun{'s' if len(c.nozzles) != 1 else ''}, "
+             f"a cast every {c.interval * 1e3:.3g} ms)"]
+    lines.append(f"  coat            {_f(c.mass_final_mean, '.3g', ' mg', 1e6)} per tablet = "
+                 f"{_f(c.film_thickness_final_um, '.3g', ' um')} film = {_f(c.weight_gain_final, '.3g', ' %')} "
+                 f"weight gain")
+    lines.append(f"  inter-tablet    CoV {_f(c.cov_final, '.3f')}, CoV sqrt(t) {_f(c.cov_sqrt_t, '.3f', ' s^1/2')}; "
+                 f"fit CoV = a t^-b: b = {_f(c.b, '.3f')} +- {_f(_b_err(c), '.3f')} over {c.fit_points} frames "
+                 f"({c.fit_rule}; +- the larger of the fit's and the tablets' bootstrap standard error)")
+    lines.append(f"  at {c.target_weight_gain:g} % gain    after {_f(c.target_time, '.3g', ' s')} of spray: "
+                 f"CoV {_f(c.cov_at_target_sqrt, '.3f')} (CoV sqrt(t) extrapolated)")
+    for k in ("rays", "zone"):
+        p = c.passes.get(k) or {}
+        if p:
+            res, cyc = p.get("residence") or {}, p.get("cycle") or {}
+            lines.append(f"  passes ({k:<4})   {_f((p.get('passes_per_tablet') or {}).get('mean'), '.3g')} per tablet; residence "
+                         f"{_f(res.get('mean'), '.3g', ' ms', 1e3)} (CoV {_f(res.get('cov'), '.2f')}), cycle "
+                         f"{_f(cyc.get('mean'), '.3g', ' s')} (CoV {_f(cyc.get('cov'), '.2f')}); renewal CoV sqrt(t) "
+                         f"{_f(p.get('renewal_cov_sqrt_t'), '.3f')} (measured / renewal "
+                         f"{_f(p.get('ratio_measured_to_renewal'), '.2f')})")
+    lines.append(f"  intra-tablet    CoV over the map {_f(c.intra_cov_mean, '.3f')}; band/cap per area "
+                 f"{_f(c.band_cap_ratio, '.3f') if c.band_cap_ratio is not None else 'n/a (no band)'}")
+    lines.append(f"  spray           emitted {_f(c.emitted, '.4g', ' g', 1e3)}: on tablets {_f(c.deposited, '.4g', ' g', 1e3)}, "
+                 f"walls {_f(c.wall_loss, '.4g', ' g', 1e3)} (loss {_f(c.spray_loss, '.1f', ' %', 100)}), missed "
+                 f"{_f(c.missed, '.4g', ' g', 1e3)}; balance residual {_f(c.mass_balance_residual, '.3g', ' kg')}")
+    for w in c.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def _has_coating(path) -> bool:
+    import h5py
+    try:
+        with h5py.File(path, "r") as f:
+            return "coating" in f
+    except OSError:
+        return False
+
+
 def main(args) -> int:
     from pancoat.core.analysis import AnalysisError, analyze
     from pancoat.plots import drum_plots
+    drum, coat, drum_error = None, None, None
     try:
-        a = analyze(args.file, bins=args.bins)
+        drum = analyze(args.file, bins=args.bins)
     except AnalysisError as e:
-        print(f"pancoat analyze: {e}", file=sys.stderr)
+        drum_error = e
+    if _has_coating(args.file):
+        from pancoat.core.coating_analysis import CoatingAnalysisError, analyze_coating
+        try:
+            coat = analyze_coating(args.file)
+        except CoatingAnalysisError as e:
+            print(f"pancoat analyze: {e}", file=sys.stderr)
+            return EXIT_INPUT
+    if drum is None and coat is None:
+        print(f"pancoat analyze: {drum_error}", file=sys.stderr)
         return EXIT_INPUT
-    paths = drum_plots(a, args.plot) if args.plot else []
+    paths = drum_plots(drum, args.plot) if args.plot and drum is not None else []
+    if args.plot and coat is not None:
+        from pancoat.coating_plots import coating_plots
+        paths += coating_plots(coat, args.plot)
     if args.json:
-        d = a.to_dict()
+        d = drum.to_dict() if drum is not None else {}
+        if coat is not None:
+            d["coating"] = coat.to_dict()
         d["plots"] = paths
         json.dump(d, sys.stdout, indent=1, allow_nan=False)
         sys.stdout.write("\n")
     else:
-        print(summary(a))
+        if drum is not None:
+            print(summary(drum))
+        if coat is not None:
+            print(coating_summary(coat))
         for p in paths:
             print(f"plot: {p}")
     return EXIT_OK

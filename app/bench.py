@@ -62,9 +62,31 @@ settle_time = 0.0   # prepare() settles and spins itself
 """
 
 
+#: --spray: two flat-fan guns 8 cm above the bed, a quarter of the width from each end
+#: wall, spraying from the end of the untimed preparation; the auto rays are those of a
+#: SPRAY_DURATION spray
+SPRAY_DURATION = 20.0
+SPRAY_GUNS = "".join(f"""
+[[spray]]
+gun_to_bed = 0.08
+axial_position = {y!r}
+pattern = "fan"
+half_angles_deg = [30, 8]
+rate = 6.7e-4
+solids_fraction = 0.15
+start = {{start!r}}
+""" for y in (-0.02625, 0.02625))
+
+
+def spray_scene(count: int, start: float) -> str:
+    """The tablet drum with the two guns of SPRAY_GUNS, starting at ``start`` [s]."""
+    text = drum_scene("tablet", count).replace("duration = 100.0", f"duration = {SPRAY_DURATION!r}")
+    return text + SPRAY_GUNS.replace("{start!r}", repr(float(start)))
+
+
 def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr,
-            threads: int | None = None) -> Simulation:
-    sim = Simulation(load_scene(drum_scene(shape, count)))
+            threads: int | None = None, text: str | None = None) -> Simulation:
+    sim = Simulation(load_scene(text or drum_scene(shape, count)))
     omega = sim.engine.omega
     t0 = time.perf_counter()
     # untimed: every core by default (timing sets its own)
@@ -113,6 +135,59 @@ def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) 
                 chunk_contacts=touching, mean_contacts=float(np.mean(touching)))
 
 
+def time_spray(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) -> dict:
+    """Steps with and without the spray's casts, alternating in pairs of chunks of whole
+    cast intervals on the same bed, so that both see the same machine state: the casts'
+    share of the step time."""
+    sim.engine.set_threads(threads)
+    coater = sim.coater
+    every = coater.cast_every
+    k = max(every, (steps // chunks) // every * every)
+    sim.run(k)                               # warm: the first casts place the guns
+    with_s, without_s, extra = [], [], []
+    for _ in range(chunks):
+        c0 = coater.cast_seconds
+        t1 = time.perf_counter()
+        sim.run(k)
+        with_s.append(time.perf_counter() - t1)
+        extra.append(coater.cast_seconds - c0)
+        sim.coater = None
+        try:
+            t1 = time.perf_counter()
+            sim.run(k)
+            without_s.append(time.perf_counter() - t1)
+        finally:
+            sim.coater = coater
+    share = [a / b - 1.0 for a, b in zip(with_s, without_s)]
+    return dict(threads=threads, steps_per_chunk=k, cast_every=every, rays=list(coater.rays),
+                interval=coater.interval, casts=coater.casts, with_seconds=with_s, without_seconds=without_s,
+                cast_seconds=extra, overhead=float(sum(with_s) / sum(without_s) - 1.0),
+                overhead_chunks=share, cast_share=float(sum(extra) / sum(without_s)))
+
+
+def spray_main(args, threads) -> int:
+    prep = args.settle + args.spin
+    print(f"pancoat bench --spray: {args.count} tablets, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, two fan guns "
+          f"at the auto settings of a {SPRAY_DURATION:g} s spray; cpus here: {os.cpu_count()}; core built for "
+          f"{_engine.INSTRUCTION_SET}{', profile-guided' if _engine.PGO == 'use' else ''}", file=sys.stderr)
+    sim = prepare("tablet", args.count, args.settle, args.spin, text=spray_scene(args.count, prep))
+    c = sim.coater
+    print(f"  casts every {c.cast_every} steps ({c.interval * 1e3:.3g} ms), {' + '.join(map(str, c.rays))} rays per "
+          f"cast, {c.layout.n_bins} map bins", file=sys.stderr)
+    results = [time_spray(sim, args.steps, t) for t in threads]
+    print(f"\n{'threads':>7} {'steps':>7} {'with spray s':>13} {'without s':>10} {'spray adds':>11} "
+          f"{'chunks: min - max':>18} {'in casts':>9}")
+    for r in results:
+        lo, hi = min(r["overhead_chunks"]), max(r["overhead_chunks"])
+        print(f"{r['threads']:>7} {r['steps_per_chunk'] * len(r['with_seconds']):>7} {sum(r['with_seconds']):13.2f} "
+              f"{sum(r['without_seconds']):10.2f} {100 * r['overhead']:10.1f}% {100 * lo:8.1f} - {100 * hi:<6.1f}% "
+              f"{100 * r['cast_share']:8.1f}%")
+    if getattr(args, "json", None):
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
 def ratio_line(sphere: dict, tablet: dict) -> str:
     """The tablet/sphere cost ratio taken apart: how much of it is the tablets' bed
     holding more contacts (it does not dilate as the spheres' does) and how much is each
@@ -125,6 +200,8 @@ def ratio_line(sphere: dict, tablet: dict) -> str:
 
 def main(args) -> int:
     threads = [int(t) for t in str(args.threads).split(",") if t]
+    if getattr(args, "spray", False):
+        return spray_main(args, threads)
     shapes = [s for s in str(getattr(args, "shapes", "sphere,tablet")).split(",") if s]
     unknown = [s for s in shapes if s not in PARTICLES]
     if unknown:

@@ -211,6 +211,11 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_study(args) -> int:
+    if args.output is None:
+        args.output = f"out/{args.name}"
+    if args.name == "coating":
+        from pancoat import study_coating
+        return study_coating.main(args)
     from pancoat import study
     return study.main(args)
 
@@ -295,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     b.add_argument("--shapes", default="sphere,tablet", help="which cases to time: sphere, tablet, capsule "
                    "(comma-separated)")
+    b.add_argument("--spray", action="store_true",
+                   help="time the tablets with two spray guns at the auto settings: steps with and without "
+                        "the casts, back to back on the same bed (the spray's share of the step time)")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
     a.add_argument("file", help="output file of pancoat run (.h5)")
@@ -303,10 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--bins", type=int, default=20, help="bins of the chord distance x in [0, 1]")
     a.set_defaults(func=cmd_analyze)
     s = sub.add_parser("study", help="reproduce a study of the dissertation (runs many scenes)")
-    s.add_argument("name", choices=["thesis-drum"])
+    s.add_argument("name", choices=["thesis-drum", "coating"],
+                   help="thesis-drum: the dissertation's drums; coating: the coating pan over speed, load, zone")
     s.add_argument("--quick", action="store_true",
                    help="narrower drums, shorter rotation, softer polystyrene (labelled in the report)")
-    s.add_argument("-o", "--output", default="out/thesis-drum", help="directory for runs and the report")
+    s.add_argument("-o", "--output", default=None, help="directory for runs and the report (default out/NAME)")
     s.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores)")
     s.add_argument("--only", help="comma-separated case names to run (default: all of the study)")
     s.add_argument("--reuse", action="store_true", help="reuse complete runs already in the output directory")

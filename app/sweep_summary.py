@@ -22,6 +22,7 @@ BASIC = ("particles", "frames", "steps", "final_time", "wall_time", "final_kinet
 UNITS = {
     "final_time": "s", "wall_time": "s", "final_kinetic_energy": "J",
     "angle_mean": "deg", "angle_std": "deg", "steady_time": "s", "surface_speed_mean": "m/s",
+    "coating.cov_sqrt_t": "s^1/2", "coating.weight_gain_final": "%", "coating.film_thickness_final_um": "um",
 }
 #: columns of a row that are not outputs
 FIXED = ("case", "status", "exit_code", "error")
@@ -31,6 +32,10 @@ NOT_PLOTTED = ("exit_code", "particles", "frames", "steps", "final_time")
 #: the per-frame series and profiles stay in the analysis, not the table
 ANALYSIS_SCALARS = ("steady", "steady_time", "angle_mean", "angle_std", "froude", "regime",
                     "fill_fraction_asked", "fill_fraction_reached")
+#: the scalar outputs of CoatingAnalysis (core/coating_analysis.py) a case with [[spray]]
+#: records, as coating.<name>
+COATING_SCALARS = ("cov_final", "cov_sqrt_t", "b", "b_err", "weight_gain_final", "film_thickness_final_um",
+                   "intra_cov_mean", "band_cap_ratio", "spray_loss")
 
 
 # --------------------------------------------------------------------- one case
@@ -75,6 +80,19 @@ def case_outputs(path, analyse: bool = True) -> tuple[dict, str]:
                                      _steady_mean(d.get("time"), d.get("mean_speed"), d.get("steady_time"),
                                                   d.get("rotation_start") or 0.0))
         out["warnings"] = "; ".join(str(w) for w in d.get("warnings") or ())
+    if analyse and scene.sprays and out["particles"] > 0:
+        try:
+            from pancoat.core.coating_analysis import analyze_coating
+            c = analyze_coating(str(path)).to_dict()
+        except Exception as e:      # the run is kept; the table says why it has no coating analysis
+            return out, f"coating analysis failed: {type(e).__name__}: {e}"
+        for key in COATING_SCALARS:
+            if _is_scalar(c.get(key)):
+                out[f"coating.{key}"] = c.get(key)
+        for zone in ("rays", "zone"):
+            ratio = (c.get("passes") or {}).get(zone, {}).get("ratio_measured_to_renewal")
+            if _is_scalar(ratio):
+                out[f"coating.renewal_ratio_{zone}"] = ratio
     return out, note
 
 

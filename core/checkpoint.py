@@ -29,10 +29,14 @@ Layout (format_version 1; extend it, never rename)::
                 name order), complete = true (written last)
     /engine     Engine.get_state(): one dataset per CARRIED_STATE field, and nthreads
     /state      Simulation.state: the SIM_CARRIED arrays (N x 3..9)
+    /coating    with [[spray]] only: core/spray.py Coater.get_state() (the ray counts per
+                particle, region, map bin and gun, the casts so far, the placed guns,
+                and both pass trackers with their closed passes)
     /settled    attrs: the settle report (Simulation.settled), once the settle ended
 
 The run's RNG is used only to place the random fill before the first step, so no RNG
-state is carried.
+state is carried; the spray's rays are drawn from (seed, gun, cast number), so the cast
+count is their whole state.
 """
 from __future__ import annotations
 
@@ -109,7 +113,10 @@ def capture(sim, frames: int, at_frame: int, version: str) -> tuple[dict, dict]:
                  cutoff=float(sim.engine.cutoff), **build_identity())
     if sim.settled:
         attrs["settled"] = json.dumps(sim.settled)
-    return attrs, {"engine": {k: np.asarray(v) for k, v in eng.items()}, "state": state}
+    groups = {"engine": {k: np.asarray(v) for k, v in eng.items()}, "state": state}
+    if getattr(sim, "coater", None) is not None:
+        groups["coating"] = sim.coater.get_state()
+    return attrs, groups
 
 
 def _fsync(path: str, directory: bool = False) -> None:
@@ -160,6 +167,7 @@ class Checkpoint:
     attrs: dict
     engine: dict
     state: dict
+    coating: dict | None = None      # Coater.get_state() of a run with [[spray]]
 
     @property
     def frames(self) -> int:
@@ -201,14 +209,16 @@ def read_checkpoint(path) -> Checkpoint:
             if attrs.get("format_version") != FORMAT_VERSION:
                 raise CheckpointError(f"{path} has checkpoint format {attrs.get('format_version')}; this "
                                       f"pancoat reads format {FORMAT_VERSION}")
-            groups = {g: {k: f[g][k][()] for k in f[g]} for g in ("engine", "state")}
+            groups = {g: {k: f[g][k][()] for k in f[g]} for g in ("engine", "state", "coating") if g in f}
+            if "engine" not in groups or "state" not in groups:
+                raise KeyError("engine or state group missing")
     except CheckpointError:
         raise
     except (OSError, KeyError, ValueError) as e:
         raise CheckpointError(f"{path} is unreadable, truncated or corrupt ({' '.join(str(e).split())})") from None
     if _digest(attrs, groups) != attrs.get("sha256"):
         raise CheckpointError(f"{path} is corrupt (its sha256 does not match its contents)")
-    return Checkpoint(path, attrs, groups["engine"], groups["state"])
+    return Checkpoint(path, attrs, groups["engine"], groups["state"], groups.get("coating"))
 
 
 class Checkpointer:
@@ -251,6 +261,10 @@ def restore(sim, ck: Checkpoint) -> None:
         raise CheckpointError(f"{ck.path}: {e}") from None
     sim.start_step = int(ck.attrs["start_step"])
     sim.settled = ck.settled
+    if getattr(sim, "coater", None) is not None:
+        if ck.coating is None:
+            raise CheckpointError(f"{ck.path} holds no coating state, but the scene has [[spray]]")
+        sim.coater.set_state(ck.coating)
 
 
 def scene_difference(a, b) -> tuple | None:

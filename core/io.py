@@ -16,6 +16,16 @@ root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_second
              names, nothing renamed); time, drum_angle, contacts and energy always are.
 /contacts    counts (F,K), attr pairs = the K column names
 /energy      time, kinetic, potential
+/coating     only with [[spray]] (core/spray.py): mass (F,N) kg of solids, hits (F,N) rays,
+             region_mass (F,N,3) upper cap, lower cap, band (spheres: all in column 0),
+             emitted, wall_loss, missed (F) kg cumulative; per gun nozzle_emitted,
+             nozzle_particles, nozzle_wall_loss, nozzle_missed (F,K) kg; cast_count (F);
+             map (N,B) kg and map_hits (N,B) rays per body-frame bin at the last frame,
+             its attrs the bin layout (core/spray_bins.py); passes_rays and passes_zone
+             (M,3) particle, t_in, t_out [s] of each closed spray-zone pass; attrs ray_mass,
+             interval, rays, solids_rate, film_density, start_time, stop_time, nozzle_positions,
+             nozzle_directions.  Every mass is a whole number of rays times ray_mass, so
+             emitted = sum(mass) + wall_loss + missed holds exactly.
 Datasets are chunked one frame per chunk, shuffled and gzip-compressed, and resizable
 along F.  The file is flushed after every frame, so a run stopped by Ctrl-C, SIGTERM or
 a numerical failure leaves a readable file with ``complete = False``.
@@ -98,6 +108,7 @@ class RunWriter:
         self.e_time = _series(e, "time")
         self.kinetic = _series(e, "kinetic")
         self.potential = _series(e, "potential")
+        self.coating = _CoatingOut(f, sim) if getattr(sim, "coater", None) is not None else None
         self.frames = 0
         self.last_time = None        # the time of the last frame written [s]
         self._base = (0.0, 0.0)      # engine and frame seconds of earlier sessions
@@ -124,6 +135,13 @@ class RunWriter:
                 f.close()
                 raise ValueError(f"{path}: {ds.name} holds {ds.shape[0]} frames, fewer than {frames}")
             ds.resize((frames,) + ds.shape[1:])
+        self.coating = None
+        if getattr(sim, "coater", None) is not None:
+            if "coating" not in f:
+                f.close()
+                raise ValueError(f"{path}: has no /coating group, but the scene has [[spray]]")
+            self.coating = _CoatingOut(f, sim, create=False)
+            self.coating.cut(frames)
         self.frames = frames
         self.last_time = float(self.time[frames - 1]) if frames else None
         a = f.attrs
@@ -158,6 +176,8 @@ class RunWriter:
         self.e_time[i] = frame["time"]
         self.kinetic[i] = frame["kinetic"]
         self.potential[i] = frame["potential"]
+        if self.coating is not None:
+            self.coating.write(i, frame)
         self.frames = i + 1
         self.last_time = frame["time"]
         settled = getattr(self.sim, "settled", None)
@@ -184,6 +204,8 @@ class RunWriter:
         if self.f is None:
             return
         self._stamp()
+        if self.coating is not None:
+            self.coating.finish()
         self.f.attrs["complete"] = bool(complete)
         if failure:
             self.f.attrs["failure"] = failure
@@ -198,12 +220,100 @@ class RunWriter:
         return False
 
 
+class _CoatingOut:
+    """The /coating group of a run with [[spray]] (see the module docstring)."""
+
+    PER_GUN = ("nozzle_emitted", "nozzle_particles", "nozzle_wall_loss", "nozzle_missed")
+
+    def __init__(self, f, sim, create: bool = True):
+        self.sim, c = sim, sim.coater
+        n, k = sim.n, len(c.nozzles)
+        if create:
+            g = f.create_group("coating")
+            _framed(g, "mass", n, 0)
+            _framed(g, "hits", n, 0, dtype="i8")
+            _framed(g, "region_mass", n, 3)
+            for name in ("emitted", "wall_loss", "missed"):
+                _series(g, name)
+            _series(g, "cast_count", dtype="i8")
+            for name in self.PER_GUN:
+                g.create_dataset(name, shape=(0, k), maxshape=(None, k), dtype="f8", chunks=(256, k))
+            for name, dtype in (("map", "f8"), ("map_hits", "i8")):
+                g.create_dataset(name, data=np.zeros((n, c.layout.n_bins), dtype))
+            for key, value in c.layout.attrs().items():
+                g["map"].attrs[key] = value
+            for name in ("passes_rays", "passes_zone"):
+                g.create_dataset(name, shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(1024, 3))
+            g.attrs["pass_columns"] = np.array(["particle", "t_in", "t_out"], dtype=h5py.string_dtype())
+            g.attrs["ray_mass"] = c.ray_mass
+            g.attrs["interval"] = c.interval
+            g.attrs["rays"] = np.array(c.rays, np.int64)
+            g.attrs["solids_rate"] = np.array([nz.solids_rate for nz in c.nozzles])
+            g.attrs["film_density"] = c.film_density
+            g.attrs["start_time"] = np.array([nz.start for nz in c.nozzles])
+            g.attrs["stop_time"] = np.array([min(nz.stop, c.total) for nz in c.nozzles])
+            g.attrs["interval_reason"] = c.interval_reason
+            g.attrs["rays_reason"] = c.rays_reason
+        self.g = f["coating"]
+        self._stamp_nozzles()
+
+    def _stamp_nozzles(self):
+        c = self.sim.coater
+        self.g.attrs["nozzle_positions"] = np.array([nz.position for nz in c.nozzles])
+        self.g.attrs["nozzle_directions"] = np.array([nz.direction for nz in c.nozzles])
+
+    def cut(self, frames: int) -> None:
+        g = self.g
+        for name in ("mass", "hits", "region_mass", "emitted", "wall_loss", "missed", "cast_count", *self.PER_GUN):
+            ds = g[name]
+            ds.resize((frames,) + ds.shape[1:])
+        self._passes()
+
+    def write(self, i: int, frame: dict) -> None:
+        g, c = self.g, self.sim.coater
+        co = frame["coating"]
+        m = c.ray_mass
+        for name in ("mass", "hits", "region_mass", "emitted", "wall_loss", "missed", "cast_count", *self.PER_GUN):
+            ds = g[name]
+            ds.resize((i + 1,) + ds.shape[1:])
+        g["hits"][i] = co["hits"]
+        g["mass"][i] = co["hits"] * m
+        g["region_mass"][i] = co["region_hits"] * m
+        nc = co["nozzle_counts"]
+        g["emitted"][i] = nc[:, 0].sum() * m
+        g["wall_loss"][i] = nc[:, 2:5].sum() * m
+        g["missed"][i] = nc[:, 5].sum() * m
+        g["cast_count"][i] = co["casts"]
+        g["nozzle_emitted"][i] = nc[:, 0] * m
+        g["nozzle_particles"][i] = nc[:, 1] * m
+        g["nozzle_wall_loss"][i] = nc[:, 2:5].sum(axis=1) * m
+        g["nozzle_missed"][i] = nc[:, 5] * m
+        self.finish()
+
+    def finish(self) -> None:
+        """The map, the closed passes and the placed nozzles as they are now."""
+        c = self.sim.coater
+        self.g["map_hits"][...] = c.map_hits
+        self.g["map"][...] = c.map_hits * c.ray_mass
+        self._passes()
+        self._stamp_nozzles()
+
+    def _passes(self) -> None:
+        c = self.sim.coater
+        for name, p in (("passes_rays", c.rays_passes), ("passes_zone", c.zone_passes)):
+            tab = p.table()
+            ds = self.g[name]
+            ds.resize((len(tab), 3))
+            if len(tab):
+                ds[...] = tab
+
+
 def read_run(path) -> dict:
     """The whole file as numpy arrays and attrs (small runs, tests, analysis)."""
     out = {}
     with h5py.File(path, "r") as f:
         out["attrs"] = dict(f.attrs)
-        for g in ("particles", "frames", "contacts", "energy"):
+        for g in ("particles", "frames", "contacts", "energy") + (("coating",) if "coating" in f else ()):
             out[g] = {k: f[g][k][()] for k in f[g]}
             out[g + "_attrs"] = dict(f[g].attrs)
     return out

@@ -20,6 +20,10 @@ Schema (SI units throughout)::
                  limiting_separation, rupture_distance, wet_walls      (optional)
     [output]     fields, interval   (which frame fields to write, and how often)
     [start]      from, frame        (start from a saved state of another run; optional)
+    [[spray]]    position, direction | gun_to_bed, axial_position; pattern, half_angles_deg,
+                 half_angle_deg, fan_along, distribution, sigma_deg, profile, rate,
+                 solids_fraction, start, stop     (spray nozzles; optional)
+    [coating]    film_density, interval, rays, map_sectors   (with [[spray]] only)
 
 The rows of :data:`SCHEMA` (key, kind, default) are the single source of the keys,
 their types, ranges and defaults; cross-key rules are the short ``checks`` functions
@@ -88,6 +92,8 @@ __all__ = [
     "FRAME_FIELDS",
     "Liquid",
     "Start",
+    "Spray",
+    "Coating",
     "load_scene",
     "SCHEMA",
     "DEFAULT_PACKING_FRACTION",
@@ -312,6 +318,27 @@ class Vector3(Kind):
             n = math.sqrt(n2)
             v = (v[0] / n, v[1] / n, v[2] / n)
         return v
+
+    def emit(self, value):
+        return list(value)
+
+
+class Pair(Kind):
+    """Two finite numbers, each checked by ``real``, stored as a tuple; with
+    ``single_ok`` one number stands for both."""
+
+    def __init__(self, real: Real, *, single_ok=False):
+        self.real, self.single_ok = real, single_ok
+        self.allowed = f"a list of 2 numbers {real.range}".strip() + (" (or one number)" if single_ok else "")
+
+    def parse(self, value, path):
+        if self.single_ok and _is_number(value):
+            x = self.real.parse(value, path)
+            return (x, x)
+        if not isinstance(value, list) or len(value) != 2 or not all(_is_number(v) for v in value):
+            got = _type_name(value) if not isinstance(value, list) else f"a list of {len(value)} items"
+            raise _err(path, value, f"must be {self.allowed} (got {got})")
+        return tuple(self.real.parse(x, path) for x in value)
 
     def emit(self, value):
         return list(value)
@@ -889,6 +916,101 @@ class Start:
     index: int = field(default=-1, compare=False)
 
 
+#: [[spray]] start: "settled" = when the drum starts turning; "steady" = a settle-free
+#: estimate of when the cascading layer is established: STEADY_TURN of a revolution after
+#: the drum starts, and at least STEADY_MIN seconds
+SPRAY_STEADY_TURN = 0.25
+SPRAY_STEADY_MIN = 1.0
+
+
+@dataclass(frozen=True)
+class Spray:
+    """One ``[[spray]]`` nozzle, fixed in the lab frame (the drum turns under it).
+
+    Attributes
+    ----------
+    position, direction : tuple of float or None
+        Nozzle [m] and aim (unit); None when placed by ``gun_to_bed``.
+    gun_to_bed : float [m] or None
+        Placement by distance: on the normal to the fitted bed surface through its
+        mid-chord point, this far above it, aimed at it (core/spray.py ``place``).
+    axial_position : float [m] or None
+        y of a ``gun_to_bed`` nozzle (None for one placed by position).
+    pattern : "fan" | "cone"
+    half_angles_deg : (along, across) [deg], fan; half_angle_deg [deg], cone
+        The fan is an elliptical cone: a ray at angles (a, c) from the aim, along and
+        across the fan, is inside when (tan a / tan A)^2 + (tan c / tan C)^2 <= 1.
+    fan_along : unit vector
+        The fan's long axis, projected normal to the aim (default the drum axis).
+    distribution : "uniform" | "gaussian" | "csv"
+        Spray mass per solid angle over the pattern: uniform; exp(-(a/s_a)^2/2 -
+        (c/s_c)^2/2) with ``sigma_deg`` (s_a, s_c); or the measured ``profile``.
+    profile : str or None
+        CSV of a measured pattern (absolute path): two columns, angle from the aim
+        [deg] (along the fan for a fan) and relative mass per solid angle.
+    profile_table : tuple of (angle_deg, weight)
+        The CSV as read at load.
+    rate : float [kg/s]
+        Coating suspension per gun.
+    solids_fraction : float
+        Mass fraction of solids in the suspension; deposited mass is solids.
+    start, stop : float [s] or "settled" / "steady"
+        When the gun sprays (simulated time; see SPRAY_STEADY_TURN).
+    """
+
+    position: tuple | None
+    direction: tuple | None
+    gun_to_bed: float | None
+    axial_position: float | None
+    pattern: str
+    half_angles_deg: tuple | None
+    half_angle_deg: float | None
+    fan_along: tuple
+    distribution: str
+    sigma_deg: tuple | None
+    profile: str | None
+    rate: float
+    solids_fraction: float
+    start: Any
+    stop: float
+    profile_table: tuple = field(default=(), compare=False, repr=False)
+
+    @property
+    def half_angles(self) -> tuple:
+        """(along, across) half-angles [deg]; a cone's are equal."""
+        if self.pattern == "cone":
+            return (self.half_angle_deg, self.half_angle_deg)
+        return self.half_angles_deg
+
+    @property
+    def solids_rate(self) -> float:
+        """Solids sprayed [kg/s]."""
+        return self.rate * self.solids_fraction
+
+
+@dataclass(frozen=True)
+class Coating:
+    """``[coating]``: how deposition by ray casting is resolved (with [[spray]] only).
+
+    Attributes
+    ----------
+    film_density : float [kg/m^3]
+        Deposited solids as a film: thickness = mass / (film_density * area).
+    interval : float [s] or "auto"
+        Time between ray casts (core/spray.py ``auto_interval``).
+    rays : int or "auto"
+        Rays per cast of the gun with the smallest solids rate; the others cast in
+        proportion, so that every ray carries the same mass (core/spray.py ``auto_rays``).
+    map_sectors : int
+        Azimuthal sectors of each tablet's body-frame coating map (core/spray_bins.py).
+    """
+
+    film_density: float = 1300.0
+    interval: Any = "auto"
+    rays: Any = "auto"
+    map_sectors: int = 8
+
+
 @dataclass(frozen=True)
 class Scene:
     """A validated scene; build it with :func:`load_scene`.
@@ -906,6 +1028,10 @@ class Scene:
         Liquid bridges; None = a dry scene (no liquid code runs).
     start : Start or None
         Start from a saved state of another run (no [[body]], no random fill).
+    sprays : tuple of Spray
+        Spray nozzles; () = no coating (no ray code runs, no coating state).
+    coating : Coating or None
+        Deposition settings; None exactly when there is no [[spray]].
     source_path : pathlib.Path or None
         The file it came from (not part of equality).
     """
@@ -920,6 +1046,8 @@ class Scene:
     liquid: Liquid | None = None
     output: Output = field(default_factory=lambda: Output(FRAME_FIELDS, None))
     start: Start | None = None
+    sprays: tuple = ()
+    coating: Coating | None = None
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -1242,6 +1370,170 @@ START = Table("start", (
 ), build=lambda v: Start(source=v["from"], frame=v["frame"]))
 
 
+def _read_profile(file: str, path: str) -> tuple:
+    """A measured spray pattern: CSV rows (angle from the aim [deg], relative mass per
+    solid angle), angles increasing from 0; a header line is skipped."""
+    key = f"{path}.profile"
+    try:
+        with open(file, encoding="utf-8") as fh:
+            lines = [ln.strip() for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    except (OSError, UnicodeDecodeError) as e:
+        raise _err(key, file, f"cannot read the profile ({getattr(e, 'strerror', None) or e})") from None
+    table = []
+    for k, ln in enumerate(lines):
+        cells = [c.strip() for c in ln.replace(";", ",").split(",")]
+        try:
+            a, w = float(cells[0]), float(cells[1])
+        except (ValueError, IndexError):
+            if k == 0:
+                continue             # a header
+            raise _err(key, file, f"line {k + 1} ({ln!r}) is not two numbers: angle_deg, weight") from None
+        if not (math.isfinite(a) and math.isfinite(w)) or w < 0 or a < 0:
+            raise _err(key, file, f"line {k + 1}: angles and weights must be finite and >= 0")
+        table.append((a, w))
+    if len(table) < 2:
+        raise _err(key, file, "needs at least two rows (angle_deg, weight)")
+    angles = [a for a, _ in table]
+    if any(b <= a for a, b in zip(angles, angles[1:])):
+        raise _err(key, file, "angles must increase from row to row")
+    if not any(w > 0 for _, w in table):
+        raise _err(key, file, "all weights are zero")
+    return tuple(table)
+
+
+def _check_spray(v, path):
+    """One [[spray]]: placed by position and direction or by gun_to_bed, the pattern's own
+    angles, the distribution's own keys, and a start before the stop."""
+    placed = v["position"] is not None or v["direction"] is not None
+    if v["gun_to_bed"] is not None and placed:
+        which = "position" if v["position"] is not None else "direction"
+        raise _err(f"{path}.{which}", v[which], "cannot be combined with gun_to_bed (give position and "
+                   "direction, or gun_to_bed)")
+    if v["gun_to_bed"] is None:
+        for k in ("position", "direction"):
+            if v[k] is None:
+                raise _err(f"{path}.{k}", _ABSENT, "required (or place the nozzle with gun_to_bed [m])")
+        if v["axial_position"] is not None:
+            raise _err(f"{path}.axial_position", v["axial_position"], "only with gun_to_bed (position gives y)")
+    elif v["axial_position"] is None:
+        v["axial_position"] = 0.0
+    fan = v["pattern"] == "fan"
+    own, other = ("half_angles_deg", "half_angle_deg") if fan else ("half_angle_deg", "half_angles_deg")
+    if v[other] is not None:
+        raise _err(f"{path}.{other}", v[other], f'not for pattern = "{v["pattern"]}" (it takes {own})')
+    if v[own] is None:
+        v[own] = (35.0, 8.0) if fan else 20.0
+    if v["distribution"] == "gaussian":
+        if v["sigma_deg"] is None:
+            raise _err(f"{path}.sigma_deg", _ABSENT, 'required for distribution = "gaussian" (the width [deg], '
+                       "one number or [along, across])")
+    elif v["sigma_deg"] is not None:
+        raise _err(f"{path}.sigma_deg", v["sigma_deg"], 'only for distribution = "gaussian"')
+    if v["distribution"] == "csv":
+        if v["profile"] is None:
+            raise _err(f"{path}.profile", _ABSENT, 'required for distribution = "csv" (a CSV file: angle_deg, weight)')
+        table = _read_profile(v["profile"], path)
+        limit = v["half_angles_deg"][0] if fan else v["half_angle_deg"]
+        if table[0][0] > 0.0 or table[-1][0] < limit:
+            raise _err(f"{path}.profile", v["profile"], f"covers {table[0][0]:g}-{table[-1][0]:g} deg: it must "
+                       f"span 0 to the half-angle {limit:g} deg")
+        v["profile_table"] = table
+    elif v["profile"] is not None:
+        raise _err(f"{path}.profile", v["profile"], 'only for distribution = "csv"')
+    start = v["start"]
+    if not isinstance(start, str) and start >= v["stop"]:
+        raise _err(f"{path}.stop", v["stop"], f"must be after start = {_toml_value(start)}")
+
+
+SPRAY = Table("spray", (
+    Row("position", Vector3(), None, "nozzle [m], lab frame"),
+    Row("direction", Vector3(unit=True), None, "aim (normalised)"),
+    Row("gun_to_bed", Real(0, lo_open=True), None,
+        "instead of position/direction: distance above the fitted bed surface's mid-chord point [m]"),
+    Row("axial_position", Real(), None, "y of a gun_to_bed nozzle [m]; default 0"),
+    Row("pattern", Choice("fan", "cone"), "fan", "flat fan (elliptical cone) or full cone"),
+    Row("half_angles_deg", Pair(Real(0, 90, lo_open=True, hi_open=True)), None,
+        "fan: half-angles along and across [deg]; default [35, 8]"),
+    Row("half_angle_deg", Real(0, 90, lo_open=True, hi_open=True), None, "cone: half-angle [deg]; default 20"),
+    Row("fan_along", Vector3(unit=True), (0.0, 1.0, 0.0), "fan: long axis (default the drum axis)"),
+    Row("distribution", Choice("uniform", "gaussian", "csv"), "uniform", "mass per solid angle over the pattern"),
+    Row("sigma_deg", Pair(Real(0, lo_open=True), single_ok=True), None, "gaussian: width [deg] or [along, across]"),
+    Row("profile", FilePath(), None, "csv: measured pattern (angle_deg, weight), relative to the scene file"),
+    Row("rate", Real(0, lo_open=True), REQUIRED, "coating suspension per gun [kg/s] (1 g/min = 1.667e-5 kg/s)"),
+    Row("solids_fraction", Real(0, 1, lo_open=True), REQUIRED, "mass fraction of solids in the suspension"),
+    Row("start", ChoiceOrReal(Choice("settled", "steady"), Real(0)), "steady",
+        'when the gun starts [s], "settled" (drum starts turning) or "steady" (a quarter turn later, >= 1 s)'),
+    Row("stop", Real(0, lo_open=True), 1e9, "when the gun stops [s]"),
+), build=lambda v: Spray(**v), checks=(_check_spray,))
+
+COATING = Table("coating", (
+    Row("film_density", Real(0, lo_open=True), 1300.0, "density of the dry film [kg/m^3]"),
+    Row("interval", ChoiceOrReal(Choice("auto"), Real(0, lo_open=True)), "auto", 'time between ray casts [s] or "auto"'),
+    Row("rays", ChoiceOrReal(Choice("auto"), Real(1)), "auto", 'rays per cast of the smallest gun, or "auto"'),
+    Row("map_sectors", Integer(1), 8, "azimuthal sectors of the body-frame coating map"),
+), build=lambda v: Coating(**v), checks=(lambda v, path: _check_rays(v),))
+
+
+def _check_rays(v):
+    r = v["rays"]
+    if r != "auto":
+        if float(r) != int(r):
+            raise _err("coating.rays", r, 'must be a whole number or "auto"')
+        v["rays"] = int(r)
+
+
+def _particle_count(v) -> int:
+    drum, part = v["drum"], v["particles"]
+    if v["start"] is not None:
+        return v["start"].count
+    if v["body"]:
+        return len(v["body"])
+    if part.count is not None:
+        return part.count
+    if drum is not None and drum.fill_fraction is not None:
+        return drum.particle_count_for_fill(part.geometry.volume)
+    return 0
+
+
+def _check_sprays(v, path):
+    """[[spray]] against the rest of the scene: nozzles inside the drum, a bed to place a
+    gun_to_bed nozzle on, [coating] only with a spray.  (Every shape takes sprays; a
+    multi-sphere tablet is traced as the exact tablet it fills.)"""
+    sprays, drum, part = v["spray"], v["drum"], v["particles"]
+    if not sprays:
+        if v["coating"] is not None:
+            raise _err("coating", _ABSENT, "needs at least one [[spray]] nozzle")
+        return
+    if v["coating"] is None:
+        v["coating"] = Coating()
+    for i, sp in enumerate(sprays):
+        where = f"spray[{i}]"
+        if sp.gun_to_bed is not None:
+            if drum is None:
+                raise _err(f"{where}.gun_to_bed", sp.gun_to_bed, "needs a [drum] (it is measured from the bed surface)")
+            from .analysis import MIN_PARTICLES
+            count = _particle_count(v)
+            if count < MIN_PARTICLES:
+                raise _err(f"{where}.gun_to_bed", sp.gun_to_bed, f"needs a bed surface to measure from: at least "
+                           f"{MIN_PARTICLES} particles (the scene has {count}); give position and direction")
+            if sp.gun_to_bed >= drum.diameter:
+                raise _err(f"{where}.gun_to_bed", sp.gun_to_bed, f"puts the nozzle outside the drum (diameter "
+                           f"{_toml_value(drum.diameter)} m)")
+            if abs(sp.axial_position) >= drum.width / 2:
+                raise _err(f"{where}.axial_position", sp.axial_position,
+                           f"must lie inside the drum, |y| < width/2 = {drum.width / 2:.6g} m")
+        elif drum is not None:
+            x, y, z = sp.position
+            if math.hypot(x, z) >= drum.radius or abs(y) >= drum.width / 2:
+                raise _err(f"{where}.position", sp.position, f"is outside the drum (radius {drum.radius:.6g} m, "
+                           f"|y| < {drum.width / 2:.6g} m)")
+        if sp.pattern == "fan" and sp.direction is not None:
+            a, d = sp.fan_along, sp.direction
+            if abs(a[0] * d[0] + a[1] * d[1] + a[2] * d[2]) > 0.999:
+                raise _err(f"{where}.fan_along", a, "is parallel to the direction: the fan's long axis must "
+                           "have a part normal to the aim")
+
+
 def _check_start(v, path):
     """[start]: the saved state exists and fits this scene's particles (read by
     core/checkpoint.py ``resolve_start``, which raises the SceneError); the resolved
@@ -1263,7 +1555,7 @@ def _check_start(v, path):
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
                  floor=v["floor"], drum=v["drum"], gravity=v["gravity"], liquid=v["liquid"],
-                 output=v["output"], start=v["start"])
+                 output=v["output"], start=v["start"], sprays=v["spray"], coating=v["coating"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -1278,7 +1570,9 @@ SCHEMA = Table("", (
     Row("liquid", SubTable(LIQUID), None),
     Row("output", SubTable(OUTPUT), {}),
     Row("start", SubTable(START), None),
-), build=_build_scene, checks=(_check_start, _check_scene))
+    Row("spray", ArrayOfTables(SPRAY), (), attr="sprays"),
+    Row("coating", SubTable(COATING), None),
+), build=_build_scene, checks=(_check_start, _check_scene, _check_sprays))
 
 
 # --------------------------------------------------------------------- TOML writing
@@ -1446,5 +1740,8 @@ def load_scene(source, overrides=()) -> Scene:
         # relative to the scene file, stored absolute so that the run's own copy of the
         # scene finds it from any working directory
         start["from"] = os.path.abspath(path.parent / Path(start["from"]).expanduser())
+    for sp in raw.get("spray", ()) if isinstance(raw.get("spray"), list) else ():
+        if path is not None and isinstance(sp, dict) and isinstance(sp.get("profile"), str) and sp["profile"]:
+            sp["profile"] = os.path.abspath(path.parent / Path(sp["profile"]).expanduser())
     scene = SCHEMA.parse(raw, "")
     return dataclasses.replace(scene, source_path=path)

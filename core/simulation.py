@@ -316,6 +316,13 @@ class Simulation:
         self._count_index = [0, 1, 2, 3, 4] if body.has_rims else [0, 3]
         self.count_columns = tuple(COUNT_COLUMNS[k] for k in self._count_index)
         self._plan_settling()
+        #: the spray guns and their coating state (core/spray.py); None without [[spray]]:
+        #: no ray code runs and no coating state is allocated
+        self.interval_stages = stages.between_steps(scene)
+        self.coater = None
+        if scene.sprays:
+            from .spray import Coater
+            self.coater = Coater(self)
         self.energy_source = drum is not None and self.omega != 0.0
         self.initial_energy, self.energy_margin = self._energy_budget()
         self.pose_step = 0               # the step whose pose start_overlaps measured
@@ -488,8 +495,24 @@ class Simulation:
         """Advance ``steps`` steps (GIL released inside); raise NumericalFailure on trouble.
 
         The first ``settle_steps`` steps run with the drum still; the step that ends them
-        records :meth:`settle_report` in ``self.settled`` and starts the drum."""
+        records :meth:`settle_report` in ``self.settled`` and starts the drum.  With
+        [[spray]] the guns cast their rays every ``coater.cast_every`` steps, between
+        steps (the stage "spray" of stages.between_steps)."""
         steps = int(steps)
+        c = self.coater
+        if c is None:
+            self._run_steps(steps)
+            return
+        if self.step == 0 and c.casts == 0 and c.due(0):
+            c.cast(0.0)
+        while steps > 0:
+            k = min(steps, c.next_cast_step(self.step) - self.step)
+            self._run_steps(k)
+            steps -= k
+            if c.due(self.step):
+                c.cast(self.time)
+
+    def _run_steps(self, steps: int) -> None:
         while steps > 0 and self.step < self.settle_steps:
             k = min(steps, self.settle_steps - self.step)
             self.engine.damping = self.scene.drum.settle_damping
@@ -597,6 +620,9 @@ class Simulation:
                    kinetic=ke, potential=pe)
         for name in (self.FRAME_SOURCES if fields is None else fields):
             out[name] = s[self.FRAME_SOURCES[name]].copy()
+        if self.coater is not None:
+            out["coating_mass"] = self.coater.mass()
+            out["coating"] = self.coater.frame()
         return out
 
     # ---------------------------------------------------------------- reporting
@@ -629,6 +655,10 @@ class Simulation:
         lines.append("stages, in step order (what the engine runs):")
         for k, name in enumerate(self.engine.stages):
             lines.append(f"  {k + 1} {name:<17} {stages.WHAT[name]}" + detail.get(name, ""))
+        for name in self.interval_stages:
+            lines.append(f"  between steps: {name.name:<10} {name.what}")
+            if name.name == "spray":
+                lines.append(self.coater.explain())
         run = set(self.engine.stages)
         lines.append("state arrays: position, velocity, orientation, omega_world, force_torque"
                      + ("" if body.isotropic else ", rotation, omega_body, domega")
@@ -645,6 +675,12 @@ class Simulation:
                          "per step: normal, point, c_n, c_t"
                          + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else ""))
         left = [] if "liquid_dashpots" in run else ["liquid bridges (no [liquid] table)"]
+        if self.coater is None:
+            left.append("spray ray casting and coating state (no [[spray]])")
+        else:
+            lines.append(f"coating state: hits per particle (N), per region (N x 3), per map bin "
+                         f"(N x {self.coater.layout.n_bins}), per gun ({len(self.coater.nozzles)} x "
+                         f"{len(self.coater.nozzle_counts[0])}); spray-zone passes two ways (rays, geometric)")
         used = {table.pair.source} | {row.source for _, row in table.walls}
         left += [f"{label} ({source} kernels)" for source, label in contact_table.KERNEL_FILES.items()
                  if source not in used]

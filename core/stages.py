@@ -4,6 +4,8 @@
 liquid stage, a scene of spheres or tablets no member stage.  The list goes to the
 engine, which runs it in order every step (core/_engine.pyx ``_run_stage``) and reads it
 back (``Engine.stages``); ``pancoat run --explain`` prints what the engine holds.
+:func:`between_steps` lists what runs between steps at its own interval (the spray
+casts); ``--explain`` prints those too, and only when the scene has them.
 """
 from __future__ import annotations
 
@@ -28,6 +30,19 @@ WHAT = {
     "integrate": "leapfrog (Eq. 2.3-2.4) and the rotation; the speed bound folded in",
     "end_of_step": "motion budget, drum turn, guard verdict, list displacement check",
 }
+
+
+#: what each between-steps stage does (run by core/simulation.py at its interval, not by
+#: the engine)
+WHAT_BETWEEN = {
+    "spray": "each gun casts its rays; first hits add coating mass to particles (core/spray.py)",
+}
+
+
+def between_steps(scene) -> tuple:
+    """The stages the simulation runs between engine steps at their own interval: the
+    spray casts, only for a scene with [[spray]]."""
+    return (Stage("spray", WHAT_BETWEEN["spray"]),) if scene.sprays else ()
 
 
 def for_scene(scene, table) -> tuple:

@@ -100,7 +100,8 @@ def _stamp(key: str) -> str | None:
     """The key with the engine file's identity: a plain build of the same sources since
     (setup.py by hand) changes the file and so asks for the profile-guided build again."""
     so = _engine_so()
-    if so is None or not glob.glob(os.path.join(ROOT, "core", "contact", "_probe.*.so")):
+    if so is None or not all(glob.glob(os.path.join(ROOT, *part)) for part in
+                             (("core", "contact", "_probe.*.so"), ("core", "_spray.*.so"))):
         return None
     st = os.stat(so)
     return f"{key}\n{st.st_size} {st.st_mtime_ns}\n"

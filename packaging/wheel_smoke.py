@@ -57,10 +57,10 @@ speed_rpm = 10
 settle_time = 0.0
 """
 SDIST_MUST = ("setup.py", "pyproject.toml", "README.md", "core/_engine.pyx", "core/_laws.pxd",
-              "core/contact/_probe.pyx", "core/contact/_tablet.pxd", "core/contact/_sphere.pxd",
+              "core/contact/_probe.pyx", "core/_spray.pyx", "core/contact/_tablet.pxd", "core/contact/_sphere.pxd",
               "core/contact/_types.pxd", "app/cli.py", "core/scene.py", "benchmarks/variants.py",
               "benchmarks/peers/run_peers.py", "benchmarks/peers/liggghts/in.drum")
-WHEEL_MUST_PREFIX = ("pancoat/core/_engine.", "pancoat/core/contact/_probe.")
+WHEEL_MUST_PREFIX = ("pancoat/core/_engine.", "pancoat/core/contact/_probe.", "pancoat/core/_spray.")
 NOT_IMPORTED = ("dask", "distributed", "PySide6", "vtk", "vtkmodules", "pyqtgraph")
 
 

@@ -8,7 +8,7 @@ import pytest
 import factories
 
 #: the extensions setup.py compiles; without them most of the suite cannot run at all
-COMPILED = ("pancoat.core._engine", "pancoat.core.contact._probe")
+COMPILED = ("pancoat.core._engine", "pancoat.core.contact._probe", "pancoat.core._spray")
 UI = Path(__file__).resolve().parent / "ui"
 
 

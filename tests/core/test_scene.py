@@ -75,7 +75,7 @@ def test_geometry():
         (TABLET + "[run]\ndtt = 1e-6\n", "run.dtt", "did you mean dt?"),
         (TABLET + "gravty = [0, 0, -9.81]\n", "particles.gravty", None),  # after a table: inside it
         ("gravty = [0, 0, -9.81]\n" + TABLET, "gravty", "did you mean gravity?"),
-        (TABLET + "[coating]\nviscosity = 1\n", "coating", None),
+        (TABLET + "[polish]\nviscosity = 1\n", "polish", None),
         (TABLET + "[liquid]\nviscosity = 0.1\nsurface_tension = 0.02\nbridge_volume_ratio = 1e-4\nwet_wall = true\n",
          "liquid.wet_wall", "did you mean wet_walls?"),
         (TABLET + "[[body]]\nposition = [0, 0, 0]\nvelocty = [0, 0, 0]\n", "body[0].velocty", "did you mean velocity?"),
@@ -91,8 +91,8 @@ def test_unknown_keys(text, key, hint):
 
 
 def test_unknown_table_lists_allowed():
-    msg = fails_at("coating", TABLET + "[coating]\nviscosity = 1\n")
-    assert "allowed: gravity, run, material, particles, body, floor, drum, liquid" in msg
+    msg = fails_at("polish", TABLET + "[polish]\nviscosity = 1\n")
+    assert "allowed: gravity, run, material, particles, body, floor, drum, liquid, output, start, spray, coating" in msg
 
 
 # --------------------------------------------------------------------------- types
