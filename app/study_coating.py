@@ -6,8 +6,8 @@ cast interval to show that the auto settings have converged.
 Each case runs through the batch driver of ``pancoat sweep`` (:func:`pancoat.sweep.run_cases`)
 and is analysed with :mod:`pancoat.core.coating_analysis`; ``DIR/report.md`` puts
 CoV sqrt(t), the decay exponent b, the band/cap coating ratio per area and the spray loss
-in one table beside the published trends, with PNGs.  ``--quick`` sprays for 6 s instead
-of 20 s (labelled in the report).
+in one table beside the published trends, with PNGs.  ``--quick`` sprays for 4 s instead
+of 10 s (labelled in the report).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from pancoat.console import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NUMERICAL, EXIT_O
 from pancoat.resources import SCENES
 
 SCENE = "coating_pan.toml"
-QUICK_SPRAY = 6.0            # s of spray in --quick
+QUICK_SPRAY = 4.0            # s of spray in --quick
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,7 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
     res = analyse_runs(out, cases)
     lines = [f"# Coating study: {SCENE}", ""]
     if quick:
-        lines += [f"**QUICK version**: {QUICK_SPRAY:g} s of spray instead of 20 s; CoV sqrt(t) and b carry the "
+        lines += [f"**QUICK version**: {QUICK_SPRAY:g} s of spray instead of 10 s; CoV sqrt(t) and b carry the "
                   "noise of few passes.", ""]
     lines += [f"Run {datetime.date.today().isoformat()} on {platform.machine()} ({os.cpu_count()} cores), "
               f"{jobs} processes, {wall / 60:.1f} min wall. Command: `pancoat study coating"

@@ -26,7 +26,8 @@ from pancoat.core.simulation import choose_dt
 
 #: factor from the shown unit to SI
 UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "rpm": 1.0, "%": 1e-2, "g/cm³": 1e3, "N/m": 1.0,
-         "cP": 1e-3, "mN/m": 1e-3, "deg": 1.0, "s": 1.0, "ms": 1e-3, "µs": 1e-6, "": 1.0}
+         "cP": 1e-3, "mN/m": 1e-3, "deg": 1.0, "s": 1.0, "ms": 1e-3, "µs": 1e-6, "": 1.0,
+         "g/min": 1e-3 / 60.0}
 
 #: a row for each [particles] length key a shape may take, in the order shown: label, tool
 #: tip, the value shown until a scene sets it [m].  Which rows a shape shows is its
@@ -306,6 +307,12 @@ class SceneForm(QWidget):
         self.bridge_ratio.setValue(1.1e-4)
         self.contact_angle.setValue(0.0)
 
+        from pancoat.ui.spray_group import SprayGroup     # it builds on Number / AutoNumber above
+        self.spray = SprayGroup(new_table=self._new_nozzle)
+        self.spray.changed.connect(self._edited)
+        self.spray.fieldsChanged.connect(self._spray_fields_changed)
+        lay.addWidget(self.spray)
+
         g, f = self._group(lay, "Run")
         self.duration = self._add(f, "run.duration", "duration", Number("s", 3, 0, 1e6, 0.5), "simulated time")
         self.dt = self._add(f, "run.dt", "time step", AutoNumber("µs", 3, 0, 1e6, "auto"), "")
@@ -321,7 +328,11 @@ class SceneForm(QWidget):
     def load_file(self, path) -> None:
         """Read a scene file into the form (errors are shown, not raised)."""
         text = Path(path).read_text(encoding="utf-8")
-        self.load_raw(tomllib.loads(text), Path(path).stem)
+        raw = tomllib.loads(text)
+        for sp in raw.get("spray") or []:       # the form's text is read from the working directory
+            if isinstance(sp, dict) and isinstance(sp.get("profile"), str):
+                sp["profile"] = str((Path(path).parent / sp["profile"]).resolve())
+        self.load_raw(raw, Path(path).stem)
 
     def load_scene_text(self, text: str, name: str) -> None:
         self.load_raw(tomllib.loads(text), name)
@@ -369,6 +380,7 @@ class SceneForm(QWidget):
                 self.s_c.set_value(liq.get("limiting_separation", "auto"))
                 self.wet_walls.setChecked(bool(liq.get("wet_walls", False)))
                 self.rupture.set_value(liq.get("rupture_distance", "auto"))
+            self.spray.load(raw.get("spray") or [])
             r = raw.get("run", {})
             self._set(self.duration, r.get("duration", 1.0))
             self.dt.set_value(r.get("dt", "auto"))
@@ -387,6 +399,20 @@ class SceneForm(QWidget):
             widget.set_si(value)
 
     # ------------------------------------------------------------------ editing
+    def _spray_fields_changed(self):
+        """Nozzles were added or removed: their ``spray[i].key`` widgets replace the old ones."""
+        for key in [k for k in self.fields if k == "spray" or k.startswith("spray[")]:
+            del self.fields[key]
+        self.fields.update(self.spray.fields())
+
+    def _new_nozzle(self, index: int) -> dict:
+        """An added nozzle: a fan (35 x 8 deg) 40 % of the drum radius above the bed, 40 g/min
+        of a 15 % solids suspension; the second and third a quarter width to either side."""
+        radius, width = self.drum_d.si() / 2, self.drum_w.si()
+        return {"gun_to_bed": round(0.4 * radius, 4), "axial_position": (0.0, 0.25, -0.25)[index % 3] * width,
+                "pattern": "fan", "half_angles_deg": [35.0, 8.0], "rate": 40.0 * UNITS["g/min"],
+                "solids_fraction": 0.15, "start": "steady"}
+
     def _fill_mode_changed(self, *_):
         by_fill = self.fill_mode.currentIndex() == 0
         self.fill.setVisible(by_fill)
@@ -449,6 +475,12 @@ class SceneForm(QWidget):
             raw["liquid"] = liq
         else:
             raw.pop("liquid", None)
+        sprays = self.spray.raw()
+        if sprays:
+            raw["spray"] = sprays
+        else:
+            raw.pop("spray", None)
+            raw.pop("coating", None)        # [coating] only with a nozzle (kept in the loaded file)
         r = dict(raw.get("run", {}))
         r.update(duration=self.duration.si(), dt=self.dt.value(), output_interval=self.interval.si(),
                  threads=self.threads.value())
@@ -518,6 +550,7 @@ class SceneForm(QWidget):
             self.dt_info.setText(str(e))
         self.liquid_info.setText("dry: no liquid code runs" if scene.liquid is None
                                  else _liquid_note(scene.liquid, geom.volume))
+        self.spray.update_info(scene)
 
 
 def shape_note(geom, density: float) -> str:

@@ -1,4 +1,9 @@
-"""The main window: scene form, drum view, live plots, run controls, replay of a finished run."""
+"""The main window: scene form, drum view, live plots, run controls, replay of a finished run.
+
+A scene with [[spray]] adds the coating CoV plot (ui/spray_group.py ``CoVPlot``), fed from
+each chunk's ``coating_mass`` live and from /coating/mass on replay, and the particles can
+be coloured by coating ("colour by"; the default for such a scene until the user picks).
+"""
 from __future__ import annotations
 
 import csv
@@ -11,7 +16,7 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QMetaObject, QThread, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QImage, QKeySequence, QPixmap
-from PySide6.QtWidgets import (QFileDialog, QHBoxLayout, QLabel, QLineEdit, QMainWindow, QMessageBox,
+from PySide6.QtWidgets import (QComboBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit, QMainWindow, QMessageBox,
                                QProgressBar, QPushButton, QScrollArea, QSizePolicy, QSlider, QSplitter,
                                QTabWidget, QVBoxLayout, QWidget)
 
@@ -19,6 +24,7 @@ from pancoat.core import analysis
 from pancoat.core.scene import SceneError, load_scene
 from pancoat.ui.convergence_tab import ConvergenceTab
 from pancoat.ui.form import SceneForm
+from pancoat.ui.spray_group import CoVPlot
 from pancoat.ui.worker import LatestFrame, RenderWorker, SimWorker
 
 pg.setConfigOptions(antialias=True, background=(30, 32, 36), foreground=(220, 220, 225))
@@ -110,7 +116,8 @@ class DrumViewLabel(QLabel):
 
 
 class Plots(QWidget):
-    """Surface-velocity profile, dynamic angle vs time, kinetic energy vs time."""
+    """Surface-velocity profile, dynamic angle vs time, kinetic energy vs time; with
+    [[spray]] the coating CoV vs time."""
 
     def __init__(self):
         super().__init__()
@@ -153,6 +160,9 @@ class Plots(QWidget):
             p.setMinimumHeight(150)
             p.getPlotItem().layout.setContentsMargins(2, 2, 16, 2)   # room for the last tick label
             lay.addWidget(p)
+        self.cov = CoVPlot()
+        self.cov.setVisible(False)          # shown for a scene with [[spray]]
+        lay.addWidget(self.cov)
         self.clear()
 
     def clear(self):
@@ -165,6 +175,7 @@ class Plots(QWidget):
         self.steady_line.setVisible(False)
         for c in self.cursors:
             c.setVisible(False)
+        self.cov.clear_points()
         self.current_profile = None
 
     def add_energy(self, t, ke):
@@ -216,6 +227,7 @@ class Plots(QWidget):
         for c in self.cursors:
             c.setPos(t)
             c.setVisible(True)
+        self.cov.set_cursor(t)
 
 
 class MainWindow(QMainWindow):
@@ -229,6 +241,7 @@ class MainWindow(QMainWindow):
         self.worker = self.thread = None
         self.run_state = "idle"          # idle, running, paused, stopping
         self.replay = None               # an open h5py.File while scrubbing a finished run
+        self.replay_coating = self.replay_nozzles = None   # its /coating/mass, guns as placed
         self.last_surface = None
         self.last_analysis = None
         self.sim_info = None
@@ -259,9 +272,17 @@ class MainWindow(QMainWindow):
         self.reset_btn.clicked.connect(self.reset)
         self.out_edit = QLineEdit()
         self.out_edit.setToolTip("the run is written here (HDF5); a stopped run keeps its frames, complete = false")
+        self.colour_by = QComboBox()
+        self.colour_by.addItems(["speed", "coating"])
+        self.colour_by.setToolTip("colour the particles by speed, or by coating mass as a share of the "
+                                  "mean (scenes with [[spray]])")
+        self.colour_chosen = False          # the user picked: a spray scene no longer switches it
+        self.colour_by.activated.connect(lambda _i: setattr(self, "colour_chosen", True))
         buttons = QHBoxLayout()
         for b in (self.run_btn, self.pause_btn, self.stop_btn, self.reset_btn):
             buttons.addWidget(b)
+        buttons.addWidget(QLabel("colour by"))
+        buttons.addWidget(self.colour_by)
         buttons.addWidget(QLabel("output"))
         buttons.addWidget(self.out_edit, 1)
         centre = QWidget()
@@ -311,6 +332,7 @@ class MainWindow(QMainWindow):
         self.render_thread.started.connect(self.renderer.start)
         self.renderer.rendered.connect(self._rendered)
         self.view.cameraChanged.connect(self.renderer.set_camera)
+        self.colour_by.currentTextChanged.connect(self.renderer.set_colour_by)
         self.view.resized.connect(self.renderer.set_size)
         self.render_thread.start()
         self.images_shown = 0
@@ -396,6 +418,13 @@ class MainWindow(QMainWindow):
         rim = abs(omega) * view.drum_radius
         top = 2.0 * rim if rim > 0 else 0.5
         self.renderer.configure(view, omega, particle_size(scene.particles.geometry), (0.0, top))
+        sprayed = bool(scene.sprays)
+        self.colour_by.model().item(1).setEnabled(sprayed)
+        if not sprayed:
+            self.colour_by.setCurrentText("speed")
+        elif not self.colour_chosen:
+            self.colour_by.setCurrentText("coating")
+        self.plots.cov.setVisible(sprayed)
 
     # ------------------------------------------------------------------ running
     def _update_buttons(self):
@@ -486,10 +515,13 @@ class MainWindow(QMainWindow):
 
     def _sim_started(self, info):
         self.sim_info = info
+        self.plots.cov.clear_points(info.get("spray_start"))
         self.status.setText(f"{info['n']} particles, {info['reason']}")
 
     def _progressed(self, p, frame):
         self.plots.add_energy(frame["time"], frame["kinetic"])
+        if "coating_mass" in frame:
+            self.plots.cov.add(frame["time"], frame["coating_mass"])
         self.progress.setValue(int(1000 * p.fraction))
         self.progress.setFormat(f"{100 * p.fraction:.0f} %  ETA {fmt_eta(p.eta_seconds)}")
         ra = self.last_analysis
@@ -586,6 +618,7 @@ class MainWindow(QMainWindow):
             self.plots.set_analysis(ra)
         else:
             self.plots.set_series(t, np.full(len(t), np.nan), ke_t, ke)
+        self._open_coating(f, scene, t)
         self._configure_view(scene)
         self.slider.blockSignals(True)
         self.slider.setRange(0, nf - 1)
@@ -600,12 +633,34 @@ class MainWindow(QMainWindow):
                             f"t = {t[-1]:.4g} s, complete = {str(complete).lower()}{steady}")
         return True
 
+    def _open_coating(self, f, scene, t):
+        """A run with /coating: the CoV of every frame, and the guns where the run placed them."""
+        self.replay_coating = self.replay_nozzles = None
+        if "coating" not in f or not scene.sprays:
+            return
+        g = f["coating"]
+        mass = g["mass"]
+        self.replay_coating = mass
+        nf = min(len(t), mass.shape[0])
+        start = g.attrs.get("start_time")
+        self.plots.cov.set_series(t[:nf], mass[:nf], None if start is None or not len(start) else float(min(start)))
+        if "nozzle_positions" in g.attrs:
+            from pancoat.ui.render import nozzle_glyphs
+            try:
+                self.replay_nozzles = nozzle_glyphs(scene, g.attrs["nozzle_positions"], g.attrs["nozzle_directions"])
+            except Exception as e:        # drawn where the scene puts them instead
+                self.status.setText(f"nozzles: {e}")
+
     def _slider_moved(self, i):
         if self.replay is None:
             return
         fr = self.replay["frames"]
         frame = dict(time=float(fr["time"][i]), position=fr["position"][i], orientation=fr["orientation"][i],
                      velocity=fr["velocity"][i], drum_angle=float(fr["drum_angle"][i]))
+        if self.replay_coating is not None and i < self.replay_coating.shape[0]:
+            frame["coating_mass"] = self.replay_coating[i]      # frame k's /coating/mass[k]
+        if self.replay_nozzles is not None:
+            frame["nozzles"] = self.replay_nozzles
         self.slot.put(frame)
         self.slider_label.setText(f"t = {frame['time']:.3f} s  ({i + 1}/{self.slider.maximum() + 1})")
         self.plots.set_cursor(frame["time"])
@@ -614,6 +669,7 @@ class MainWindow(QMainWindow):
         if self.replay is not None:
             self.replay.close()
             self.replay = None
+        self.replay_coating = self.replay_nozzles = None
         self.slider.setEnabled(False)
         self.slider_label.setText("")
 

@@ -14,6 +14,13 @@ counter-clockwise on screen); the far end wall is a disc with marks that turn wi
 drum, the near rim is a ring, and the cylinder wall is drawn faintly, so the fill and its
 free surface are seen through the open end.
 
+A scene with ``[[spray]]`` nozzles draws each gun (a short barrel behind its position)
+and its pattern, the elliptical cone of its half-angles (core/spray.py ``Nozzle``: a ray
+along direction + X along + Y across is inside when (X/tan A)^2 + (Y/tan C)^2 <= 1), cut
+where it reaches the bed: at the nearest particle inside the pattern, else at the wall.
+The particles can be coloured by their coating mass instead of their speed, as a share of
+the frame's mean (``colour_by="coating"``).
+
 Without a display (no DISPLAY or WAYLAND_DISPLAY) VTK >= 9.4 is told to use its EGL
 render window (Mesa's software EGL needs no X server); set VTK_DEFAULT_OPENGL_WINDOW
 to choose another (``vtkOSOpenGLRenderWindow`` for OSMesa).
@@ -33,6 +40,7 @@ import vtkmodules.vtkRenderingFreeType  # noqa: F401,E402  (text in the legend)
 import vtkmodules.vtkRenderingOpenGL2  # noqa: F401,E402  (the render-window factory)
 from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkCommonCore import vtkLookupTable, vtkPoints  # noqa: E402
+from vtkmodules.vtkCommonMath import vtkMatrix4x4  # noqa: E402
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData  # noqa: E402
 from vtkmodules.vtkFiltersSources import (  # noqa: E402
     vtkCylinderSource, vtkDiskSource, vtkLineSource, vtkRegularPolygonSource, vtkSphereSource)
@@ -71,6 +79,7 @@ class DrumView:
     sphere_radius: float = 0.0
     drum: bool = True                 # False: no drum is drawn; the radius only frames the view
     floor: tuple | None = None        # (point, normal) of a [floor] plane to draw
+    nozzles: tuple = ()               # NozzleGlyph of each [[spray]] gun
 
     @classmethod
     def for_geometry(cls, geometry, drum_radius: float, drum_width: float, **kw) -> "DrumView":
@@ -86,14 +95,67 @@ class DrumView:
     @classmethod
     def for_scene(cls, scene) -> "DrumView":
         """From a Scene; a scene without a drum gets a frame around its bodies."""
+        nozzles = nozzle_glyphs(scene)
         if scene.drum is not None:
-            return cls.for_geometry(scene.particles.geometry, scene.drum.radius, scene.drum.width)
+            return cls.for_geometry(scene.particles.geometry, scene.drum.radius, scene.drum.width,
+                                    nozzles=nozzles)
         pts = np.array([b.position for b in scene.bodies]) if scene.bodies else np.zeros((1, 3))
         rb = scene.particles.geometry.bounding_radius
         r = float(np.max(np.hypot(pts[:, 0], pts[:, 2]))) + 4 * rb
         w = float(np.ptp(pts[:, 1])) + 4 * rb
         floor = None if scene.floor is None else (tuple(scene.floor.point), tuple(scene.floor.normal))
-        return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor)
+        return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor, nozzles=nozzles)
+
+
+@dataclass(frozen=True)
+class NozzleGlyph:
+    """A spray gun as drawn: position [m], the orthonormal frame (direction, along, across)
+    and the tangents of its half-angles (along, across); plain tuples, so views compare."""
+
+    position: tuple
+    direction: tuple
+    along: tuple
+    across: tuple
+    tan_half: tuple
+
+    @classmethod
+    def of(cls, nozzle) -> "NozzleGlyph":
+        """From a core/spray.py ``Nozzle``."""
+        t = lambda v: tuple(float(c) for c in v)
+        return cls(t(nozzle.position), t(nozzle.direction), t(nozzle.along), t(nozzle.across), t(nozzle.tan_half))
+
+
+def nozzle_glyphs(scene, positions=None, directions=None) -> tuple:
+    """The scene's guns: as placed before a run (``pancoat.core.spray.nozzle_geometry``: a
+    gun_to_bed nozzle over the level bed of its fill), or at the (K, 3) ``positions`` and
+    ``directions`` a run placed them (/coating attrs); () without [[spray]]."""
+    sprays = getattr(scene, "sprays", ())
+    if not sprays:
+        return ()
+    from pancoat.core import spray
+    if positions is None:
+        return tuple(NozzleGlyph.of(nz) for nz in spray.nozzle_geometry(scene))
+    import dataclasses
+    return tuple(NozzleGlyph.of(spray.place(dataclasses.replace(sp, position=tuple(map(float, p)),
+                                                                direction=tuple(map(float, d)),
+                                                                gun_to_bed=None, axial_position=None),
+                                            i, scene))
+                 for i, (sp, p, d) in enumerate(zip(sprays, positions, directions)))
+
+
+def _poly(points, polys=(), lines=()) -> vtkPolyData:
+    """Polydata from points (K, 3) and lists of point ids."""
+    pts = vtkPoints()
+    pts.SetData(numpy_to_vtk(np.ascontiguousarray(points, dtype=np.float64), deep=True))
+    poly = vtkPolyData()
+    poly.SetPoints(pts)
+    for ids, setter in ((polys, poly.SetPolys), (lines, poly.SetLines)):
+        if ids:
+            cells = vtkCellArray()
+            for c in ids:
+                cells.InsertNextCell(len(c), c)
+            setter(cells)
+    return poly
 
 
 def _particle_source(view: DrumView) -> vtkPolyData:
@@ -132,6 +194,59 @@ def speed_lookup_table(vmin: float, vmax: float) -> vtkLookupTable:
     return lut
 
 
+#: coating / mean -> colour: brown (bare) through near-white (the mean) to teal (twice it),
+#: a diverging map (ColorBrewer BrBG, ends lifted off the dark background)
+COATING_COLOURS = ((0.0, (0.55, 0.33, 0.07)), (0.5, (0.80, 0.60, 0.30)), (1.0, (0.93, 0.93, 0.90)),
+                   (1.5, (0.40, 0.75, 0.70)), (2.0, (0.05, 0.50, 0.45)))
+COATING_RANGE = (0.0, 2.0)
+
+
+def coating_lookup_table() -> vtkLookupTable:
+    lut = vtkLookupTable()
+    n = 256
+    lut.SetNumberOfTableValues(n)
+    lut.SetTableRange(*COATING_RANGE)
+    x = np.array([c[0] for c in COATING_COLOURS])
+    rgb = np.array([c[1] for c in COATING_COLOURS])
+    at = np.linspace(*COATING_RANGE, n)
+    for k in range(n):
+        lut.SetTableValue(k, *(float(np.interp(at[k], x, rgb[:, j])) for j in range(3)), 1.0)
+    return lut
+
+
+def coating_share(mass) -> np.ndarray:
+    """Coating mass as a share of the mean (all 0 while nothing has landed)."""
+    m = np.asarray(mass, dtype=np.float64).reshape(-1)
+    mean = float(m.mean()) if m.size else 0.0
+    return m / mean if mean > 0 else np.zeros_like(m)
+
+
+def spray_reach(glyph: NozzleGlyph, position: np.ndarray, radius: float, width: float) -> float:
+    """How far along its aim the pattern is drawn [m]: to the nearest particle centre inside
+    it, else to the drum wall or an end wall (0.5 radius without a drum)."""
+    p, d = np.asarray(glyph.position), np.asarray(glyph.direction)
+    if len(position):
+        rel = position - p
+        fwd = rel @ d
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (rel @ np.asarray(glyph.along)) / fwd / glyph.tan_half[0]
+            y = (rel @ np.asarray(glyph.across)) / fwd / glyph.tan_half[1]
+        inside = (fwd > 0) & (x * x + y * y <= 1.0)
+        if inside.any():
+            return float(fwd[inside].min())
+    reach = math.inf
+    a = d[0] ** 2 + d[2] ** 2
+    if a > 1e-12:                                      # |(p + t d)_xz| = R, the root ahead
+        b = p[0] * d[0] + p[2] * d[2]
+        c = p[0] ** 2 + p[2] ** 2 - radius ** 2
+        disc = b * b - a * c
+        if disc >= 0:
+            reach = (-b + math.sqrt(disc)) / a
+    if abs(d[1]) > 1e-12:
+        reach = min(reach, ((width / 2 if d[1] > 0 else -width / 2) - p[1]) / d[1])
+    return reach if math.isfinite(reach) and reach > 0 else 0.5 * radius
+
+
 class DrumRenderer:
     """Keeps one off-screen VTK pipeline; each :meth:`render` returns a new image.
 
@@ -158,6 +273,7 @@ class DrumRenderer:
         win.SetSize(int(size[0]), int(size[1]))
         self._build_drum()
         self._build_particles()
+        self._build_nozzles()
         self._build_annotations()
         self._grab = vtkWindowToImageFilter()
         self._grab.SetInput(win)
@@ -242,6 +358,8 @@ class DrumRenderer:
         g.SetScalarModeToUsePointData()
         g.ScalarVisibilityOn()
         self.lut = speed_lookup_table(0.0, 1.0)
+        self.coating_lut = coating_lookup_table()
+        self.particle_colours = np.zeros((0, 3), np.uint8)   # the last frame's, (N, 3) RGB
         g.SetLookupTable(self.lut)
         g.UseLookupTableScalarRangeOn()
         a = vtkActor()
@@ -249,6 +367,64 @@ class DrumRenderer:
         a.GetProperty().SetSpecular(0.25)
         a.GetProperty().SetSpecularPower(20.0)
         self.ren.AddActor(a)
+
+    def set_nozzles(self, glyphs) -> None:
+        """Draw these guns (NozzleGlyph) from now on, e.g. once a run has placed a gun_to_bed
+        nozzle over the real bed surface."""
+        glyphs = tuple(glyphs)
+        if glyphs == self.nozzles:
+            return
+        for actors in self.spray_actors:
+            for a in actors:
+                self.ren.RemoveActor(a)
+        self._build_nozzles(glyphs)
+
+    def _build_nozzles(self, glyphs=None):
+        """Each gun's barrel and its pattern: an elliptical cone of unit length along the aim,
+        scaled about the nozzle to its reach in each frame."""
+        self.nozzles = tuple(self.view.nozzles if glyphs is None else glyphs)
+        self.sprays, self.spray_actors = [], []
+        R = self.view.drum_radius
+        for nz in self.nozzles:
+            p, d = np.array(nz.position), np.array(nz.direction)
+            al, ac = np.array(nz.along), np.array(nz.across)
+            ring = [d + nz.tan_half[0] * math.cos(s) * al + nz.tan_half[1] * math.sin(s) * ac
+                    for s in np.linspace(0.0, 2 * math.pi, 64, endpoint=False)]
+            pts = np.vstack([p] + [p + r for r in ring])
+            k = len(ring)
+            cone = _poly(pts, polys=[(0, 1 + i, 1 + (i + 1) % k) for i in range(k)])
+            rim = _poly(pts, lines=[tuple(range(1, k + 1)) + (1,)])
+            surface = self._poly_actor(cone, (0.55, 0.85, 1.0))
+            surface.GetProperty().SetOpacity(0.22)
+            surface.GetProperty().LightingOff()
+            edge = self._poly_actor(rim, (0.75, 0.92, 1.0))
+            edge.GetProperty().SetLineWidth(2.0)
+            edge.GetProperty().LightingOff()
+            for a in (surface, edge):
+                a.SetOrigin(*p)
+            radius = max(0.02 * R, 1.0e-3)
+            barrel = vtkCylinderSource()                 # axis y, centred: turned onto -d behind p
+            barrel.SetRadius(radius)
+            barrel.SetHeight(4 * radius)
+            barrel.SetResolution(24)
+            b = self._actor(barrel, (0.92, 0.62, 0.25))
+            e2 = np.cross(al, d)                          # (al, d, e2) right-handed: y -> d
+            m = vtkMatrix4x4()
+            for row in range(3):
+                for col, v in enumerate((al, d, e2, p - 2 * radius * d)):
+                    m.SetElement(row, col, float(v[row]))
+            b.SetUserMatrix(m)
+            self.sprays.append((nz, surface, edge))
+            self.spray_actors.append((surface, edge, b))
+
+    def _poly_actor(self, poly, color):
+        m = vtkPolyDataMapper()
+        m.SetInputData(poly)
+        a = vtkActor()
+        a.SetMapper(m)
+        a.GetProperty().SetColor(*color)
+        self.ren.AddActor(a)
+        return a
 
     def _build_annotations(self):
         bar = vtkScalarBarActor()
@@ -268,6 +444,7 @@ class DrumRenderer:
             tp.BoldOff()
             tp.ShadowOff()
         self.ren.AddViewProp(bar)
+        self.bar = bar
         self.text = vtkTextActor()
         self.text.GetTextProperty().SetFontSize(15)
         self.text.GetTextProperty().SetColor(0.9, 0.9, 0.9)
@@ -321,7 +498,8 @@ class DrumRenderer:
 
     # ------------------------------------------------------------------ drawing
     def render(self, position, orientation, speed, drum_angle: float = 0.0, *,
-               speed_range: tuple | None = None, surface=None, label: str = "") -> np.ndarray:
+               speed_range: tuple | None = None, surface=None, label: str = "",
+               coating=None, colour_by: str = "speed", nozzles=None) -> np.ndarray:
         """Draw one frame.
 
         Parameters
@@ -339,6 +517,14 @@ class DrumRenderer:
             The free-surface chord to draw (from the analysis), or None.
         label : str
             Text in the lower-left corner (e.g. the time).
+        coating : (N,) array [kg], optional
+            Coating mass per particle (``frame["coating_mass"]``); needed for
+            ``colour_by="coating"``.
+        colour_by : "speed" | "coating"
+            Colour by speed on ``speed_range``, or by coating as a share of the frame's mean
+            on COATING_RANGE.  ``particle_colours`` keeps the (N, 3) colours drawn.
+        nozzles : sequence of NozzleGlyph, optional
+            The guns as placed now (:meth:`set_nozzles`); default: as they were.
 
         Returns
         -------
@@ -358,14 +544,37 @@ class DrumRenderer:
         q = numpy_to_vtk(quat, deep=True)
         q.SetName("orientation")
         self.points.GetPointData().AddArray(q)
-        s = numpy_to_vtk(spd, deep=True)
-        s.SetName("speed")
+        if colour_by == "coating":
+            if coating is None:
+                raise ValueError('colour_by="coating" needs the coating mass of each particle')
+            share = coating_share(coating)
+            if len(share) != len(pos):
+                raise ValueError(f"coating has {len(share)} values for {len(pos)} particles")
+            s, lut = numpy_to_vtk(share, deep=True), self.coating_lut
+            s.SetName("coating / mean")
+            self.bar.SetTitle("coating\n/ mean")
+        elif colour_by == "speed":
+            s, lut = numpy_to_vtk(spd, deep=True), self.lut
+            s.SetName("speed")
+            self.bar.SetTitle("speed [m/s]")
+            if speed_range is None:
+                top = float(spd.max()) if len(spd) and np.isfinite(spd).all() else 1.0
+                speed_range = (0.0, top if top > 0 else 1.0)
+            self.lut.SetTableRange(float(speed_range[0]), float(speed_range[1]))
+        else:
+            raise ValueError(f'colour_by = {colour_by!r}: "speed" or "coating"')
         self.points.GetPointData().SetScalars(s)
         self.glyphs.SetInputData(self.points)
-        if speed_range is None:
-            top = float(spd.max()) if len(spd) and np.isfinite(spd).all() else 1.0
-            speed_range = (0.0, top if top > 0 else 1.0)
-        self.lut.SetTableRange(float(speed_range[0]), float(speed_range[1]))
+        self.glyphs.SetLookupTable(lut)
+        self.bar.SetLookupTable(lut)
+        self.particle_colours = (vtk_to_numpy(lut.MapScalars(s, 0, -1))[:, :3].copy() if len(pos)
+                                 else np.zeros((0, 3), np.uint8))
+        if nozzles is not None:
+            self.set_nozzles(nozzles)
+        for nz, surface_actor, edge in self.sprays:
+            reach = spray_reach(nz, pos, self.view.drum_radius, self.view.drum_width)
+            for a in (surface_actor, edge):
+                a.SetScale(reach, reach, reach)
         for m in self.marks:
             m.SetOrientation(0.0, 0.0, 0.0)
             m.RotateY(math.degrees(drum_angle))

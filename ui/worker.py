@@ -9,7 +9,9 @@ for anyone.
 RenderWorker owns the VTK renderer (VTK's GL context stays in its thread).  A timer
 looks at the slot at most 20 times a second and draws only the newest frame: frames
 that arrive faster are dropped, never queued.  It also runs the analysis module's
-per-frame surface fit for the profile plot.
+per-frame surface fit for the profile plot.  A frame of a run with [[spray]] carries
+``coating_mass`` (N,) [kg] and ``nozzles`` (the guns as placed now), so the particles
+can be coloured by coating (:meth:`RenderWorker.set_colour_by`).
 """
 from __future__ import annotations
 
@@ -91,8 +93,10 @@ class SimWorker(QObject):
             self.finished.emit("failed", f"{e.message}\n\nChange this field and run again.")
             return
         self.sim = sim
+        coater = getattr(sim, "coater", None)
         self.started.emit(dict(n=sim.n, dt=sim.dt, reason=sim.timestep.reason,
-                               rotation_start=float(getattr(sim, "rotation_start", 0.0))))
+                               rotation_start=float(getattr(sim, "rotation_start", 0.0)),
+                               spray_start=None if coater is None else min(nz.start for nz in coater.nozzles)))
         if self.slot is not None:
             self.slot.put(sim.frame())
         try:
@@ -105,6 +109,8 @@ class SimWorker(QObject):
         def on_progress(p):
             nonlocal last_analysis, analysis_cost
             frame = sim.frame()
+            if coater is not None:              # gun_to_bed guns move onto the real bed when they start
+                frame["nozzles"] = tuple(coater.nozzles)
             if self.slot is not None:
                 self.slot.put(frame)
             self.progressed.emit(p, frame)
@@ -194,6 +200,7 @@ class RenderWorker(QObject):
         self._size = (640, 480)
         self._dirty = False
         self._last = None
+        self._colour_by = "speed"
         self.renderer = None
         self.frames_drawn = 0
         self.timer = None
@@ -208,6 +215,12 @@ class RenderWorker(QObject):
     def set_camera(self, azimuth, elevation, zoom) -> None:
         with self._lock:
             self._camera = (azimuth, elevation, zoom)
+            self._dirty = True
+
+    def set_colour_by(self, mode: str) -> None:
+        """"speed" or "coating" (frames without coating_mass are still drawn by speed)."""
+        with self._lock:
+            self._colour_by = str(mode)
             self._dirty = True
 
     def set_size(self, w: int, h: int) -> None:
@@ -236,6 +249,7 @@ class RenderWorker(QObject):
         frame = self.slot.take()
         with self._lock:
             cfg, cam, size, dirty = self._view, self._camera, self._size, self._dirty
+            colour_by = self._colour_by
             self._dirty = False
         if cfg is None:
             return
@@ -244,7 +258,7 @@ class RenderWorker(QObject):
                 return
             frame = self._last
         self._last = frame
-        from pancoat.ui.render import DrumRenderer
+        from pancoat.ui.render import DrumRenderer, NozzleGlyph
         view, omega, psize, speed_range = cfg
         if self.renderer is None or self.renderer.view != view:
             if self.renderer is not None:
@@ -264,9 +278,19 @@ class RenderWorker(QObject):
                 surface = None
         chord = tuple(map(tuple, surface.chord)) if surface is not None and surface.ok else None
         speed = np.linalg.norm(vel, axis=1) if len(vel) else np.zeros(0)
+        coating = frame.get("coating_mass")
+        label = f"t = {frame['time']:.3f} s"
+        if coating is None:
+            colour_by = "speed"
+        elif colour_by == "coating":
+            from pancoat.ui.spray_group import coating_cov
+            cov = coating_cov(coating)
+            label += "   coating: none yet" if not np.isfinite(cov) else f"   coating CoV {100 * cov:.1f} %"
+        nozzles = frame.get("nozzles")
         img = self.renderer.render(pos, frame["orientation"], speed, frame.get("drum_angle", 0.0),
-                                   speed_range=speed_range, surface=chord,
-                                   label=f"t = {frame['time']:.3f} s")
+                                   speed_range=speed_range, surface=chord, label=label,
+                                   coating=coating, colour_by=colour_by,
+                                   nozzles=None if nozzles is None else [NozzleGlyph.of(nz) for nz in nozzles])
         self.frames_drawn += 1
         self.rendered.emit(img, surface, float(frame["time"]))
 
