@@ -86,9 +86,13 @@ def coating_summary(c) -> str:
             res, cyc = p.get("residence") or {}, p.get("cycle") or {}
             lines.append(f"  passes ({k:<4})   {_f((p.get('passes_per_tablet') or {}).get('mean'), '.3g')} per tablet; residence "
                          f"{_f(res.get('mean'), '.3g', ' ms', 1e3)} (CoV {_f(res.get('cov'), '.2f')}), cycle "
-                         f"{_f(cyc.get('mean'), '.3g', ' s')} (CoV {_f(cyc.get('cov'), '.2f')}); renewal CoV sqrt(t) "
-                         f"{_f(p.get('renewal_cov_sqrt_t'), '.3f')} (measured / renewal "
-                         f"{_f(p.get('ratio_measured_to_renewal'), '.2f')})")
+                         f"{_f(cyc.get('mean'), '.3g', ' s')} (CoV {_f(cyc.get('cov'), '.2f')})")
+            lines.append(f"                  renewal CoV sqrt(t): from residence and cycle times "
+                         f"{_f(p.get('renewal_cov_sqrt_t'), '.3f')} (measured / that "
+                         f"{_f(p.get('ratio_measured_to_renewal'), '.2f')}); from the passes' own hits "
+                         f"{_f(p.get('renewal_reward_cov_sqrt_t'), '.3f')} (measured / that "
+                         f"{_f(p.get('ratio_measured_to_reward_renewal'), '.2f')}); "
+                         f"{_f(p.get('mass_share_in_passes'), '.0f', ' %', 100)} of the coat landed in these passes")
     lines.append(f"  intra-tablet    CoV over the map {_f(c.intra_cov_mean, '.3f')}; band/cap per area "
                  f"{_f(c.band_cap_ratio, '.3f') if c.band_cap_ratio is not None else 'n/a (no band)'}")
     lines.append(f"  spray           emitted {_f(c.emitted, '.4g', ' g', 1e3)}: on tablets {_f(c.deposited, '.4g', ' g', 1e3)}, "

@@ -194,8 +194,11 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
     lines += [f"Run {datetime.date.today().isoformat()} on {platform.machine()} ({os.cpu_count()} cores), "
               f"{jobs} processes, {wall / 60:.1f} min wall. Command: `pancoat study coating"
               f"{' --quick' if quick else ''} -o {out.name}`.", ""]
-    lines += ["| case | what | angle [deg] | CoV end | CoV sqrt(t) [s^1/2] | b ± se | renewal, rays | renewal, zone "
-              "| band/cap per area | spray loss | intra CoV | wall [s] |", "|" + "---|" * 12]
+    lines += ["CoV sqrt(t) beside renewal theory, two ways for each zone definition: from the residence and "
+              "cycle times, sqrt(mu_c (CoV_tau^2 + CoV_c^2)) (Kalbag & Wassgren 2009), and with each pass's own "
+              "collected mass as the cycle's reward (the renewal-reward limit).", "",
+              "| case | what | angle [deg] | CoV end | CoV sqrt(t) [s^1/2] | b ± se | renewal tau: rays, zone "
+              "| renewal mass: rays, zone | band/cap per area | spray loss | intra CoV | wall [s] |", "|" + "---|" * 12]
     for c in cases:
         r = res.get(c.name)
         if r is None:
@@ -206,9 +209,11 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
             continue
         ca, da = r
         ren = {k: (ca.passes.get(k) or {}).get("renewal_cov_sqrt_t") for k in ("rays", "zone")}
+        rew = {k: (ca.passes.get(k) or {}).get("renewal_reward_cov_sqrt_t") for k in ("rays", "zone")}
         lines.append(f"| {c.name} | {c.what} | {_fmt(da.angle_mean, '.1f')} | {_fmt(ca.cov_final)} | "
                      f"{_fmt(ca.cov_sqrt_t)} | {_fmt(ca.b, '.2f')} ± {_fmt(_b_err(ca), '.2f')} | "
-                     f"{_fmt(ren['rays'])} | {_fmt(ren['zone'])} | {_fmt(ca.band_cap_ratio, '.2f')} | "
+                     f"{_fmt(ren['rays'])}, {_fmt(ren['zone'])} | {_fmt(rew['rays'])}, {_fmt(rew['zone'])} | "
+                     f"{_fmt(ca.band_cap_ratio, '.2f')} | "
                      f"{_fmt(100 * ca.spray_loss, '.1f')} % | {_fmt(ca.intra_cov_mean, '.2f')} | {_fmt(da.wall_seconds, '.0f')} |")
     lines += ["", "## Beside the published trends", "", "| trend | cases | CoV sqrt(t) | here |", "|---|---|---|---|"]
     for trend, names, vals, agree in trend_rows(res):

@@ -229,7 +229,8 @@ def residence_stats(passes, t0: float = -math.inf, t1: float = math.inf,
     never is, so the cycle mean and CoV are biased low by about mu_c / (t1 - t0) (2.5 %
     after 40 cycles).  ``mean_cycle_from_rate`` (window time per pass) has no such bias.
     """
-    p = np.asarray(passes, float).reshape(-1, 3)
+    p = np.asarray(passes, float)
+    p = p.reshape(-1, p.shape[-1] if p.ndim == 2 and p.shape[-1] in (3, 4) else 3)
     tol = 1e-9 * max(1.0, abs(t1) if math.isfinite(t1) else 1.0)
     keep = (p[:, 1] >= t0 - tol) & (p[:, 1] <= t1 + tol) & np.isfinite(p).all(axis=1)
     p = p[keep]
@@ -249,9 +250,33 @@ def residence_stats(passes, t0: float = -math.inf, t1: float = math.inf,
     frac = res["mean"] / cyc["mean"] if cyc["n"] and cyc["mean"] > 0 else math.nan
     span = t1 - t0
     rate_mean = n * span / len(p) if len(p) and math.isfinite(span) else math.nan
-    return {"residence": res, "cycle": cyc,
-            "passes_per_tablet": distribution_stats(counts, bins, integer=True),
-            "n_passes": int(len(p)), "zone_fraction": frac, "mean_cycle_from_rate": rate_mean}
+    out = {"residence": res, "cycle": cyc,
+           "passes_per_tablet": distribution_stats(counts, bins, integer=True),
+           "n_passes": int(len(p)), "zone_fraction": frac, "mean_cycle_from_rate": rate_mean}
+    if p.shape[1] == 4:
+        # the rays each pass collected: the reward of each cycle itself
+        hits = p[:, 3]
+        m_k = hits[order][:-1][same]
+        out["hits_per_pass"] = distribution_stats(hits, bins)
+        out["renewal_reward_cov_sqrt_t"] = renewal_reward_prediction(m_k, cycle)
+        out["hits_in_passes"] = float(hits.sum())
+    return out
+
+
+def renewal_reward_prediction(reward, cycle) -> float:
+    """CoV sqrt(t) for t >> mu_c of a renewal-reward process whose k-th cycle (length
+    c_k, from a pass's start to the next's) earns m_k (the mass that pass collected):
+    ``sqrt(mu_c Var(m - (mu_m / mu_c) c)) / mu_m`` [s^1/2] (the renewal-reward central
+    limit theorem; with m proportional to the residence time and m, c uncorrelated it is
+    :func:`renewal_prediction`).  It carries what the residence-time form leaves out: the
+    mass per unit time in the zone varies with a tablet's exposure to the rays."""
+    m, c = np.asarray(reward, float), np.asarray(cycle, float)
+    if m.size < 2 or c.size != m.size:
+        return math.nan
+    mu_m, mu_c = float(m.mean()), float(c.mean())
+    if not (mu_m > 0 and mu_c > 0):
+        return math.nan
+    return math.sqrt(mu_c * float(np.var(m - (mu_m / mu_c) * c, ddof=1))) / mu_m
 
 
 def renewal_prediction(mu_c: float, cov_tau: float, cov_c: float) -> float:
@@ -676,9 +701,16 @@ def _analyze(f, target_wg: float) -> CoatingAnalysis:
         if "hits" in g and g["hits"].shape[0] >= win[-1] + 1:
             mean_hits = float(np.mean(g["hits"][win[-1]]))
             ca.hit_noise_cov = 1.0 / math.sqrt(mean_hits) if mean_hits > 0 else math.nan
+    total_hits = float(np.sum(g["hits"][win[-1]])) if "hits" in g and win.size and n else math.nan
     for st in ca.passes.values():
         pred = st["renewal_cov_sqrt_t"]
         st["ratio_measured_to_renewal"] = ca.cov_sqrt_t / pred if pred > 0 else math.nan
+        if "renewal_reward_cov_sqrt_t" in st:
+            pr = st["renewal_reward_cov_sqrt_t"]
+            st["ratio_measured_to_reward_renewal"] = ca.cov_sqrt_t / pr if pr > 0 else math.nan
+            # the share of the coat that landed during the passes of this zone definition
+            st["mass_share_in_passes"] = (st["hits_in_passes"] / total_hits
+                                          if total_hits > 0 else math.nan)
 
     # intra-tablet
     region = None

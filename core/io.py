@@ -22,7 +22,7 @@ root attrs   pancoat_version, scene (resolved TOML text), dt, steps, wall_second
              nozzle_particles, nozzle_wall_loss, nozzle_missed (F,K) kg; cast_count (F);
              map (N,B) kg and map_hits (N,B) rays per body-frame bin at the last frame,
              its attrs the bin layout (core/spray_bins.py); passes_rays and passes_zone
-             (M,3) particle, t_in, t_out [s] of each closed spray-zone pass; attrs ray_mass,
+             (M,4) particle, t_in, t_out [s], hits of each closed spray-zone pass; attrs ray_mass,
              interval, rays, solids_rate, film_density, start_time, stop_time, nozzle_positions,
              nozzle_directions.  Every mass is a whole number of rays times ray_mass, so
              emitted = sum(mass) + wall_loss + missed holds exactly.
@@ -243,8 +243,8 @@ class _CoatingOut:
             for key, value in c.layout.attrs().items():
                 g["map"].attrs[key] = value
             for name in ("passes_rays", "passes_zone"):
-                g.create_dataset(name, shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(1024, 3))
-            g.attrs["pass_columns"] = np.array(["particle", "t_in", "t_out"], dtype=h5py.string_dtype())
+                g.create_dataset(name, shape=(0, 4), maxshape=(None, 4), dtype="f8", chunks=(1024, 4))
+            g.attrs["pass_columns"] = np.array(["particle", "t_in", "t_out", "hits"], dtype=h5py.string_dtype())
             g.attrs["ray_mass"] = c.ray_mass
             g.attrs["interval"] = c.interval
             g.attrs["rays"] = np.array(c.rays, np.int64)
@@ -303,7 +303,7 @@ class _CoatingOut:
         for name, p in (("passes_rays", c.rays_passes), ("passes_zone", c.zone_passes)):
             tab = p.table()
             ds = self.g[name]
-            ds.resize((len(tab), 3))
+            ds.resize((len(tab), tab.shape[1]))
             if len(tab):
                 ds[...] = tab
 

@@ -304,40 +304,51 @@ def auto_rays(n: int, bins: int, casts: int) -> tuple[int, str]:
 class _Passes:
     """Spray-zone passes of each particle: a pass starts at the first cast that finds it
     in the zone and ends after PASS_GAP casts in a row without; closed passes are kept as
-    (particle, t_in, t_out) with t_out = the last cast in the zone + the interval."""
+    (particle, t_in, t_out, hits) with t_out = the last cast in the zone + the interval
+    and hits = the rays it collected from its first to its last cast in the zone."""
+
+    COLUMNS = ("particle", "t_in", "t_out", "hits")
 
     def __init__(self, n: int):
         self.t_in = np.full(n, np.nan)
         self.last = np.full(n, np.nan)
         self.out_casts = np.zeros(n, np.int64)
+        self.hits_in = np.zeros(n, np.int64)      # the particle's hits before its pass began
+        self.hits_last = np.zeros(n, np.int64)    # ... and after its last cast in the zone
         self.closed: list[np.ndarray] = []
 
-    def update(self, inside: np.ndarray, t: float, interval: float) -> None:
+    def update(self, inside: np.ndarray, t: float, interval: float, hits: np.ndarray,
+               cast_hits: np.ndarray) -> None:
+        """One cast at ``t``: ``inside`` the zone now; ``hits`` the particles' hits after
+        the cast, ``cast_hits`` this cast's share of them."""
         open_ = ~np.isnan(self.t_in)
         start = inside & ~open_
         self.t_in[start] = t
+        self.hits_in[start] = hits[start] - cast_hits[start]
         self.last[inside] = t
+        self.hits_last[inside] = hits[inside]
         self.out_casts[inside] = 0
         away = open_ & ~inside
         self.out_casts[away] += 1
         done = np.nonzero(away & (self.out_casts >= PASS_GAP))[0]
         if done.size:
-            self.closed.append(np.stack([done.astype(float), self.t_in[done], self.last[done] + interval], axis=1))
+            self.closed.append(np.stack([done.astype(float), self.t_in[done], self.last[done] + interval,
+                                         (self.hits_last[done] - self.hits_in[done]).astype(float)], axis=1))
             self.t_in[done] = np.nan
             self.out_casts[done] = 0
 
     def table(self) -> np.ndarray:
-        return np.concatenate(self.closed) if self.closed else np.zeros((0, 3))
+        return np.concatenate(self.closed) if self.closed else np.zeros((0, len(self.COLUMNS)))
 
     def state(self, prefix: str) -> dict:
         return {f"{prefix}t_in": self.t_in, f"{prefix}last": self.last, f"{prefix}out_casts": self.out_casts,
+                f"{prefix}hits_in": self.hits_in, f"{prefix}hits_last": self.hits_last,
                 f"{prefix}closed": self.table()}
 
     def set_state(self, prefix: str, d: dict) -> None:
-        self.t_in[...] = d[f"{prefix}t_in"]
-        self.last[...] = d[f"{prefix}last"]
-        self.out_casts[...] = d[f"{prefix}out_casts"]
-        tab = np.asarray(d[f"{prefix}closed"], float).reshape(-1, 3)
+        for k in ("t_in", "last", "out_casts", "hits_in", "hits_last"):
+            getattr(self, k)[...] = d[f"{prefix}{k}"]
+        tab = np.asarray(d[f"{prefix}closed"], float).reshape(-1, len(self.COLUMNS))
         self.closed = [tab] if len(tab) else []
 
 
@@ -462,14 +473,14 @@ class Coater:
             c[3] += int(np.count_nonzero(seg == TARGET_END_WALL))
             c[4] += int(np.count_nonzero(seg == TARGET_FLOOR))
             c[5] += int(np.count_nonzero(seg == TARGET_MISSED))
-        self.rays_passes.update(cast_hits > 0, t, self.interval)
+        self.rays_passes.update(cast_hits > 0, t, self.interval, self.hits, cast_hits)
         if surface is not None and surface.ok:
             inside = np.zeros(n, bool)
             top = np.asarray(surface.top, np.intp)
             for i, nz in enumerate(self.nozzles):
                 if active[i]:
                     inside[top[nz.inside(st["position"][top])]] = True
-            self.zone_passes.update(inside, t, self.interval)
+            self.zone_passes.update(inside, t, self.interval, self.hits, cast_hits)
         self.casts += 1
         self.cast_seconds += _time.perf_counter() - t_wall
 

@@ -173,7 +173,16 @@ def test_the_mass_balance_is_exact_in_rays_and_in_the_file(sprayed):
         assert np.isclose(g["emitted"][-1], 3.3e-4 * 0.15 * c.casts * c.interval, rtol=1e-3)
         for name in ("passes_rays", "passes_zone"):
             p = g[name][()]
-            assert p.shape[1] == 3 and len(p) > 0 and np.all(p[:, 2] > p[:, 1])
+            assert p.shape[1] == 4 and len(p) > 0 and np.all(p[:, 2] > p[:, 1])
+            assert list(g.attrs["pass_columns"]) == ["particle", "t_in", "t_out", "hits"]
+            # the passes' hits are each tablet's, never more than it holds
+            per = np.bincount(p[:, 0].astype(int), weights=p[:, 3], minlength=N)
+            assert np.all(per <= c.hits) and np.all(p[:, 3] >= 0)
+        # a ray pass closes only after casts without hits: closed or open, every hit is in one
+        rp = c.rays_passes
+        open_hits = np.where(np.isnan(rp.t_in), 0, rp.hits_last - rp.hits_in)
+        closed = np.bincount(rp.table()[:, 0].astype(int), weights=rp.table()[:, 3], minlength=N)
+        assert np.array_equal(closed + open_hits, c.hits.astype(float))
         assert np.isfinite(g["mass"][()]).all()
 
 
