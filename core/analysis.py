@@ -407,22 +407,27 @@ class RunAnalysis:
 
     def to_dict(self) -> dict:
         """JSON-serialisable: arrays as lists, nan as None."""
-        def clean(v):
-            if isinstance(v, np.ndarray):
-                return [clean(a) for a in v.tolist()]
-            if isinstance(v, (list, tuple)):
-                return [clean(a) for a in v]
-            if isinstance(v, dict):
-                return {str(k): clean(a) for k, a in v.items()}
-            if isinstance(v, (bool, np.bool_)):
-                return bool(v)
-            if isinstance(v, (int, np.integer)):
-                return int(v)
-            if isinstance(v, (float, np.floating)):
-                return None if not math.isfinite(float(v)) else float(v)
-            return v
-        skip = {"snapshot"}
-        return {k: clean(getattr(self, k)) for k in self.__dataclass_fields__ if k not in skip}
+        return {k: json_clean(getattr(self, k)) for k in self.__dataclass_fields__ if k != "snapshot"}
+
+
+def json_clean(v):
+    """``v`` as JSON-serialisable values: arrays and tuples as lists, numpy scalars as
+    Python ones, nan and infinities as None, bytes as text (the analyses' ``to_dict``)."""
+    if isinstance(v, np.ndarray):
+        return [json_clean(a) for a in v.tolist()]
+    if isinstance(v, (list, tuple)):
+        return [json_clean(a) for a in v]
+    if isinstance(v, dict):
+        return {str(k): json_clean(a) for k, a in v.items()}
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return None if not math.isfinite(float(v)) else float(v)
+    if isinstance(v, bytes):
+        return v.decode()
+    return v
 
 
 def _scene_info(f) -> dict:

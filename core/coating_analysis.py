@@ -478,24 +478,9 @@ class CoatingAnalysis:
     def to_dict(self) -> dict:
         """JSON-serialisable: arrays as lists, nan as None; the per-tablet arrays
         (``mass_final``, ``intra_cov``) are left out."""
-        def clean(v):
-            if isinstance(v, np.ndarray):
-                return [clean(a) for a in v.tolist()]
-            if isinstance(v, (list, tuple)):
-                return [clean(a) for a in v]
-            if isinstance(v, dict):
-                return {str(k): clean(a) for k, a in v.items()}
-            if isinstance(v, (bool, np.bool_)):
-                return bool(v)
-            if isinstance(v, (int, np.integer)):
-                return int(v)
-            if isinstance(v, (float, np.floating)):
-                return None if not math.isfinite(float(v)) else float(v)
-            if isinstance(v, bytes):
-                return v.decode()
-            return v
-        skip = {"mass_final", "intra_cov"}
-        return {k: clean(getattr(self, k)) for k in self.__dataclass_fields__ if k not in skip}
+        from .analysis import json_clean
+        return {k: json_clean(getattr(self, k)) for k in self.__dataclass_fields__
+                if k not in ("mass_final", "intra_cov")}
 
 
 def analyze_coating(path_or_file, target_weight_gain: float = 1.0) -> CoatingAnalysis:
