@@ -67,6 +67,11 @@ def _b_err(c) -> float:
     return max(errs) if errs else math.nan
 
 
+def _lag1(p) -> float:
+    rho = p.get("cycle_correlation")
+    return float(rho[0]) if rho is not None and len(rho) else math.nan
+
+
 def coating_summary(c) -> str:
     """The coating analysis as a few readable lines."""
     lines = [f"coating: {c.n_particles} {c.shape}s sprayed from t = {c.start_time:.3g} s for "
@@ -91,7 +96,10 @@ def coating_summary(c) -> str:
                          f"{_f(p.get('renewal_cov_sqrt_t'), '.3f')} (measured / that "
                          f"{_f(p.get('ratio_measured_to_renewal'), '.2f')}); from the passes' own hits "
                          f"{_f(p.get('renewal_reward_cov_sqrt_t'), '.3f')} (measured / that "
-                         f"{_f(p.get('ratio_measured_to_reward_renewal'), '.2f')}); "
+                         f"{_f(p.get('ratio_measured_to_reward_renewal'), '.2f')}); and with the cycles' "
+                         f"correlation (lag 1: {_f(_lag1(p), '+.2f')}) "
+                         f"{_f(p.get('renewal_correlated_cov_sqrt_t'), '.3f')} (measured / that "
+                         f"{_f(p.get('ratio_measured_to_correlated_renewal'), '.2f')}); "
                          f"{_f(p.get('mass_share_in_passes'), '.0f', ' %', 100)} of the coat landed in these passes")
     lines.append(f"  intra-tablet    CoV over the map {_f(c.intra_cov_mean, '.3f')}; band/cap per area "
                  f"{_f(c.band_cap_ratio, '.3f') if c.band_cap_ratio is not None else 'n/a (no band)'}")

@@ -259,8 +259,42 @@ def residence_stats(passes, t0: float = -math.inf, t1: float = math.inf,
         m_k = hits[order][:-1][same]
         out["hits_per_pass"] = distribution_stats(hits, bins)
         out["renewal_reward_cov_sqrt_t"] = renewal_reward_prediction(m_k, cycle)
+        owner = idx[order][:-1][same]
+        rho = cycle_correlations(m_k, cycle, owner)
+        out["cycle_correlation"] = rho
+        factor = 1.0 + 2.0 * float(np.sum(rho)) if rho.size else math.nan
+        out["renewal_correlated_cov_sqrt_t"] = (out["renewal_reward_cov_sqrt_t"] * math.sqrt(factor)
+                                                if factor > 0 else math.nan)
         out["hits_in_passes"] = float(hits.sum())
     return out
+
+
+#: lags of the cycle-to-cycle correlation that the correlated renewal limit sums
+CORRELATION_LAGS = 3
+
+
+def cycle_correlations(reward, cycle, owner, lags: int = CORRELATION_LAGS) -> np.ndarray:
+    """Autocorrelation, at lags 1..``lags``, of x_k = m_k - (mu_m / mu_c) c_k along each
+    tablet's sequence of cycles (``owner`` the tablet of each cycle, in time order within
+    it), pooled over the bed.  A drum's circulation makes successive cycles depend on
+    each other; for a stationary sequence the variance of the summed rewards is that of
+    independent cycles times 1 + 2 sum of these (the renewal-reward limit with
+    correlated cycles)."""
+    m, c, o = (np.asarray(a) for a in (reward, cycle, owner))
+    if m.size < 4:
+        return np.zeros(0)
+    x = m - (m.mean() / c.mean()) * c
+    x = x - x.mean()
+    var = float(np.mean(x * x))
+    if not var > 0:
+        return np.zeros(0)
+    out = []
+    for lag in range(1, lags + 1):
+        ok = o[lag:] == o[:-lag]
+        if ok.sum() < 10:
+            break
+        out.append(float(np.mean(x[lag:][ok] * x[:-lag][ok]) / var))
+    return np.asarray(out)
 
 
 def renewal_reward_prediction(reward, cycle) -> float:
@@ -693,6 +727,8 @@ def _analyze(f, target_wg: float) -> CoatingAnalysis:
         if "renewal_reward_cov_sqrt_t" in st:
             pr = st["renewal_reward_cov_sqrt_t"]
             st["ratio_measured_to_reward_renewal"] = ca.cov_sqrt_t / pr if pr > 0 else math.nan
+            pc = st.get("renewal_correlated_cov_sqrt_t", math.nan)
+            st["ratio_measured_to_correlated_renewal"] = ca.cov_sqrt_t / pc if pc > 0 else math.nan
             # the share of the coat that landed during the passes of this zone definition
             st["mass_share_in_passes"] = (st["hits_in_passes"] / total_hits
                                           if total_hits > 0 else math.nan)

@@ -421,3 +421,46 @@ def test_coating_plots_draw_what_the_analysis_holds(hand_run, tmp_path):
     write_run(one, [0.0, 1.0], [[0.0], [0.0]], start=0.0, passes_rays=np.zeros((0, 3)))
     assert [p.rsplit("/", 1)[1] for p in coating_plots(C.analyze_coating(one), tmp_path / "one")] == \
         ["coating_passes.png"]
+
+
+def _passes_from_cycles(m, c):
+    """A pass table (particle, t_in, t_out, hits) from per-tablet rewards and cycles."""
+    rows = []
+    for i in range(m.shape[0]):
+        t = np.concatenate([[0.0], np.cumsum(c[i])])
+        for k in range(m.shape[1]):
+            rows.append((i, t[k], t[k] + 0.01, m[i, k]))
+    return np.asarray(rows), float(np.min(np.sum(c, axis=1)))
+
+
+@pytest.mark.parametrize("phi", [0.0, -0.45])
+def test_renewal_with_pass_masses_and_the_cycles_correlation_meets_the_measured_cov(phi):
+    """Cycles whose rewards follow an AR(1) along each tablet (phi < 0: a big pass is
+    followed by a small one, as a drum's circulation does): the correlated renewal limit
+    matches the measured CoV sqrt(t), and the independent one misses it by the factor
+    sqrt(1 + 2 sum rho) it leaves out."""
+    rng = np.random.default_rng(5)
+    n, k = 3000, 60
+    e = rng.normal(size=(n, k))
+    x = np.empty((n, k))
+    x[:, 0] = e[:, 0]
+    for j in range(1, k):
+        x[:, j] = phi * x[:, j - 1] + math.sqrt(1 - phi * phi) * e[:, j]
+    m = 100.0 * (1.0 + 0.3 * x)                        # hits per pass
+    c = rng.gamma(16.0, 1.0 / 16.0, size=(n, k))        # cycle times, mean 1 s
+    passes, t_end = _passes_from_cycles(m, c)
+    t = 0.8 * t_end                                      # every tablet is still cycling then
+    st = C.residence_stats(passes, 0.0, t, n_particles=n)
+    # the measured CoV sqrt(t): the reward of the passes begun by t, at a fixed time
+    begun = passes[passes[:, 1] < t]
+    total = np.bincount(begun[:, 0].astype(int), weights=begun[:, 3], minlength=n)
+    measured = C.cov(total) * math.sqrt(t)
+    # x = m - (mu_m / mu_c) c carries the cycles' own (independent) noise too, which
+    # dilutes the rewards' correlation phi by var(m) / var(x)
+    var_m, var_rc = (100.0 * 0.3) ** 2, (100.0 * 0.25) ** 2
+    assert st["cycle_correlation"][0] == pytest.approx(phi * var_m / (var_m + var_rc), abs=0.03)
+    assert st["renewal_correlated_cov_sqrt_t"] == pytest.approx(measured, rel=0.1)
+    if phi == 0.0:
+        assert st["renewal_reward_cov_sqrt_t"] == pytest.approx(measured, rel=0.1)
+    else:
+        assert st["renewal_reward_cov_sqrt_t"] > 1.2 * measured
