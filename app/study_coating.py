@@ -186,6 +186,7 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
     import matplotlib.pyplot as plt
     import numpy as np
 
+    out.mkdir(parents=True, exist_ok=True)
     res = analyse_runs(out, cases)
     lines = [f"# Coating study: {SCENE}", ""]
     if quick:
@@ -194,11 +195,13 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
     lines += [f"Run {datetime.date.today().isoformat()} on {platform.machine()} ({os.cpu_count()} cores), "
               f"{jobs} processes, {wall / 60:.1f} min wall. Command: `pancoat study coating"
               f"{' --quick' if quick else ''} -o {out.name}`.", ""]
-    lines += ["CoV sqrt(t) beside renewal theory, two ways for each zone definition: from the residence and "
-              "cycle times, sqrt(mu_c (CoV_tau^2 + CoV_c^2)) (Kalbag & Wassgren 2009), and with each pass's own "
-              "collected mass as the cycle's reward (the renewal-reward limit).", "",
-              "| case | what | angle [deg] | CoV end | CoV sqrt(t) [s^1/2] | b ± se | renewal tau: rays, zone "
-              "| renewal mass: rays, zone | band/cap per area | spray loss | intra CoV | wall [s] |", "|" + "---|" * 12]
+    lines += ["CoV sqrt(t) against renewal theory, as measured / predicted for each spray-zone definition "
+              "(rays; geometric zone), three ways: from the residence and cycle times, sqrt(mu_c (CoV_tau^2 + "
+              "CoV_c^2)) (Kalbag & Wassgren 2009); with each pass's own collected mass as its cycle's reward; "
+              "and that with the measured correlation of successive cycles.", "",
+              "| case | what | angle [deg] | CoV end | CoV sqrt(t) [s^1/2] | b ± se | rays: tau, mass, correlated "
+              "| zone: tau, mass, correlated | band/cap per area | spray loss | intra CoV | wall [s] |",
+              "|" + "---|" * 12]
     for c in cases:
         r = res.get(c.name)
         if r is None:
@@ -208,12 +211,12 @@ def write_report(out: Path, cases, *, quick: bool, wall: float, jobs: int, overr
             lines.append(f"| {c.name} | {c.what} | failed: {type(r).__name__}: {r} |" + " |" * 9)
             continue
         ca, da = r
-        ren = {k: (ca.passes.get(k) or {}).get("renewal_cov_sqrt_t") for k in ("rays", "zone")}
-        rew = {k: (ca.passes.get(k) or {}).get("renewal_reward_cov_sqrt_t") for k in ("rays", "zone")}
+        ratios = {k: ", ".join(_fmt((ca.passes.get(k) or {}).get(f"ratio_measured_to_{w}"), ".2f")
+                               for w in ("renewal", "reward_renewal", "correlated_renewal"))
+                  for k in ("rays", "zone")}
         lines.append(f"| {c.name} | {c.what} | {_fmt(da.angle_mean, '.1f')} | {_fmt(ca.cov_final)} | "
                      f"{_fmt(ca.cov_sqrt_t)} | {_fmt(ca.b, '.2f')} ± {_fmt(_b_err(ca), '.2f')} | "
-                     f"{_fmt(ren['rays'])}, {_fmt(ren['zone'])} | {_fmt(rew['rays'])}, {_fmt(rew['zone'])} | "
-                     f"{_fmt(ca.band_cap_ratio, '.2f')} | "
+                     f"{ratios['rays']} | {ratios['zone']} | {_fmt(ca.band_cap_ratio, '.2f')} | "
                      f"{_fmt(100 * ca.spray_loss, '.1f')} % | {_fmt(ca.intra_cov_mean, '.2f')} | {_fmt(da.wall_seconds, '.0f')} |")
     lines += ["", "## Beside the published trends", "", "| trend | cases | CoV sqrt(t) | here |", "|---|---|---|---|"]
     for trend, names, vals, agree in trend_rows(res):
