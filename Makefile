@@ -20,6 +20,10 @@ APT_PACKAGES ?= libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libglib2.
 
 .PHONY: run test setup build system-deps clean bench validate wheel-smoke test-portable bundle
 
+# Every setup.py build compiles the extensions side by side (distutils' build_ext
+# --parallel, read from this file): the in-place core, the wheel's, a variant's.
+export DIST_EXTRA_CONFIG ?= $(CURDIR)/packaging/build-parallel.cfg
+
 # With a display (X11 or Wayland) `make run` opens the GUI on the scene; without one it
 # runs the scene headless as before.
 run: build
@@ -79,14 +83,14 @@ wheel-smoke: setup
 	$(PY) packaging/wheel_smoke.py
 
 # The core and validation tests against the core built for the compiler baseline
-# (PANCOAT_ARCH=portable, as the wheel from wheel-smoke is): a fresh venv holding that
-# wheel and pytest, so the tests import the portable build and not the in-place one
-# (the slow ones, long runs of the same kernels, ran already in make test).
+# (PANCOAT_ARCH=portable, as the wheel from wheel-smoke is): wheel-smoke's fresh venv,
+# holding only that wheel, and pytest added to it, so the tests import the portable
+# build and not the in-place one (the slow ones, long runs of the same kernels, ran
+# already in make test).
 PORTABLE_VENV := build/portable-venv
-test-portable: wheel-smoke
-	@rm -rf $(PORTABLE_VENV)
-	@packaging/stage.sh portable-venv sh -c '$(PYTHON) -m venv $(PORTABLE_VENV) && \
-	  $(PORTABLE_VENV)/bin/python -m pip install -q dist/pancoat-*.whl "pytest>=8.0" "pytest-xdist>=3.5"'
+test-portable: setup
+	$(PY) packaging/wheel_smoke.py --venv $(PORTABLE_VENV)
+	@packaging/stage.sh portable-venv $(PORTABLE_VENV)/bin/python -m pip install -q "pytest>=8.0" "pytest-xdist>=3.5"
 	$(PORTABLE_VENV)/bin/python -c "import pancoat.core._engine as e; print('pancoat: testing the core built for', e.INSTRUCTION_SET, 'from', e.__file__)"
 	$(PORTABLE_VENV)/bin/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile -m "not slow" tests/core tests/validation
 

@@ -2,7 +2,7 @@
 
 ``make wheel-smoke`` (and CI, after ``make test``) runs this from the repository root::
 
-    python packaging/wheel_smoke.py [--dist DIR] [--keep]
+    python packaging/wheel_smoke.py [--dist DIR] [--keep] [--venv DIR]
 
 1. ``python -m build``: the sdist, then the wheel built *from the unpacked sdist* in an
    isolated environment, so a file the sdist forgets breaks the build here.
@@ -13,6 +13,8 @@
    ``pancoat info`` and, when the installed CLI has it, ``pancoat gui --help`` work.
    The installed run must not import Dask, Qt or VTK, and the wheel's core is built for
    any x86-64 (``PANCOAT_ARCH=portable``), not for this machine's instruction set.
+   With ``--venv DIR`` that venv is made at DIR (replacing what is there) and kept:
+   ``make test-portable`` adds pytest to it and runs the core tests against the wheel.
 4. ``pancoat --help`` and ``pancoat COMMAND --help`` of every subcommand work from the
    installed wheel.
 5. No module in the wheel refers to a source file the wheel does not contain: every
@@ -151,6 +153,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dist", default=os.path.join(ROOT, "dist"), help="where the sdist and wheel go")
     ap.add_argument("--keep", action="store_true", help="keep the fresh venv (its path is printed)")
+    ap.add_argument("--venv", help="make the fresh venv here (replacing what is there) and keep it")
     args = ap.parse_args(argv)
     start = t0 = time.monotonic()
     work = tempfile.mkdtemp(prefix="pancoat-wheel-smoke-")
@@ -191,7 +194,9 @@ def main(argv=None) -> int:
         t0 = phase(f"contents: sdist {len(names)} files with .pyx/.pxd; wheel {len(wnames)} files with the compiled core, "
                    f"{len(texts)} modules referring to nothing outside it", t0)
 
-        venv = os.path.join(work, "venv")
+        venv = os.path.abspath(args.venv) if args.venv else os.path.join(work, "venv")
+        if args.venv:
+            shutil.rmtree(venv, ignore_errors=True)
         run([sys.executable, "-m", "venv", venv])
         vpy = os.path.join(venv, "bin", "python")
         run([vpy, "-m", "pip", "install", "-q", wheels[0]])

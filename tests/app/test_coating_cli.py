@@ -41,6 +41,7 @@ def test_explain_prints_both_guns_and_the_rays(run):
     assert abs(r1 - 2 * r0) <= 1
 
 
+@pytest.mark.slow          # about 20 s: analyze with every plot, twice
 def test_analyze_reports_the_coating_in_text_json_and_plots(run):
     d, _, out, _ = run
     res = pancoat("analyze", str(out))

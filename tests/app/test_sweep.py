@@ -298,6 +298,8 @@ def test_ctrl_c_keeps_finished_cases_and_resumes(tmp_path, inherited):
     if stopped.exists():                # it had started: closed cleanly, marked incomplete
         with h5py.File(stopped, "r") as f:
             assert not bool(f.attrs["complete"]) and f["frames/time"].shape[0] >= 1
+    if inherited == signal.SIG_IGN:
+        return       # what is left is what sigint-default leaves, and its resume is checked there
     r = pancoat("sweep", str(sweep), "-o", str(out), "--workers", "2", "--json", "--quiet")
     assert r.returncode == 0, r.stderr
     assert json_of(r)["skipped"] == len(kept) and json_of(r)["ran"] == 4 - len(kept)

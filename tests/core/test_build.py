@@ -128,12 +128,17 @@ def test_build_core_rebuilds_unless_this_engine_file_was_built_from_these_source
     (tmp_path / "build" / "pgo").mkdir(parents=True)
     engine = tmp_path / "core" / "_engine.cpython-311-x86_64-linux-gnu.so"
     probe = tmp_path / "core" / "contact" / "_probe.cpython-311-x86_64-linux-gnu.so"
+    spray = tmp_path / "core" / "_spray.cpython-311-x86_64-linux-gnu.so"
     assert not bc._up_to_date("k1")                     # nothing built, no key
     engine.write_bytes(b"profile-guided")
     probe.write_bytes(b"probe")
+    spray.write_bytes(b"spray")
     assert not bc._up_to_date("k1")                     # built, but no key
     (tmp_path / "build" / "pgo" / "key").write_text(bc._stamp("k1"))
     assert bc._up_to_date("k1")
+    spray.unlink()                                      # an extension is missing
+    assert not bc._up_to_date("k1")
+    spray.write_bytes(b"spray")
     assert not bc._up_to_date("k2")                     # sources or flags changed
     engine.write_bytes(b"a plain build, by hand")       # same sources, another file
     assert not bc._up_to_date("k1")

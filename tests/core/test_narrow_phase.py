@@ -46,6 +46,17 @@ def quat_axes(q):
     return ex, ey, ez
 
 
+def _dot(u, v):
+    """u.v over the last axis, added in np.sum's order (the same numbers, without its
+    slow reduction over an axis of three)."""
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1] + u[..., 2] * v[..., 2]
+
+
+def _norm(u):
+    """|u| over the last axis, as np.linalg.norm computes it."""
+    return np.sqrt(_dot(u, u))
+
+
 def oracle_support(sh, n, a, points=False):
     """h(n) (and support points) relative to the centre; n, a broadcastable (..., 3)."""
     L1, L2, L3 = sh["L"]
@@ -53,14 +64,14 @@ def oracle_support(sh, n, a, points=False):
     R1 = math.sqrt(r * r + he * he)
     flat = L2 - L1 < 1e-12 * L3
     tol = 1e-9 * L3
-    c = np.sum(n * a, -1, keepdims=True)
+    c = _dot(n, a)[..., None]
     m = n - c * a
-    ml = np.linalg.norm(m, axis=-1, keepdims=True)
+    ml = _norm(m)[..., None]
     u = m / np.maximum(ml, 1e-300)
     cands = [r * u + he * a, r * u - he * a]
     band = R1 * n
     if flat:
-        okb = np.abs(np.sum(band * a, -1)) <= he + tol
+        okb = np.abs(_dot(band, a)) <= he + tol
         valid = [np.ones(c.shape[:-1], bool)] * 2 + [okb]
         cands.append(band)
     else:
@@ -72,21 +83,23 @@ def oracle_support(sh, n, a, points=False):
         bot = cbot + R2 * n
 
         def inside(p):
-            return ((np.linalg.norm(p, axis=-1) <= R1 + tol)
-                    & (np.linalg.norm(p - ctop, axis=-1) <= R2 + tol)
-                    & (np.linalg.norm(p - cbot, axis=-1) <= R2 + tol))
+            return ((_norm(p) <= R1 + tol)
+                    & (_norm(p - ctop) <= R2 + tol)
+                    & (_norm(p - cbot) <= R2 + tol))
 
         cands += [band, top, bot]
         valid = [np.ones(c.shape[:-1], bool)] * 2 + [inside(band), inside(top), inside(bot)]
     # rim values written as r |m| +- he c (= n.p exactly; robust when n is along a)
     rimv = [r * ml[..., 0] + he * c[..., 0], r * ml[..., 0] - he * c[..., 0]]
-    vals = np.stack(rimv + [np.where(v, np.sum(p * n, -1), -np.inf)
+    vals = np.stack(rimv + [np.where(v, _dot(p, n), -np.inf)
                             for p, v in zip(cands[2:], valid[2:])])
     if not points:
         return vals.max(0)
     k = vals.argmax(0)
-    pts = np.stack(np.broadcast_arrays(*cands))
-    return vals.max(0), np.take_along_axis(pts, k[None, ..., None], 0)[0]
+    pts = np.broadcast_to(cands[0], k.shape + (3,))
+    for j, p in enumerate(cands[1:], 1):
+        pts = np.where((k == j)[..., None], p, pts)
+    return vals.max(0), pts
 
 
 def fib_sphere(K):
@@ -98,18 +111,25 @@ def fib_sphere(K):
 
 
 def oracle_f(sh, n, a, b, d):
-    return oracle_support(sh, n, a) + oracle_support(sh, -n, b) - np.sum(n * d, -1)
+    return oracle_support(sh, n, a) + oracle_support(sh, -n, b) - _dot(n, d)
 
 
 def _tangent_basis(n):
     t = np.where(np.abs(n[..., :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     e1 = np.cross(n, t)
-    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e1 /= _norm(e1)[..., None]
     return e1, np.cross(n, e1)
 
 
-def oracle_min(sh, a, b, d, extra_seeds=(), K=600, rounds=36):
-    """(min f, argmin n) per pose; a, b, d: (M, 3)."""
+def oracle_min(sh, a, b, d, extra_seeds=(), K=600, rounds=36, chunk=500):
+    """(min f, argmin n) per pose; a, b, d: (M, 3).  Poses are independent: they are
+    taken `chunk` at a time (the same numbers, but (K, chunk, 3) temporaries that stay
+    in cache instead of hundreds of megabytes of page faults)."""
+    if len(a) > chunk:
+        parts = [oracle_min(sh, a[s:s + chunk], b[s:s + chunk], d[s:s + chunk],
+                            [e[s:s + chunk] for e in extra_seeds], K, rounds, chunk)
+                 for s in range(0, len(a), chunk)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     dirs = fib_sphere(K)
     fv = oracle_f(sh, dirs[:, None, :], a[None], b[None], d[None])  # (K, M)
     seeds = []
@@ -126,14 +146,14 @@ def oracle_min(sh, a, b, d, extra_seeds=(), K=600, rounds=36):
     best_f = np.full(len(a), np.inf)
     best_n = np.zeros_like(a)
     for n in seeds:
-        n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+        n = n / _norm(n)[..., None]
         f = oracle_f(sh, n, a, b, d)
         rho = np.full(len(a), 0.1)
         for _ in range(rounds):
             e1, e2 = _tangent_basis(n)
             trial = (n[None] + rho[None, :, None] * (pat[:, 0, None, None] * e1[None]
                                                     + pat[:, 1, None, None] * e2[None]))
-            trial /= np.linalg.norm(trial, axis=-1, keepdims=True)
+            trial /= _norm(trial)[..., None]
             ft = oracle_f(sh, trial, a[None], b[None], d[None])
             k = ft.argmin(0)
             fk = ft[k, np.arange(len(a))]
@@ -210,10 +230,7 @@ def test_tablet_tablet_matches_oracle(name):
     exact = P.tablet_tablet(sh, xa, qa, xb, qb, reject_gap=np.inf)
     plain = P.tablet_tablet(sh, xa, qa, xb, qb)
     a = quat_axes(qa)[2]; b = quat_axes(qb)[2]
-    fo = np.empty(M); no = np.empty((M, 3))
-    for s in range(0, M, 2000):
-        sl = slice(s, s + 2000)
-        fo[sl], no[sl] = oracle_min(so, a[sl], b[sl], d[sl], extra_seeds=[exact["normal"][sl]])
+    fo, no = oracle_min(so, a, b, d, extra_seeds=[exact["normal"]])
     fk = exact["depth"]
     tol = np.maximum(0.01 * np.abs(fo), 1e-7)
     err = np.abs(fk - fo)
@@ -446,9 +463,14 @@ def test_rim_rim_crossing(name):
 
 
 # ------------------------------------------------------------------ drum and plane poses
-def oracle_drum(so, x, a, Rd, K=4001):
+def oracle_drum(so, x, a, Rd, K=4001, chunk=200):
     """max over in-plane directions u of |P(support(u))| (the farthest point's radial
-    direction is in the xz plane), dense + golden refinement around the best."""
+    direction is in the xz plane), dense + golden refinement around the best.  Poses are
+    independent: `chunk` at a time (the same numbers; (K, 4000, 3) temporaries cost the
+    test two thirds of its time in page faults)."""
+    if len(x) > chunk:
+        return np.concatenate([oracle_drum(so, x[s:s + chunk], a[s:s + chunk], Rd, K, chunk)
+                               for s in range(0, len(x), chunk)])
     phi0 = np.arctan2(x[:, 2], x[:, 0])
     best = np.full(len(x), -np.inf)
     bphi = phi0.copy()
@@ -746,9 +768,10 @@ def test_exact_rim_patch_bound_is_attained(name):
                     e1 = np.cross(ax, [1.0, 0, 0] if abs(ax[0]) < 0.9 else [0, 1.0, 0])
                     e1 /= np.linalg.norm(e1); e2 = np.cross(ax, e1)
                     s = np.sqrt(1 - c * c)[:, None]
-                    n = (side * c[:, None, None] * ax + s[..., None] * (np.cos(phi)[None, :, None] * e1
-                                                                        + np.sin(phi)[None, :, None] * e2))
-                    grid = (R + r * s - n @ E).min()
+                    # n = side c ax + s (cos phi e1 + sin phi e2) on the grid, so
+                    # n.E = side c (ax.E) + s (cos phi (e1.E) + sin phi (e2.E))
+                    nE = side * c[:, None] * (ax @ E) + s * (np.cos(phi) * (e1 @ E) + np.sin(phi) * (e2 @ E))[None, :]
+                    grid = (R + r * s - nE).min()
                     lb = got["rim_lb"][i, rim, patch] if rim_on_a else got["rim_lb"][i, patch, rim]
                     assert lb <= grid + 1e-12 * sh["R1"]
                     assert lb >= grid - 2e-5 * sh["R1"], (i, rim, patch, rim_on_a, lb, grid)

@@ -134,6 +134,7 @@ def test_the_view_draws_each_gun_and_colours_by_coating_share():
         r0.close()
 
 
+@pytest.mark.slow          # a run in the GUI, 10-40 s on a shared machine
 def test_add_a_nozzle_run_and_see_coating_colours_and_the_cov_plot(qtbot, window, tmp_path):
     win = window
     assert win.open_path(small_spray_scene(tmp_path))
