@@ -135,34 +135,39 @@ def time_steps(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) 
                 chunk_contacts=touching, mean_contacts=float(np.mean(touching)))
 
 
-def time_spray(sim: Simulation, steps: int, threads: int, chunks: int = CHUNKS) -> dict:
-    """Steps with and without the spray's casts, alternating in pairs of chunks of whole
-    cast intervals on the same bed, so that both see the same machine state: the casts'
-    share of the step time."""
+def time_spray(sim: Simulation, steps: int, threads: int, pairs: int = 2 * CHUNKS) -> dict:
+    """Steps with and without the spray's casts, in ``pairs`` pairs of chunks of whole
+    cast intervals on the same bed, the order within a pair alternating (so that neither
+    half always runs first): the casts' share of the step time.  ``cast_share`` is the
+    casts' own wall time over the steps' without them."""
     sim.engine.set_threads(threads)
     coater = sim.coater
     every = coater.cast_every
-    k = max(every, (steps // chunks) // every * every)
+    k = max(every, (steps // (2 * pairs)) // every * every)
     sim.run(k)                               # warm: the first casts place the guns
     with_s, without_s, extra = [], [], []
-    for _ in range(chunks):
-        c0 = coater.cast_seconds
-        t1 = time.perf_counter()
-        sim.run(k)
-        with_s.append(time.perf_counter() - t1)
-        extra.append(coater.cast_seconds - c0)
-        sim.coater = None
-        try:
-            t1 = time.perf_counter()
-            sim.run(k)
-            without_s.append(time.perf_counter() - t1)
-        finally:
-            sim.coater = coater
+    for p in range(pairs):
+        for spraying in ((True, False) if p % 2 == 0 else (False, True)):
+            if spraying:
+                c0 = coater.cast_seconds
+                t1 = time.perf_counter()
+                sim.run(k)
+                with_s.append(time.perf_counter() - t1)
+                extra.append(coater.cast_seconds - c0)
+            else:
+                sim.coater = None
+                try:
+                    t1 = time.perf_counter()
+                    sim.run(k)
+                    without_s.append(time.perf_counter() - t1)
+                finally:
+                    sim.coater = coater
     share = [a / b - 1.0 for a, b in zip(with_s, without_s)]
     return dict(threads=threads, steps_per_chunk=k, cast_every=every, rays=list(coater.rays),
                 interval=coater.interval, casts=coater.casts, with_seconds=with_s, without_seconds=without_s,
                 cast_seconds=extra, overhead=float(sum(with_s) / sum(without_s) - 1.0),
-                overhead_chunks=share, cast_share=float(sum(extra) / sum(without_s)))
+                overhead_median=float(np.median(share)), overhead_chunks=share,
+                cast_share=float(sum(extra) / sum(without_s)))
 
 
 def spray_main(args, threads) -> int:
@@ -176,12 +181,15 @@ def spray_main(args, threads) -> int:
           f"cast, {c.layout.n_bins} map bins", file=sys.stderr)
     results = [time_spray(sim, args.steps, t) for t in threads]
     print(f"\n{'threads':>7} {'steps':>7} {'with spray s':>13} {'without s':>10} {'spray adds':>11} "
-          f"{'chunks: min - max':>18} {'in casts':>9}")
+          f"{'pairs: median (min - max)':>26} {'in casts':>9}")
     for r in results:
         lo, hi = min(r["overhead_chunks"]), max(r["overhead_chunks"])
         print(f"{r['threads']:>7} {r['steps_per_chunk'] * len(r['with_seconds']):>7} {sum(r['with_seconds']):13.2f} "
-              f"{sum(r['without_seconds']):10.2f} {100 * r['overhead']:10.1f}% {100 * lo:8.1f} - {100 * hi:<6.1f}% "
-              f"{100 * r['cast_share']:8.1f}%")
+              f"{sum(r['without_seconds']):10.2f} {100 * r['overhead']:10.1f}% {100 * r['overhead_median']:9.1f}% "
+              f"({100 * lo:.1f} - {100 * hi:.1f}%) {100 * r['cast_share']:8.1f}%")
+    print("\nspray adds: the steps' wall time with the casts over the same number without, summed over the "
+          "pairs; in casts: the casts' own wall time (ray draws, tracing, deposition, the surface fit) over the "
+          "steps' without them")
     if getattr(args, "json", None):
         with open(args.json, "w") as f:
             json.dump(results, f, indent=1)
