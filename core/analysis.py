@@ -445,17 +445,24 @@ def _text(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def analyze(path_or_file, bins: int = 20) -> RunAnalysis:
-    """Analyse an HDF5 run (a path or an open h5py.File); see the module docstring."""
+def with_run_file(path_or_file, analyse, error=None):
+    """``analyse(f)`` on the run's open h5py.File: the one given, or the file at a path,
+    opened read-only and closed after (an unreadable one raised as ``error``, default
+    AnalysisError, naming it)."""
     import h5py
     if isinstance(path_or_file, (str, os.PathLike)):
         try:
             f = h5py.File(path_or_file, "r")
         except OSError as e:
-            raise AnalysisError(f"cannot read {path_or_file}: {e}") from None
+            raise (error or AnalysisError)(f"cannot read {path_or_file}: {e}") from None
         with f:
-            return _analyze(f, bins)
-    return _analyze(path_or_file, bins)
+            return analyse(f)
+    return analyse(path_or_file)
+
+
+def analyze(path_or_file, bins: int = 20) -> RunAnalysis:
+    """Analyse an HDF5 run (a path or an open h5py.File); see the module docstring."""
+    return with_run_file(path_or_file, lambda f: _analyze(f, bins))
 
 
 def _analyze(f, bins: int) -> RunAnalysis:

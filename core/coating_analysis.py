@@ -41,7 +41,6 @@ Intra-tablet CoV
 from __future__ import annotations
 
 import math
-import os
 import tomllib
 from dataclasses import dataclass, field
 
@@ -530,17 +529,10 @@ def analyze_coating(path_or_file, target_weight_gain: float = 1.0) -> CoatingAna
     CoatingAnalysisError
         Unreadable file, or no /coating group (the scene has no [[spray]]).
     """
-    import h5py
+    from .analysis import with_run_file
     if not target_weight_gain > 0:
         raise ValueError(f"target_weight_gain = {target_weight_gain!r}: must be > 0 [%]")
-    if isinstance(path_or_file, (str, os.PathLike)):
-        try:
-            f = h5py.File(path_or_file, "r")
-        except OSError as e:
-            raise CoatingAnalysisError(f"cannot read {path_or_file}: {e}") from None
-        with f:
-            return _analyze(f, float(target_weight_gain))
-    return _analyze(path_or_file, float(target_weight_gain))
+    return with_run_file(path_or_file, lambda f: _analyze(f, float(target_weight_gain)), CoatingAnalysisError)
 
 
 def _text(v) -> str:
