@@ -50,7 +50,7 @@ def cmd_run(args) -> int:
     os.makedirs(out_dir, exist_ok=True)
     if not args.quiet:
         print(f"pancoat: {sim.n} {scene.particles.shape}s, {sim.timestep.reason}", file=sys.stderr)
-    return _run_reported(lambda **kw: run_to_file(sim, args.output, __version__, **kw), args)
+    return _run_reported(lambda **kw: run_to_file(sim, args.output, __version__, **kw), args, sim)
 
 
 def _cmd_resume(args) -> int:
@@ -83,10 +83,10 @@ def _cmd_resume(args) -> int:
     if not args.quiet:
         print(f"pancoat: resuming {target} at t = {ck.time:.6g} s ({ck.frames} frames kept) to "
               f"t = {sim.total_duration:.6g} s", file=sys.stderr)
-    return _run_reported(lambda **kw: resume_to_file(sim, ck, target, __version__, **kw), args)
+    return _run_reported(lambda **kw: resume_to_file(sim, ck, target, __version__, **kw), args, sim)
 
 
-def _run_reported(go, args) -> int:
+def _run_reported(go, args, sim=None) -> int:
     """Run ``go(on_progress=..., should_stop=...)`` under the progress bar and the
     Ctrl-C/SIGTERM handler, and report how it ended (the exit code)."""
     from pancoat.core.checkpoint import checkpoint_path
@@ -101,7 +101,7 @@ def _run_reported(go, args) -> int:
     if res.status == DONE:
         if not args.quiet:
             print(f"pancoat: wrote {args.output} ({res.frames} frames, {res.steps} steps, "
-                  f"{res.wall_seconds:.1f} s wall: {_time_split(res)})", file=sys.stderr)
+                  f"{res.wall_seconds:.1f} s wall: {_time_split(res, sim)})", file=sys.stderr)
         return EXIT_OK
     if res.status == FAILED:
         print(f"pancoat: numerical failure: {res.message}\n"
@@ -114,14 +114,18 @@ def _run_reported(go, args) -> int:
     return EXIT_INTERRUPTED
 
 
-def _time_split(res) -> str:
-    """'engine 97.9%, frames 1.2%, other 0.9%' of a run's wall time."""
+def _time_split(res, sim=None) -> str:
+    """'engine 97.9%, frames 1.2%, other 0.9%' of a run's wall time; with sprays the
+    casts' share of the engine's time too."""
     wall = res.wall_seconds
     if not wall > 0:
         return "no time measured"
     e, o = res.engine_seconds, res.output_seconds
     rest = max(0.0, wall - e - o)
-    return (f"engine {100 * e / wall:.1f}%, frames {100 * o / wall:.1f}%, "
+    coater = getattr(sim, "coater", None)
+    casts = (f" (of it the spray's {coater.casts} casts {100 * coater.cast_seconds / wall:.1f}%)"
+             if coater is not None else "")
+    return (f"engine {100 * e / wall:.1f}%{casts}, frames {100 * o / wall:.1f}%, "
             f"set-up and other {100 * rest / wall:.1f}%")
 
 
