@@ -1011,6 +1011,20 @@ class Coating:
     map_sectors: int = 8
 
 
+def particle_count_of(start, bodies, particles, drum) -> int:
+    """How many particles a run has: the saved state's, the bodies, the count, the fill,
+    or 0 (``Scene.particle_count``; the loader's checks ask it before the Scene exists)."""
+    if start is not None:
+        return start.count
+    if bodies:
+        return len(bodies)
+    if particles.count is not None:
+        return particles.count
+    if drum is not None and drum.fill_fraction is not None:
+        return drum.particle_count_for_fill(particles.geometry.volume)
+    return 0
+
+
 @dataclass(frozen=True)
 class Scene:
     """A validated scene; build it with :func:`load_scene`.
@@ -1054,15 +1068,7 @@ class Scene:
     def particle_count(self) -> int:
         """How many particles the run has: the saved state's, the bodies, the count,
         the fill, or 0."""
-        if self.start is not None:
-            return self.start.count
-        if self.bodies:
-            return len(self.bodies)
-        if self.particles.count is not None:
-            return self.particles.count
-        if self.drum is not None and self.drum.fill_fraction is not None:
-            return self.drum.particle_count_for_fill(self.particles.geometry.volume)
-        return 0
+        return particle_count_of(self.start, self.bodies, self.particles, self.drum)
 
     def to_toml(self) -> str:
         """The fully resolved scene (every default filled in) as TOML text.
@@ -1482,19 +1488,6 @@ def _check_rays(v):
         v["rays"] = int(r)
 
 
-def _particle_count(v) -> int:
-    drum, part = v["drum"], v["particles"]
-    if v["start"] is not None:
-        return v["start"].count
-    if v["body"]:
-        return len(v["body"])
-    if part.count is not None:
-        return part.count
-    if drum is not None and drum.fill_fraction is not None:
-        return drum.particle_count_for_fill(part.geometry.volume)
-    return 0
-
-
 def _check_sprays(v, path):
     """[[spray]] against the rest of the scene: nozzles inside the drum, a bed to place a
     gun_to_bed nozzle on, [coating] only with a spray.  (Every shape takes sprays; a
@@ -1512,7 +1505,7 @@ def _check_sprays(v, path):
             if drum is None:
                 raise _err(f"{where}.gun_to_bed", sp.gun_to_bed, "needs a [drum] (it is measured from the bed surface)")
             from .analysis import MIN_PARTICLES
-            count = _particle_count(v)
+            count = particle_count_of(v["start"], v["body"], part, drum)
             if count < MIN_PARTICLES:
                 raise _err(f"{where}.gun_to_bed", sp.gun_to_bed, f"needs a bed surface to measure from: at least "
                            f"{MIN_PARTICLES} particles (the scene has {count}); give position and direction")

@@ -89,12 +89,18 @@ class Nozzle:
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Which points [m] (K, 3) lie inside the pattern seen from the nozzle."""
-        rel = np.asarray(points, float) - self.position
-        fwd = rel @ self.direction
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = (rel @ self.along) / fwd / self.tan_half[0]
-            y = (rel @ self.across) / fwd / self.tan_half[1]
-        return (fwd > 0) & (x * x + y * y <= 1.0)
+        return inside_pattern(points, self.position, self.direction, self.along, self.across, self.tan_half)
+
+
+def inside_pattern(points, position, direction, along, across, tan_half) -> np.ndarray:
+    """Which ``points`` (K, 3) [m] lie inside the elliptical cone of a gun at ``position``
+    aimed along ``direction``, its frame (along, across) and tan of its half-angles."""
+    rel = np.asarray(points, float) - np.asarray(position, float)
+    fwd = rel @ np.asarray(direction, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (rel @ np.asarray(along, float)) / fwd / tan_half[0]
+        y = (rel @ np.asarray(across, float)) / fwd / tan_half[1]
+    return (fwd > 0) & (x * x + y * y <= 1.0)
 
 
 def _frame(direction, along_hint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,10 +193,8 @@ def place(spray, index: int, scene: Scene, surface=None, rotation_start: float =
                   start_time(spray, scene, rotation_start), float(spray.stop))
 
 
-def nozzle_geometry(scene: Scene, rotation_start: float | None = None) -> list[Nozzle]:
+def nozzle_geometry(scene: Scene, rotation_start: float = 0.0) -> list[Nozzle]:
     """The scene's guns resolved for drawing before a run (gun_to_bed over a level bed)."""
-    if rotation_start is None:
-        rotation_start = 0.0
     out = []
     for i, sp in enumerate(scene.sprays):
         try:
@@ -497,19 +501,6 @@ class Coater:
     def mass(self) -> np.ndarray:
         """Solids on each particle [kg]."""
         return self.hits * self.ray_mass
-
-    def cov(self) -> float:
-        """Inter-particle coefficient of variation of the mass (std / mean, ddof = 1)."""
-        m = self.hits.astype(float)
-        if self.n < 2 or m.mean() <= 0:
-            return math.nan
-        return float(m.std(ddof=1) / m.mean())
-
-    def totals(self) -> dict:
-        """Cumulative kg: emitted, on particles, wall loss (drum wall, end walls, floor), missed."""
-        c = self.nozzle_counts.sum(axis=0)
-        m = self.ray_mass
-        return dict(emitted=c[0] * m, particles=c[1] * m, wall_loss=(c[2] + c[3] + c[4]) * m, missed=c[5] * m)
 
     def frame(self) -> dict:
         return dict(hits=self.hits.copy(), region_hits=self.region_hits.copy(),

@@ -226,14 +226,10 @@ def spray_reach(glyph: NozzleGlyph, position: np.ndarray, radius: float, width: 
     it, else to the drum wall or an end wall (0.5 radius without a drum)."""
     p, d = np.asarray(glyph.position), np.asarray(glyph.direction)
     if len(position):
-        rel = position - p
-        fwd = rel @ d
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = (rel @ np.asarray(glyph.along)) / fwd / glyph.tan_half[0]
-            y = (rel @ np.asarray(glyph.across)) / fwd / glyph.tan_half[1]
-        inside = (fwd > 0) & (x * x + y * y <= 1.0)
+        from pancoat.core import spray
+        inside = spray.inside_pattern(position, p, d, glyph.along, glyph.across, glyph.tan_half)
         if inside.any():
-            return float(fwd[inside].min())
+            return float(((position - p) @ d)[inside].min())
     reach = math.inf
     a = d[0] ** 2 + d[2] ** 2
     if a > 1e-12:                                      # |(p + t d)_xz| = R, the root ahead
