@@ -15,7 +15,11 @@ Schema (SI units throughout)::
     [particles]  shape, diameter, center_thickness, edge_thickness, count   (required)
     [[body]]     position, velocity, angular_velocity, orientation = {axis, angle_deg}, fixed
     [floor]      point, normal
-    [drum]       diameter, width, speed_rpm, fill_fraction, settle_time
+    [drum]       diameter, width, speed_rpm, fill_fraction, settle_time, settle_damping, walls
+    [drum.baffles] count, phase_deg, height, length, axial_offset, thickness, profile,
+                 angle_deg   (mixing baffles, generated as triangle meshes; optional)
+    [[mesh]]     file, scale, offset, orientation, moves_with, friction, restitution
+                 (triangle-mesh walls from STL files; optional)
     [liquid]     viscosity, surface_tension, bridge_volume_ratio, contact_angle_deg,
                  limiting_separation, rupture_distance, wet_walls      (optional)
     [output]     fields, interval   (which frame fields to write, and how often)
@@ -753,6 +757,12 @@ class Drum:
         Cundall's local damping factor alpha in [0, 1) during the settle phase: each
         force and torque component scaled by 1 - alpha sign(F v) (docs/physics.md), so a
         bed prepared for a [start] comes to rest.  0 (the default): no damping.
+    walls : str
+        "analytic": the cylinder and its two end walls bound the bed; "mesh": only the
+        [[mesh]] walls that move with the drum do (a pan from CAD).  diameter and width
+        still size the fill and the analysis.
+    baffles : Baffles or None
+        ``[drum.baffles]``: baffles on the wall, turning with the drum.
     """
 
     diameter: float
@@ -761,6 +771,8 @@ class Drum:
     fill_fraction: float | None
     settle_time: Any = "auto"
     settle_damping: float = 0.0
+    walls: str = "analytic"
+    baffles: "Baffles | None" = None
 
     @property
     def radius(self) -> float:
@@ -797,6 +809,79 @@ class Drum:
             size = (6.0 * particle_volume / math.pi) ** (1.0 / 3.0)
             phi = bed_solid_fraction(self.fill_fraction, self.radius, self.width, size, packing_fraction)
         return int(round(self.fill_fraction * self.volume * phi / particle_volume))
+
+
+@dataclass(frozen=True)
+class Baffles:
+    """``[drum.baffles]``: ``count`` baffles evenly round the drum wall, generated as
+    closed triangle meshes turning with the drum (core/mesh.py ``baffles``).
+
+    Attributes
+    ----------
+    count : int
+    phase_deg : float
+        Angular position of the first, from +x towards +z [deg].
+    height : float [m]
+        Radially inward from the wall.
+    length : float [m] or None
+        Along the axis; None = the drum's width.
+    axial_offset : float [m]
+        Centre of the baffles along the axis.
+    thickness : float [m]
+        A plate's thickness, or a triangle's base on the wall.
+    profile : str
+        "plate" or "triangle" (cross-section).
+    angle_deg : float
+        To the axis; non-zero turns each about its radial line (plough baffles).
+    friction, restitution : float or None
+        For this wall; None = material.wall_friction, material.restitution.
+    """
+
+    count: int
+    height: float
+    phase_deg: float = 0.0
+    length: float | None = None
+    axial_offset: float = 0.0
+    thickness: float = 0.003
+    profile: str = "plate"
+    angle_deg: float = 0.0
+    friction: float | None = None
+    restitution: float | None = None
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """One ``[[mesh]]`` wall: an STL file's triangles, scaled to metres, turned, moved.
+
+    Attributes
+    ----------
+    file : str
+        Absolute path (written relative to the scene file).
+    scale : float
+        File units -> m (0.001 for a file in mm).
+    offset : tuple [m]
+    orientation : Orientation or None
+        Applied after scaling, before the offset; None = as in the file.
+    moves_with : str
+        "drum" (turns with it; the file is in the drum's frame at angle 0) or "lab".
+    friction, restitution : float or None
+        For this wall; None = material.wall_friction, material.restitution.
+    triangles : core.mesh.Triangles
+        The checked triangles in the scene frame [m] (not a key; read at load).
+    """
+
+    file: str
+    scale: float = 1.0
+    offset: tuple = (0.0, 0.0, 0.0)
+    orientation: Orientation | None = None
+    moves_with: str = "drum"
+    friction: float | None = None
+    restitution: float | None = None
+    triangles: Any = field(default=None, repr=False)
+
+    @property
+    def label(self) -> str:
+        return os.path.basename(self.file)
 
 
 #: Fig. 4.25: limiting separation S_c [mm] found for five silicone oils [cP].
@@ -1046,6 +1131,9 @@ class Scene:
         Spray nozzles; () = no coating (no ray code runs, no coating state).
     coating : Coating or None
         Deposition settings; None exactly when there is no [[spray]].
+    meshes : tuple of Mesh
+        Triangle-mesh walls from files; () = none.  With ``drum.baffles`` the scene's
+        mesh walls are these and the baffles (core/mesh.py ``scene_meshes``).
     source_path : pathlib.Path or None
         The file it came from (not part of equality).
     """
@@ -1062,6 +1150,7 @@ class Scene:
     start: Start | None = None
     sprays: tuple = ()
     coating: Coating | None = None
+    meshes: tuple = ()
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -1149,7 +1238,8 @@ def _check_scene(v, path):
     try:          # the contact table: every shape pair of the scene has a kernel
         liq = v["liquid"]
         table = contact_table.resolve(part.shape, contact_table.scene_walls(v["floor"], drum),
-                                      liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls))
+                                      liquid=liq is not None, wet_walls=bool(liq is not None and liq.wet_walls),
+                                      meshes=contact_table.has_meshes(v["mesh"], drum))
     except contact_table.ContactTableError as e:
         raise SceneError(str(e), key=e.key) from None
     if mat.normal_model == "hertz" and part.shape in SHAPES and not SHAPES[part.shape].hertz:
@@ -1337,6 +1427,44 @@ FLOOR = Table("floor", (
     Row("normal", Vector3(unit=True), REQUIRED, "normal into the free side (normalised)"),
 ), build=lambda v: Floor(**v))
 
+BAFFLES = Table("baffles", (
+    Row("count", Integer(1), REQUIRED, "baffles, evenly round the wall"),
+    Row("height", Real(0, lo_open=True), REQUIRED, "radially inward from the wall [m]"),
+    Row("phase_deg", Real(), 0.0, "angular position of the first, from +x towards +z [deg]"),
+    Row("length", Real(0, lo_open=True), None, "along the axis [m]; default the drum's width"),
+    Row("axial_offset", Real(), 0.0, "centre of the baffles along the axis [m]"),
+    Row("thickness", Real(0, lo_open=True), 0.003, "plate thickness, or a triangle's base on the wall [m]"),
+    Row("profile", Choice("plate", "triangle"), "plate", "cross-section"),
+    Row("angle_deg", Real(-80, 80), 0.0, "to the axis [deg]; non-zero = plough baffles"),
+    Row("friction", Real(0), None, "this wall's friction; default material.wall_friction"),
+    Row("restitution", Real(0, 1, lo_open=True), None, "this wall's restitution; default material.restitution"),
+), build=lambda v: Baffles(**v))
+
+
+def _check_mesh(v, path):
+    """Read the file and check its triangles (core/mesh.py): the fault named on file."""
+    from . import mesh as meshes
+    try:
+        tri = meshes.read_stl(v["file"])
+        meshes.check(tri, os.path.basename(v["file"]))
+    except meshes.MeshError as e:
+        raise _err(f"{path}.file", v["file"], str(e)) from None
+    o = v["orientation"]
+    rot = None if o is None else meshes.rotation_matrix(o.axis, o.angle_deg)
+    v["triangles"] = tri.transformed(v["scale"], rot, v["offset"])
+
+
+MESH = Table("mesh", (
+    Row("file", FilePath(), REQUIRED, "STL file (ASCII or binary), relative to the scene file"),
+    Row("scale", Real(0, lo_open=True), 1.0, "file units -> m (a file in mm: 0.001)"),
+    Row("offset", Vector3(), (0.0, 0.0, 0.0), "moved by this after scaling and turning [m]"),
+    Row("orientation", SubTable(ORIENTATION), None, "turned about the origin after scaling; default as in the file"),
+    Row("moves_with", Choice("drum", "lab"), "drum", "turns with the drum, or stays fixed in the lab"),
+    Row("friction", Real(0), None, "this wall's friction; default material.wall_friction"),
+    Row("restitution", Real(0, 1, lo_open=True), None, "this wall's restitution; default material.restitution"),
+), build=lambda v: Mesh(**v), checks=(_check_mesh,))
+
+
 DRUM = Table("drum", (
     Row("diameter", Real(0, lo_open=True), REQUIRED, "inner diameter [m]"),
     Row("width", Real(0, lo_open=True), REQUIRED, "inner width along y [m]"),
@@ -1346,6 +1474,9 @@ DRUM = Table("drum", (
         'still-drum settling before rotation [s] or "auto"'),
     Row("settle_damping", Real(0, 1, hi_open=True), 0.0,
         "Cundall's local damping factor while the bed settles (0 = none), e.g. 0.3"),
+    Row("walls", Choice("analytic", "mesh"), "analytic",
+        'what bounds the pan: the cylinder and end walls, or only the [[mesh]] walls that turn with it'),
+    Row("baffles", SubTable(BAFFLES), None, "mixing baffles on the wall (triangle meshes)"),
 ), build=lambda v: Drum(**v))
 
 
@@ -1527,6 +1658,41 @@ def _check_sprays(v, path):
                            "have a part normal to the aim")
 
 
+def _check_meshes(v, path):
+    """[[mesh]] and [drum.baffles] against the drum: inside it (a file in mm read as m is
+    the usual fault), baffles that fit, and a pan to bound the bed with walls = "mesh"."""
+    from . import mesh as meshes
+    drum, ms = v["drum"], v["mesh"]
+    if drum is None:
+        if any(m.moves_with == "drum" for m in ms):
+            i = next(k for k, m in enumerate(ms) if m.moves_with == "drum")
+            raise _err(f"mesh[{i}].moves_with", "drum", 'needs a [drum] (or moves_with = "lab")')
+        return
+    b = drum.baffles
+    if b is not None:
+        if b.height >= 0.9 * drum.radius:
+            raise _err("drum.baffles.height", b.height, f"must be below 0.9 x the drum's radius "
+                       f"({0.9 * drum.radius:.4g} m)")
+        length = drum.width if b.length is None else b.length
+        if b.length is not None and b.length > drum.width:
+            raise _err("drum.baffles.length", b.length, f"must be <= drum.width = {_toml_value(drum.width)}")
+        if abs(b.axial_offset) + 0.5 * length > 0.5 * drum.width * (1 + 1e-9):
+            raise _err("drum.baffles.axial_offset", b.axial_offset, f"puts the baffles beyond an end wall "
+                       f"(|offset| + length/2 must be <= width/2 = {0.5 * drum.width:.4g} m)")
+        gap = 2.0 * math.pi * (drum.radius - b.height) / b.count
+        if b.thickness >= gap:
+            raise _err("drum.baffles.count", b.count, "baffles this thick do not fit side by side")
+    for i, m in enumerate(ms):
+        try:
+            meshes.check_in_drum(m.triangles, m.label, drum.radius, drum.width,
+                                 drum.walls == "mesh" and m.moves_with == "drum")
+        except meshes.MeshError as e:
+            raise _err(f"mesh[{i}].file", m.file, str(e)) from None
+    if drum.walls == "mesh" and not any(m.moves_with == "drum" for m in ms):
+        raise _err("drum.walls", "mesh", 'needs a [[mesh]] with moves_with = "drum" to bound the pan '
+                   '(or walls = "analytic")')
+
+
 def _check_start(v, path):
     """[start]: the saved state exists and fits this scene's particles (read by
     core/checkpoint.py ``resolve_start``, which raises the SceneError); the resolved
@@ -1548,7 +1714,8 @@ def _check_start(v, path):
 def _build_scene(v):
     return Scene(run=v["run"], material=v["material"], particles=v["particles"], bodies=v["body"],
                  floor=v["floor"], drum=v["drum"], gravity=v["gravity"], liquid=v["liquid"],
-                 output=v["output"], start=v["start"], sprays=v["spray"], coating=v["coating"])
+                 output=v["output"], start=v["start"], sprays=v["spray"], coating=v["coating"],
+                 meshes=v["mesh"])
 
 
 #: The root table: top-level keys and one row per table.
@@ -1565,7 +1732,8 @@ SCHEMA = Table("", (
     Row("start", SubTable(START), None),
     Row("spray", ArrayOfTables(SPRAY), (), attr="sprays"),
     Row("coating", SubTable(COATING), None),
-), build=_build_scene, checks=(_check_start, _check_scene, _check_sprays))
+    Row("mesh", ArrayOfTables(MESH), (), attr="meshes"),
+), build=_build_scene, checks=(_check_meshes, _check_start, _check_scene, _check_sprays))
 
 
 # --------------------------------------------------------------------- TOML writing
@@ -1733,6 +1901,9 @@ def load_scene(source, overrides=()) -> Scene:
         # relative to the scene file, stored absolute so that the run's own copy of the
         # scene finds it from any working directory
         start["from"] = os.path.abspath(path.parent / Path(start["from"]).expanduser())
+    for m in raw.get("mesh", ()) if isinstance(raw.get("mesh"), list) else ():
+        if path is not None and isinstance(m, dict) and isinstance(m.get("file"), str) and m["file"]:
+            m["file"] = os.path.abspath(path.parent / Path(m["file"]).expanduser())
     for sp in raw.get("spray", ()) if isinstance(raw.get("spray"), list) else ():
         if path is not None and isinstance(sp, dict) and isinstance(sp.get("profile"), str) and sp["profile"]:
             sp["profile"] = os.path.abspath(path.parent / Path(sp["profile"]).expanduser())

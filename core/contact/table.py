@@ -66,9 +66,19 @@ WALL_PAIRS = {
 }
 
 
+#: particle-mesh rows, keyed by shape: one kernel per triangle in reach; the engine keeps
+#: one contact per touching face, edge or corner (core/mesh.py's feature rule)
+MESH_PAIRS = {
+    "sphere": Kernel("sphere_triangle", "_triangle.pxd",
+                     "sphere on mesh triangles: closest point on the face, edge or corner"),
+    "tablet": Kernel("tablet_triangle", "_triangle.pxd",
+                     "exact tablet on mesh triangles: support point on the face, deepest point of an "
+                     "edge or corner", gap=False),
+}
+
 #: the kernel files, and what --explain calls a scene that uses none of them
 KERNEL_FILES = {"_sphere.pxd": "sphere geometry", "_tablet.pxd": "tablet geometry",
-                "_capsule.pxd": "capsule geometry"}
+                "_capsule.pxd": "capsule geometry", "_triangle.pxd": "mesh-wall geometry"}
 
 
 class ContactTableError(ValueError):
@@ -97,33 +107,37 @@ class ContactTable:
     shape: str
     pair: Kernel
     walls: tuple       # ((Wall, Kernel), ...)
+    mesh: Kernel | None = None    # the particle-triangle kernel, when the scene has mesh walls
 
     def lines(self) -> list[str]:
         """The rows, one per line, for --explain."""
         out = [f"{self.shape}-{self.shape:<12} {self.pair.name:<14} {self.pair.what}"]
         for wall, k in self.walls:
             out.append(f"{self.shape}-{wall.label:<12} {k.name:<14} {k.what}")
+        if self.mesh is not None:
+            out.append(f"{self.shape}-{'mesh':<12} {self.mesh.name:<14} {self.mesh.what}")
         return out
 
 
 def scene_walls(floor, drum) -> tuple:
     """The walls of a scene's ``[floor]`` and ``[drum]`` (either None), in the engine's
     order: the floor, then the drum's cylinder and its end walls at y = -+width/2
-    (normals into the drum; they turn with it)."""
+    (normals into the drum; they turn with it), unless ``drum.walls = "mesh"``."""
     walls = []
     if floor is not None:
         walls.append(Wall("floor", "plane", tuple(floor.point), tuple(floor.normal), False))
-    if drum is not None:
+    if drum is not None and drum.walls == "analytic":
         walls.append(Wall("drum", "drum", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), True))
         walls.append(Wall("end wall -y", "plane", (0.0, -drum.width / 2, 0.0), (0.0, 1.0, 0.0), True))
         walls.append(Wall("end wall +y", "plane", (0.0, drum.width / 2, 0.0), (0.0, -1.0, 0.0), True))
     return tuple(walls)
 
 
-def resolve(shape: str, walls: tuple, *, liquid: bool = False, wet_walls: bool = False) -> ContactTable:
-    """The rows for a scene of ``shape`` particles and these walls; raise
-    ContactTableError naming the scene key when a pair has no kernel, or when liquid
-    bridges need a kernel's gap that it does not give."""
+def resolve(shape: str, walls: tuple, *, liquid: bool = False, wet_walls: bool = False,
+            meshes: bool = False) -> ContactTable:
+    """The rows for a scene of ``shape`` particles and these walls (and mesh walls when
+    ``meshes``); raise ContactTableError naming the scene key when a pair has no kernel,
+    or when liquid bridges need a kernel's gap that it does not give."""
     pair = PARTICLE_PAIRS.get((shape, shape))
     if pair is None or not pair.name:
         raise ContactTableError("particles.shape", f'particles.shape = "{shape}": no particle-particle '
@@ -142,11 +156,26 @@ def resolve(shape: str, walls: tuple, *, liquid: bool = False, wet_walls: bool =
             raise ContactTableError("liquid.wet_walls", f"liquid.wet_walls = true: the {shape}-{wall.kind} "
                                     f"kernel ({k.name}) gives no gap once the surfaces part")
         rows.append((wall, k))
-    return ContactTable(shape, pair, tuple(rows))
+    mesh = None
+    if meshes:
+        mesh = MESH_PAIRS.get(shape)
+        if mesh is None:
+            raise ContactTableError("particles.shape", f'particles.shape = "{shape}": no kernel for {shape} '
+                                    f'against mesh walls ([[mesh]], drum.baffles); the contact table has '
+                                    f'them for {" and ".join(MESH_PAIRS)}')
+        if liquid and wet_walls:
+            raise ContactTableError("liquid.wet_walls", "liquid.wet_walls = true: mesh walls ([[mesh]], "
+                                    "drum.baffles) form no liquid bridges; set wet_walls = false")
+    return ContactTable(shape, pair, tuple(rows), mesh)
 
 
 def for_scene(scene) -> ContactTable:
     """:func:`resolve` for a loaded (or loading) scene."""
     liq = scene.liquid
     return resolve(scene.particles.shape, scene_walls(scene.floor, scene.drum), liquid=liq is not None,
-                   wet_walls=bool(liq is not None and liq.wet_walls))
+                   wet_walls=bool(liq is not None and liq.wet_walls), meshes=has_meshes(scene.meshes, scene.drum))
+
+
+def has_meshes(meshes, drum) -> bool:
+    """Whether a scene has mesh walls: [[mesh]] entries or [drum.baffles]."""
+    return bool(meshes) or (drum is not None and drum.baffles is not None)
