@@ -321,6 +321,8 @@ cdef void _walls_wet(Engine self, int i, int tid) noexcept nogil:
         if self.liquid_walls:
             _wall_liquid(self, i, w, tid, touching, &c)
         _wall_response(self, i, w, tid, touching, &c, r_star)
+    if self.ntri:
+        _mesh_walls_if(self, i, tid)      # (dry: the scene refuses wet_walls with mesh walls)
 
 # ------------------------------------------------------------------ clumps
 # Multi-sphere tablets (clump): every member is a sphere of radius sphere_radius
@@ -442,6 +444,8 @@ cdef void _dry_contacts(Engine self) noexcept nogil:
         hi = <int>((<long long>n * (tid + 1)) // team)
         for ip in range(lo, hi):
             _walls(self, ip, tid)
+            if self.ntri:
+                _mesh_walls_if(self, ip, tid)
     for tid in range(nth):
         self.pair_evals += self.evals_t[tid, 0]
         self.evals_t[tid, 0] = 0
@@ -456,6 +460,9 @@ cdef inline void _reset_tallies(Engine self) noexcept nogil:
         self.maxdisp_t[t, 0] = 0.0
         self.vmax2_t[t, 0] = 0.0
         self.wmax2_t[t, 0] = 0.0
+    if self.ntri:
+        self.mesh_cos = cos(self.drum_angle)
+        self.mesh_sin = sin(self.drum_angle)
 
 cdef void _wet_contacts(Engine self) noexcept nogil:
     """Contacts with liquid bridges: every listed pair and every wall, each contact's

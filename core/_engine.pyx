@@ -80,6 +80,7 @@ from pancoat.core.contact._tablet cimport (tablet_tablet_cached, tablet_tablet_e
                                            tablet_drum_ex, TT_CACHE, TT_PIECE_ROW, tablet_shape_finish)
 from pancoat.core.contact._sphere cimport sphere_sphere, sphere_plane, sphere_drum
 from pancoat.core.contact._capsule cimport capsule_capsule, capsule_plane, capsule_drum
+from pancoat.core.contact._triangle cimport sphere_triangle, tablet_triangle
 from pancoat.core._laws cimport *
 from pancoat.core._liquid cimport *
 
@@ -96,12 +97,16 @@ cpdef enum:
     KERNEL_CAPSULE_CAPSULE = 6
     KERNEL_CAPSULE_PLANE = 7
     KERNEL_CAPSULE_DRUM = 8
+    KERNEL_SPHERE_TRIANGLE = 9
+    KERNEL_TABLET_TRIANGLE = 10
 
 KERNELS = {"sphere_sphere": KERNEL_SPHERE_SPHERE, "tablet_tablet": KERNEL_TABLET_TABLET,
            "sphere_plane": KERNEL_SPHERE_PLANE, "sphere_drum": KERNEL_SPHERE_DRUM,
            "tablet_plane": KERNEL_TABLET_PLANE, "tablet_drum": KERNEL_TABLET_DRUM,
            "capsule_capsule": KERNEL_CAPSULE_CAPSULE, "capsule_plane": KERNEL_CAPSULE_PLANE,
-           "capsule_drum": KERNEL_CAPSULE_DRUM}
+           "capsule_drum": KERNEL_CAPSULE_DRUM, "sphere_triangle": KERNEL_SPHERE_TRIANGLE,
+           "tablet_triangle": KERNEL_TABLET_TRIANGLE}
+MESH_KERNELS = (KERNEL_SPHERE_TRIANGLE, KERNEL_TABLET_TRIANGLE)
 PAIR_KERNELS = (KERNEL_SPHERE_SPHERE, KERNEL_TABLET_TABLET, KERNEL_CAPSULE_CAPSULE)
 
 # The stages of a step, by the names core/stages.py builds the scene's list from.  The
@@ -138,6 +143,7 @@ cpdef enum:
     STATUS_OVERLAP = 2
     STATUS_SPEED = 3
     STATUS_GROW = 4    # neighbour list full: advance() grows it and goes on (never returned)
+    STATUS_GROW_MESH = 5   # the triangles in reach overflow their store: the same
 
 # /contacts/counts columns, in this order.
 COUNT_COLUMNS = ("particle-particle patch-patch", "particle-particle rim-patch",
@@ -145,6 +151,7 @@ COUNT_COLUMNS = ("particle-particle patch-patch", "particle-particle rim-patch",
 cdef enum:
     NCOUNT = 5
     MAXWALLS = 4
+    MAXMESH = 16
     THREAD_PAD = 16    # 128 bytes of doubles: a cache line and its prefetched neighbour
 
 
@@ -161,6 +168,8 @@ CARRIED_STATE = (
     "pair_i", "pair_j", "pair_split",                       # the list and its threads' shares
     "h_dmax", "h_tstar", "h_T", "h_hint", "h_dir", "h_cert", "h_plb",   # pair history
     "w_dmax", "w_tstar", "w_T", "w_dir", "wall_near",      # wall history, walls in reach
+    "ms_tri", "ms_dmax", "ms_tstar", "ms_T", "ms_dir",      # mesh contacts' history
+    "mt_start", "mt_list", "mt_count", "mesh_angle_built",  # triangles in reach
     "l_on", "l_hint", "lw_on",                              # liquid bridges
     "counts_t", "lq_diss_t", "pair_evals", "liquid_stage_runs",  # read-outs and tallies
 )
@@ -184,7 +193,9 @@ NOT_CARRIED = {
         "pair_tangent", "wall_tangent", "wall_kind", "wall_kernel", "wall_moves", "wall_point",
         "wall_normal", "nmembers", "moff", "mbody", "mfixed", "bp_n", "bp_radius",
         "inv_inertia", "rot_reach", "wait_apart", "liquid_on", "liquid_walls", "liquid",
-        "liquid_reach")},
+        "liquid_reach", "ntri", "nmesh", "mesh_kernel", "tri_v", "tri_n", "tri_f", "tri_feat",
+        "tri_mesh", "mesh_turns", "mesh_normal", "mesh_tangent", "g_lo", "g_cs", "g_dim", "g_ncell",
+        "g_base", "g_start", "g_tri", "mesh_rmax", "flat_cos")},
     **{k: _SCENE_STATE for k in ("inertia", "mass", "inv_mass", "fixed")},
     **{k: _ALIAS for k in ("bp_pos", "bp_built", "bp_fixed")},
     **{k: _SPARE for k in ("old_i", "old_j", "o_dmax", "o_tstar", "o_T", "o_hint", "o_cert",
@@ -194,6 +205,11 @@ NOT_CARRIED = {
     "ft_extra": "the other threads' forces, folded into ft and zeroed within the step",
     "lq_ft": "the dashpots' forces per thread, folded into ft and zeroed within the step",
     "motion": _ADVANCE, "h_skip": _ADVANCE,
+    "mesh_cos": "cos and sin of the drum angle, set from it before every contact stage",
+    "mesh_sin": "cos and sin of the drum angle, set from it before every contact stage",
+    "tri_mark": "the candidate search's visited marks, compared only with the stamp of the search",
+    "mark_stamp": "the candidate search's stamp, only ever increased (its value is never read back)",
+    "mt_capacity": "the size of the candidate store, at least mt_count (grown on demand)",
     "fail_status": _FAILED, "fail_particle": _FAILED, "fail_value": _FAILED,
     "liquid_capacity": "equals capacity with [liquid] (_allocate_pairs sets both)",
     "damping": "set by Simulation.run before every advance: drum.settle_damping in the settle phase, else 0",
@@ -316,6 +332,31 @@ cdef class Engine:
     # --- wall history, (N, nwalls)
     cdef double[:, ::1] w_dmax, w_tstar
     cdef unsigned char[::1] wall_near        # per body: bit w set if wall w may touch before the next build
+    # --- mesh walls (_mesh.pxi; ntri = 0: none, and the step never calls the mesh code)
+    cdef public int ntri, nmesh, mesh_kernel
+    cdef double[:, ::1] tri_v, tri_n         # (T, 9) corners and (T, 3) unit normals in the wall's frame
+    cdef int[:, ::1] tri_f                   # (T, 3) corner ids, shared by the triangles of a mesh
+    cdef unsigned char[::1] tri_feat         # bits 0-2: edge k is a contact feature; 3-5: corner k
+    cdef int[::1] tri_mesh                   # each triangle's mesh
+    cdef unsigned char mesh_turns[MAXMESH]
+    cdef NormalLaw mesh_normal[MAXMESH]
+    cdef TangentLaw mesh_tangent[MAXMESH]
+    cdef double g_lo[2][3]                   # the triangle grids: 0 the drum's frame, 1 the lab's
+    cdef double g_cs[2]
+    cdef int g_dim[2][3]
+    cdef int g_ncell[2]
+    cdef int g_base[2]
+    cdef int[::1] g_start, g_tri             # CSR: cell (g_base[g] + index) -> triangles
+    cdef double mesh_rmax, flat_cos, mesh_cos, mesh_sin
+    cdef public double mesh_angle_built      # drum angle at the last candidate search
+    cdef int[::1] mt_start, mt_list          # per body: its triangles in reach (CSR)
+    cdef public int mt_count, mt_capacity
+    cdef long long[::1] tri_mark
+    cdef long long mark_stamp
+    cdef int[:, ::1] ms_tri                  # (N, MESH_SLOTS) the triangle that carries the contact, -1 free
+    cdef double[:, ::1] ms_dmax, ms_tstar
+    cdef double[:, :, ::1] ms_T
+    cdef signed char[:, ::1] ms_dir
     cdef double[:, :, ::1] w_T
     cdef signed char[:, ::1] w_dir
     # --- per-thread reductions
@@ -425,6 +466,7 @@ cdef class Engine:
         self.w_dmax = np.zeros((nb, nw)); self.w_tstar = np.zeros((nb, nw))
         self.w_T = np.zeros((nb, nw, 3)); self.w_dir = np.zeros((nb, nw), dtype=np.int8)
         self.wall_near = np.zeros(max(self.n, 1), dtype=np.uint8)
+        self._init_meshes(p.get("meshes"))
         self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
         self.pair_evals = 0
@@ -439,6 +481,82 @@ cdef class Engine:
         if self.clump:
             _place_members(self)
         self._set_stages(p["stages"])
+
+    def _init_meshes(self, d):
+        """The mesh walls' arrays (core/mesh.py engine_arrays, with each mesh's laws from
+        core/simulation.py); None: no mesh walls."""
+        cdef int m, g, k
+        nb = max(self.n, 1)
+        self.mesh_cos = 1.0; self.mesh_sin = 0.0
+        self.mesh_angle_built = 0.0
+        self.mt_count = 0
+        self.mark_stamp = 0
+        if d is None:
+            self.ntri = 0; self.nmesh = 0; self.mesh_kernel = -1
+            self.tri_v = np.zeros((1, 9)); self.tri_n = np.zeros((1, 3)); self.tri_f = np.zeros((1, 3), np.int32)
+            self.tri_feat = np.zeros(1, np.uint8); self.tri_mesh = np.zeros(1, np.int32)
+            self.g_start = np.zeros(1, np.int32); self.g_tri = np.zeros(1, np.int32)
+            self.tri_mark = np.zeros(1, np.int64)
+            self.g_ncell[0] = 0; self.g_ncell[1] = 0
+            self.mt_start = np.zeros(nb + 1, np.int32); self.mt_list = np.zeros(1, np.int32)
+            self.mt_capacity = 1
+            self.ms_tri = np.full((1, MESH_SLOTS), -1, np.int32); self.ms_dmax = np.zeros((1, MESH_SLOTS))
+            self.ms_tstar = np.zeros((1, MESH_SLOTS)); self.ms_T = np.zeros((1, MESH_SLOTS, 3))
+            self.ms_dir = np.zeros((1, MESH_SLOTS), np.int8)
+            return
+        self.mesh_kernel = KERNELS[d["kernel"]]
+        if self.mesh_kernel not in MESH_KERNELS:
+            raise ValueError(f"{d['kernel']} is not a particle-triangle kernel")
+        self.ntri = len(d["tri_mesh"])
+        self.nmesh = len(d["turns"])
+        if self.nmesh > MAXMESH:
+            raise ValueError(f"at most {MAXMESH} mesh walls")
+        self.tri_v = np.ascontiguousarray(d["tri_v"], float).reshape(self.ntri, 9)
+        self.tri_n = np.ascontiguousarray(d["tri_n"], float)
+        self.tri_f = np.ascontiguousarray(d["tri_f"], np.int32)
+        self.tri_feat = np.ascontiguousarray(d["tri_feat"], np.uint8)
+        self.tri_mesh = np.ascontiguousarray(d["tri_mesh"], np.int32)
+        self.tri_mark = np.zeros(self.ntri, np.int64)
+        for m in range(self.nmesh):
+            self.mesh_turns[m] = 1 if d["turns"][m] else 0
+            nl = d["normal"][m]
+            self.mesh_normal[m].model = NORMAL_HERTZ if nl["model"] == "hertz" else NORMAL_WALTON_BRAUN
+            self.mesh_normal[m].k1 = nl.get("k1", 0.0); self.mesh_normal[m].k2 = nl.get("k2", 0.0)
+            self.mesh_normal[m].e_star = nl.get("e_star", 0.0); self.mesh_normal[m].beta = nl.get("beta", 0.0)
+            t = d["tangent"][m]
+            self.mesh_tangent[m].model = TANGENT_WALTON if t["model"] == "walton" else TANGENT_NONE
+            self.mesh_tangent[m].mu = t["mu"]
+            self.mesh_tangent[m].K0 = t.get("K0", 0.0)
+            self.mesh_tangent[m].k0_factor = t.get("k0_factor", 0.0)
+        for g in range(2):
+            grid = d["grids"][g]
+            self.g_ncell[g] = grid["ncell"]
+            self.g_base[g] = grid["base"]
+            self.g_cs[g] = grid["cell"]
+            for k in range(3):
+                self.g_lo[g][k] = grid["lo"][k]
+                self.g_dim[g][k] = grid["dim"][k]
+        self.g_start = np.ascontiguousarray(d["g_start"], np.int32)
+        self.g_tri = np.ascontiguousarray(d["g_tri"], np.int32)
+        self.mesh_rmax = d["rmax"]
+        self.flat_cos = d["flat_cos"]
+        self.mt_start = np.zeros(nb + 1, np.int32)
+        self.mt_capacity = 4 * nb
+        self.mt_list = np.zeros(self.mt_capacity, np.int32)
+        self.ms_tri = np.full((nb, MESH_SLOTS), -1, np.int32); self.ms_dmax = np.zeros((nb, MESH_SLOTS))
+        self.ms_tstar = np.zeros((nb, MESH_SLOTS)); self.ms_T = np.zeros((nb, MESH_SLOTS, 3))
+        self.ms_dir = np.zeros((nb, MESH_SLOTS), np.int8)
+
+    def _grow_candidates(self):
+        """Double the candidate store (a search found more triangles in reach)."""
+        self.mt_capacity = 2 * self.mt_capacity
+        self.mt_list = np.zeros(self.mt_capacity, np.int32)
+
+    @property
+    def mesh_kernels(self):
+        """The particle-triangle kernel by name, or None without mesh walls."""
+        names = {code: name for name, code in KERNELS.items()}
+        return names[self.mesh_kernel] if self.ntri else None
 
     def _set_shape(self, dict kp):
         """The kernel struct of the particle shape (core/shapes.py kernel_params): the
@@ -619,6 +737,10 @@ cdef class Engine:
                 st = _rebuild(self)
                 if st != STATUS_OK:
                     return st
+                if self.ntri:
+                    st = _near_triangles(self)
+                    if st != STATUS_OK:
+                        return STATUS_GROW_MESH
                 self.need_rebuild = 0
         elif stage == STAGE_CONTACTS_DRY:
             _reset_tallies(self)
@@ -678,6 +800,9 @@ cdef class Engine:
             if st == STATUS_GROW:
                 self._allocate_pairs(2 * self.capacity)
                 continue
+            if st == STATUS_GROW_MESH:
+                self._grow_candidates()
+                continue
             return st, total
 
     # ------------------------------------------------------------------ state
@@ -705,6 +830,10 @@ cdef class Engine:
                  h_plb=np.array(self.h_plb[:m if self.pair_cached else 0]),
                  w_dmax=np.array(self.w_dmax), w_tstar=np.array(self.w_tstar), w_T=np.array(self.w_T),
                  w_dir=np.array(self.w_dir), wall_near=np.array(self.wall_near),
+                 ms_tri=np.array(self.ms_tri), ms_dmax=np.array(self.ms_dmax), ms_tstar=np.array(self.ms_tstar),
+                 ms_T=np.array(self.ms_T), ms_dir=np.array(self.ms_dir),
+                 mt_start=np.array(self.mt_start), mt_list=np.array(self.mt_list[:self.mt_count]),
+                 mt_count=int(self.mt_count), mesh_angle_built=float(self.mesh_angle_built),
                  counts_t=np.asarray(self.counts()).copy(),
                  lq_diss_t=np.array(self.lq_diss_t[:, 0]) if self.liquid_on else np.zeros(0),
                  l_on=np.array(self.l_on[:m]) if self.liquid_on else np.zeros(0, np.int8),
@@ -759,6 +888,24 @@ cdef class Engine:
                 a[...] = d[k]
         else:
             for a in walls:
+                a[...] = 0
+            self.need_rebuild = 1
+        mesh = [np.asarray(self.ms_tri), np.asarray(self.ms_dmax), np.asarray(self.ms_tstar),
+                np.asarray(self.ms_T), np.asarray(self.ms_dir)]
+        names = ("ms_tri", "ms_dmax", "ms_tstar", "ms_T", "ms_dir")
+        if self.ntri and all(k in d and np.shape(d[k]) == a.shape for k, a in zip(names, mesh)) \
+                and np.shape(d["mt_start"]) == np.shape(self.mt_start):
+            for k, a in zip(names, mesh):
+                a[...] = d[k]
+            while self.mt_capacity < int(d["mt_count"]):
+                self._grow_candidates()
+            np.asarray(self.mt_start)[...] = d["mt_start"]
+            np.asarray(self.mt_list)[:int(d["mt_count"])] = d["mt_list"]
+            self.mt_count = int(d["mt_count"])
+            self.mesh_angle_built = d["mesh_angle_built"]
+        elif self.ntri:
+            mesh[0][...] = -1
+            for a in mesh[1:]:
                 a[...] = 0
             self.need_rebuild = 1
         counts = np.asarray(self.counts_t)
@@ -876,8 +1023,15 @@ cdef class Engine:
         while True:
             with nogil:
                 st = _rebuild(self)
+                if st == STATUS_OK and self.ntri:
+                    st = _near_triangles(self)
+                    if st != STATUS_OK:
+                        st = STATUS_GROW_MESH
             if st == STATUS_GROW:
                 self._allocate_pairs(2 * self.capacity)
+                continue
+            if st == STATUS_GROW_MESH:
+                self._grow_candidates()
                 continue
             break
         self.need_rebuild = 0
@@ -895,3 +1049,4 @@ include "_broad_phase.pxi"
 include "_contacts.pxi"
 include "_bridges.pxi"
 include "_integration.pxi"
+include "_mesh.pxi"

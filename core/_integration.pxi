@@ -186,4 +186,8 @@ cdef int _end_of_step(Engine self) noexcept nogil:
     # (clumps test their members' displacement in place_members)
     if mx > 0.25 * self.skin * self.skin and not self.clump:
         self.need_rebuild = 1
+    # mesh walls: the list also goes stale once the drum has turned its farthest
+    # triangle by half the skin (_mesh.pxi)
+    if self.ntri and fabs(self.drum_angle - self.mesh_angle_built) * self.mesh_rmax > 0.5 * self.skin:
+        self.need_rebuild = 1
     return STATUS_OK

@@ -9,13 +9,14 @@ at the last completed step.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import derived, overlaps, stages
+from . import derived, mesh, overlaps, stages
 from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP
 from .contact import table as contact_table
 from .scene import Scene, SceneError
@@ -228,6 +229,10 @@ def drum_fill_positions(scene: Scene, n: int, rng: np.random.Generator) -> np.nd
     X, Y, Zc = np.meshgrid(xs, ys, zs, indexing="ij")
     sites = np.stack([X.ravel(), Y.ravel(), Zc.ravel()], axis=1)
     sites = sites[sites[:, 0] ** 2 + sites[:, 2] ** 2 <= r_in ** 2]
+    walls = mesh.scene_meshes(scene)
+    if walls:
+        # clear of the baffles and mesh walls, and inside a pan that replaces the drum
+        sites = sites[mesh.clear_sites(sites, walls, 1.02 * rb, drum.walls == "mesh")]
     if n > len(sites):
         raise SceneError(f"particles.count = {n}: at most {len(sites)} particles fit in this drum "
                          f"when placed apart (bounding diameter {2 * rb * 1e3:.3g} mm); lower the count "
@@ -272,6 +277,9 @@ class Simulation:
         self.stages = stages.for_scene(scene, self.contact_table)
         walls = [(w.kind, w.point, w.normal, w.turns, k.name) for w, k in self.contact_table.walls]
         self.walls = walls
+        #: the mesh walls ([[mesh]], drum.baffles: core/mesh.py); () = none, and the
+        #: engine then holds no triangle and runs no mesh code
+        self.mesh_walls = mesh.scene_meshes(scene)
         drum = scene.drum
         g = np.asarray(scene.gravity, float)
         self.omega = drum.omega if drum is not None else 0.0
@@ -297,6 +305,14 @@ class Simulation:
                       walls=walls, depth_limit=self._depth_limit(),
                       speed_limit=self.speed_limit, state=state,
                       pairs_per_particle=self.PAIRS_PER_PARTICLE)
+        if self.mesh_walls:
+            d = mesh.engine_arrays(self.mesh_walls, rb + self.skin)
+            d["kernel"] = self.contact_table.mesh.name
+            d["normal"] = [normal if w.restitution is None else
+                           normal_law(dataclasses.replace(mat, restitution=w.restitution)) for w in self.mesh_walls]
+            d["tangent"] = [tangent(mat.wall_friction if w.friction is None else w.friction)
+                            for w in self.mesh_walls]
+            params["meshes"] = d
         liq = scene.liquid
         if liq is not None:
             for text in liq.warnings():
