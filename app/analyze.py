@@ -1,11 +1,13 @@
-"""``pancoat analyze OUT.h5 [--json] [--plot DIR]``: the drum analysis of a run, and
-its coating when the scene has [[spray]], printed.
+"""``pancoat analyze OUT.h5 [--json] [--plot DIR] [--mixing-cell MM]``: the drum analysis
+of a run with its mixing, and its coating when the scene has [[spray]], printed.
 
-Wiring only; the work is :func:`pancoat.core.analysis.analyze` and
+Wiring only; the work is :func:`pancoat.core.analysis.analyze`,
+:func:`pancoat.core.mixing.analyze_mixing` and
 :func:`pancoat.core.coating_analysis.analyze_coating`, the PNGs
-:func:`pancoat.plots.drum_plots` and :func:`pancoat.coating_plots.coating_plots`.
-``--json`` prints the drum analysis's fields at the top level, as before, and the
-coating's under ``"coating"``.
+:func:`pancoat.plots.drum_plots`, :func:`pancoat.mixing_plots.mixing_plot` and
+:func:`pancoat.coating_plots.coating_plots`.  ``--json`` prints the drum analysis's
+fields at the top level, as before, the mixing's under ``"mixing"`` and the coating's
+under ``"coating"``.
 """
 from __future__ import annotations
 
@@ -56,6 +58,39 @@ def summary(a) -> str:
         lines.append(f"                  {n} without: {r}")
     lines.append(f"  criterion       {a.steady_criterion}")
     for w in a.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def _t90(c) -> str:
+    m0 = round(float(c.lacey[0]), 9) + 0.0 if len(c.lacey) else math.nan   # no "-0.00" from rounding
+    where = f"M {_f(m0, '.2f')} at the colouring, {_f(c.lacey_final, '.2f')} at the end"
+    if math.isfinite(c.t90):
+        return f"t90 = {c.t90:.3g} s ({where})"
+    return f"t90 not reached in the run ({where})"
+
+
+#: how each colouring splits the bed, for the summary
+SPLITS = {"axial": "y halves (along the axis)", "side": "x halves (left/right)",
+          "radial": "inner/outer (distance from the axis)"}
+
+
+def mixing_summary(m) -> str:
+    """The mixing analysis as a few readable lines."""
+    lines = [f"mixing: {m.n_particles} particles in two halves, {m.colouring_rule}; M = Lacey index"]
+    lines.append(f"  sample cells    {m.cell_rule}")
+    for k, c in m.colourings.items():
+        lines.append(f"  {k:<6}          {SPLITS.get(k, k)}: {_t90(c)}; a random bed scatters by "
+                     f"+- {_f(c.random_sd, '.2f')}")
+    a = m.axial_dispersion
+    if math.isfinite(a.D):
+        lines.append(f"  axial dispersion D = {a.D * 1e6:.3g} +- {_f(a.D_err, '.2g', '', 1e6)} mm^2/s, from the "
+                     f"axial MSD over tau = {a.fit_range[0]:.3g} .. {a.fit_range[1]:.3g} s ({a.fit_lags} lags) "
+                     f"of the particles starting >= {a.margin * 1e3:.2g} mm from the bed's ends; "
+                     f"{a.start_rule}")
+    else:
+        lines.append(f"  axial dispersion undefined: {a.reason}")
+    for w in m.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
 
@@ -123,11 +158,22 @@ def _has_coating(path) -> bool:
 def main(args) -> int:
     from pancoat.core.analysis import AnalysisError, analyze
     from pancoat.plots import drum_plots
-    drum, coat, drum_error = None, None, None
+    cell_mm = getattr(args, "mixing_cell", None)
+    if cell_mm is not None and not (math.isfinite(cell_mm) and cell_mm > 0):
+        print(f"pancoat analyze: --mixing-cell = {cell_mm:g}: the sample cell's side must be > 0 [mm]",
+              file=sys.stderr)
+        return EXIT_INPUT
+    drum, coat, mix, drum_error = None, None, None, None
     try:
         drum = analyze(args.file, bins=args.bins)
     except AnalysisError as e:
         drum_error = e
+    if drum is not None:
+        from pancoat.core.mixing import MixingAnalysisError, analyze_mixing
+        try:
+            mix = analyze_mixing(args.file, None if cell_mm is None else cell_mm * 1e-3, drum=drum)
+        except MixingAnalysisError as e:
+            print(f"pancoat analyze: no mixing analysis: {e}", file=sys.stderr)
     if _has_coating(args.file):
         from pancoat.core.coating_analysis import CoatingAnalysisError, analyze_coating
         try:
@@ -139,11 +185,16 @@ def main(args) -> int:
         print(f"pancoat analyze: {drum_error}", file=sys.stderr)
         return EXIT_INPUT
     paths = drum_plots(drum, args.plot) if args.plot and drum is not None else []
+    if args.plot and mix is not None:
+        from pancoat.mixing_plots import mixing_plot
+        paths.append(mixing_plot(mix, args.plot))
     if args.plot and coat is not None:
         from pancoat.coating_plots import coating_plots
         paths += coating_plots(coat, args.plot)
     if args.json:
         d = drum.to_dict() if drum is not None else {}
+        if mix is not None:
+            d["mixing"] = mix.to_dict()
         if coat is not None:
             d["coating"] = coat.to_dict()
         d["plots"] = paths
@@ -152,6 +203,8 @@ def main(args) -> int:
     else:
         if drum is not None:
             print(summary(drum))
+        if mix is not None:
+            print(mixing_summary(mix))
         if coat is not None:
             print(coating_summary(coat))
         for p in paths:

@@ -308,11 +308,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time the tablets with two spray guns at the auto settings: steps with and without "
                         "the casts, back to back on the same bed (the spray's share of the step time)")
     b.set_defaults(func=cmd_bench)
-    a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state")
+    a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state, "
+                                       "mixing")
     a.add_argument("file", help="output file of pancoat run (.h5)")
     a.add_argument("--json", action="store_true", help="print the analysis as JSON")
     a.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
     a.add_argument("--bins", type=int, default=20, help="bins of the chord distance x in [0, 1]")
+    a.add_argument("--mixing-cell", type=float, metavar="MM",
+                   help="side of the cubic sample cells of the Lacey mixing index [mm] "
+                        "(default: 3 bounding diameters of the particle)")
     a.set_defaults(func=cmd_analyze)
     s = sub.add_parser("study", help="reproduce a study of the dissertation (runs many scenes)")
     s.add_argument("name", choices=["thesis-drum", "coating"],
