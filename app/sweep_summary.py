@@ -4,7 +4,8 @@ A row is a flat dict: ``case``, the axis keys, ``status``, ``exit_code``, ``erro
 then outputs.  Every case records the basic outputs of its run (:data:`BASIC`); a drum
 case that finished also records the scalar outputs of
 :func:`pancoat.core.analysis.analyze` (angle of repose, Froude number, steady state,
-fill, contact shares, mean surface speed).  Units are in
+fill, contact shares, mean surface speed) and of :func:`pancoat.core.mixing.analyze_mixing`
+(:data:`MIXING_SCALARS`).  Units are in
 :data:`UNITS`; the CSV header writes them in brackets (``angle_mean [deg]``), the HDF5
 table as a ``unit`` attribute, the plots on their axes.
 """
@@ -23,6 +24,8 @@ UNITS = {
     "final_time": "s", "wall_time": "s", "final_kinetic_energy": "J",
     "angle_mean": "deg", "angle_std": "deg", "steady_time": "s", "surface_speed_mean": "m/s",
     "coating.cov_sqrt_t": "s^1/2", "coating.weight_gain_final": "%", "coating.film_thickness_final_um": "um",
+    "mixing.t90_axial": "s", "mixing.t90_side": "s", "mixing.axial_dispersion": "m^2/s",
+    "mixing.axial_dispersion_err": "m^2/s",
 }
 #: columns of a row that are not outputs
 FIXED = ("case", "status", "exit_code", "error")
@@ -36,6 +39,10 @@ ANALYSIS_SCALARS = ("steady", "steady_time", "angle_mean", "angle_std", "froude"
 #: records, as coating.<name>
 COATING_SCALARS = ("cov_final", "cov_sqrt_t", "b", "b_err", "weight_gain_final", "film_thickness_final_um",
                    "intra_cov_mean", "band_cap_ratio", "spray_loss")
+#: the scalar outputs of MixingAnalysis (core/mixing.py, its ``scalars``) a drum case
+#: records, as mixing.<name>: the time to 90 % mixed of the axial and side colourings
+#: and the axial dispersion coefficient
+MIXING_SCALARS = ("t90_axial", "t90_side", "axial_dispersion", "axial_dispersion_err")
 
 
 # --------------------------------------------------------------------- one case
@@ -67,7 +74,8 @@ def case_outputs(path, analyse: bool = True) -> tuple[dict, str]:
     if analyse and scene.drum is not None and out["particles"] > 0:
         try:
             from pancoat.core.analysis import analyze
-            d = analyze(str(path)).to_dict()
+            drum = analyze(str(path))
+            d = drum.to_dict()
         except Exception as e:      # the run is kept; the table says why it has no analysis
             return out, f"analysis failed: {type(e).__name__}: {e}"
         for key in ANALYSIS_SCALARS:
@@ -80,6 +88,15 @@ def case_outputs(path, analyse: bool = True) -> tuple[dict, str]:
                                      _steady_mean(d.get("time"), d.get("mean_speed"), d.get("steady_time"),
                                                   d.get("rotation_start") or 0.0))
         out["warnings"] = "; ".join(str(w) for w in d.get("warnings") or ())
+        try:
+            from pancoat.core.analysis import json_clean
+            from pancoat.core.mixing import analyze_mixing
+            mix = json_clean(analyze_mixing(str(path), drum=drum).scalars)
+        except Exception as e:      # the drum's outputs are kept; the note says why there is no mixing
+            note = f"mixing analysis failed: {type(e).__name__}: {e}"
+        else:
+            for key in MIXING_SCALARS:
+                out[f"mixing.{key}"] = mix.get(key)
     if analyse and scene.sprays and out["particles"] > 0:
         try:
             from pancoat.core.coating_analysis import analyze_coating

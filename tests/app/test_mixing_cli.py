@@ -1,11 +1,13 @@
 """The mixing analysis through the command line, on a small real drum: `pancoat analyze`
 prints the mixing lines, `--json` adds "mixing" (finite numbers, strict JSON, the drum's
 keys unchanged), `--plot` writes mixing.png, `--mixing-cell` sets the cells and refuses
-a size <= 0 with exit 2."""
+a size <= 0 with exit 2, and a sweep's case records the mixing scalars."""
 import json
 import math
 
 import pytest
+
+from pancoat import sweep_summary
 
 from factories import pancoat, scene_toml, sphere
 
@@ -64,3 +66,12 @@ def test_analyze_text_and_the_cell_option(run):
         assert res.returncode == 2 and "--mixing-cell" in res.stderr and res.stderr.count("\n") == 1, bad
         assert res.stdout == ""
 
+
+def test_a_sweep_case_records_the_mixing_scalars(run):
+    _, out = run
+    row, note = sweep_summary.case_outputs(out)
+    assert note == ""
+    assert finite(row["mixing.axial_dispersion"]) and row["mixing.axial_dispersion"] > 0
+    for key in ("mixing.t90_axial", "mixing.t90_side"):
+        assert key in row and (row[key] is None or finite(row[key]))
+    assert sweep_summary.UNITS["mixing.axial_dispersion"] == "m^2/s"
