@@ -4,7 +4,7 @@
 Orientations are unit quaternions (w, x, y, z), body->world, shape (M, 4); positions
 (M, 3).  Every function returns a dict of numpy arrays named after the Contact fields
 (plus ``hit``).  The tests check the kernels through them; the engine cimports
-the kernels from _tablet.pxd / _sphere.pxd / _capsule.pxd directly.
+the kernels from _tablet.pxd / _sphere.pxd / _capsule.pxd / _triangle.pxd directly.
 """
 import numpy as np
 cimport numpy as cnp
@@ -14,6 +14,7 @@ from pancoat.core.contact._types cimport *
 cimport pancoat.core.contact._tablet as tk
 cimport pancoat.core.contact._sphere as sk
 cimport pancoat.core.contact._capsule as ck
+cimport pancoat.core.contact._triangle as tri
 cimport pancoat.core._laws as lw
 
 cnp.import_array()
@@ -21,7 +22,11 @@ cnp.import_array()
 FEATURES = {"top_cap": FEAT_TOP_CAP, "band": FEAT_BAND, "bottom_cap": FEAT_BOTTOM_CAP,
             "top_rim": FEAT_TOP_RIM, "bottom_rim": FEAT_BOTTOM_RIM,
             "sphere": FEAT_SPHERE, "plane": FEAT_PLANE, "drum": FEAT_DRUM,
-            "capsule": FEAT_CAPSULE}
+            "capsule": FEAT_CAPSULE, "triangle": FEAT_TRIANGLE}
+#: the triangle kernels' `where`: the face, edge k (v_k - v_(k+1)) or vertex k
+TRIANGLE_PARTS = {"face": TRI_FACE, "edge0": TRI_EDGE0, "edge1": TRI_EDGE1,
+                  "edge2": TRI_EDGE2, "vert0": TRI_VERT0, "vert1": TRI_VERT1,
+                  "vert2": TRI_VERT2}
 PAIRS = {"patch_patch": PAIR_PATCH_PATCH, "rim_patch": PAIR_RIM_PATCH,
          "rim_rim": PAIR_RIM_RIM}
 
@@ -438,3 +443,114 @@ def capsule_drum(shape, x, q, double drum_radius):
         _clear(&c)
         out.put(i, &c, ck.capsule_drum(&s, &X[i, 0], &RR[i, 0], drum_radius, &c))
     return out.o
+
+
+# ------------------------------------------------------------------ mesh triangles
+def _triangles(v0, v1, v2, M):
+    """Vertex arrays (M,3) and the unit normals unit((v1 - v0) x (v2 - v0)), (M,3)."""
+    V0 = _vec(v0, M); V1 = _vec(v1, M); V2 = _vec(v2, M)
+    cdef double[:, ::1] a = V0
+    cdef double[:, ::1] b = V1
+    cdef double[:, ::1] c = V2
+    N_ = np.zeros((M, 3))
+    cdef double[:, ::1] N = N_
+    cdef double e0[3]
+    cdef double e1[3]
+    cdef double q
+    cdef Py_ssize_t i
+    cdef int k
+    for i in range(M):
+        for k in range(3):
+            e0[k] = b[i, k] - a[i, k]
+            e1[k] = c[i, k] - a[i, k]
+        N[i, 0] = e0[1] * e1[2] - e0[2] * e1[1]
+        N[i, 1] = e0[2] * e1[0] - e0[0] * e1[2]
+        N[i, 2] = e0[0] * e1[1] - e0[1] * e1[0]
+        q = sqrt(N[i, 0] * N[i, 0] + N[i, 1] * N[i, 1] + N[i, 2] * N[i, 2])
+        if q > 0.0:
+            N[i, 0] /= q; N[i, 1] /= q; N[i, 2] /= q
+    return V0, V1, V2, N_
+
+
+def _rows(*arrays):
+    """M = the largest leading length among (M,3)-or-(3,) inputs."""
+    return max(np.asarray(a, dtype=np.float64).reshape(-1, 3).shape[0] for a in arrays)
+
+
+def sphere_triangle(r, x, v0, v1, v2, apart=False):
+    """Sphere (radius r, scalar or (M,)) against the two-sided triangle v0 v1 v2 (each
+    (M,3) or (3,)); the normal is unit((v1 - v0) x (v2 - v0)).  Besides the contact
+    fields, "where" (M,) int32: TRIANGLE_PARTS (-1: rejected before classifying)."""
+    cdef Py_ssize_t M = _rows(x, v0, v1, v2), i
+    cdef double[:, ::1] X = _vec(x, M)
+    V0_, V1_, V2_, N_ = _triangles(v0, v1, v2, M)
+    cdef double[:, ::1] A = V0_
+    cdef double[:, ::1] B = V1_
+    cdef double[:, ::1] C = V2_
+    cdef double[:, ::1] N = N_
+    cdef double[::1] Rd = np.array(np.broadcast_to(np.asarray(r, float), (M,)))
+    W = np.zeros(M, np.int32)
+    cdef int[:] WV = W
+    cdef int w
+    cdef bint ap = bool(apart)
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, tri.sphere_triangle(Rd[i], &X[i, 0], &A[i, 0], &B[i, 0], &C[i, 0],
+                                           &N[i, 0], &c, &w, ap))
+        WV[i] = w
+    out.o["where"] = W
+    return out.o
+
+
+def tablet_triangle(shape, x, q, v0, v1, v2, apart=False):
+    """Tablet (shape dict of tablet_shape, centres x (M,3), quaternions q (M,4)) against
+    the two-sided triangle v0 v1 v2 (each (M,3) or (3,)); the normal is
+    unit((v1 - v0) x (v2 - v0)).  Besides the contact fields, "where" (M,) int32:
+    TRIANGLE_PARTS (-1: rejected before classifying)."""
+    cdef TabletShape s = _shape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = max(R.shape[0], _rows(x, v0, v1, v2)), i
+    if R.shape[0] != M:
+        R = np.array(np.broadcast_to(R, (M, 9)), order="C")
+    cdef double[:, ::1] RR = R
+    cdef double[:, ::1] X = _vec(x, M)
+    V0_, V1_, V2_, N_ = _triangles(v0, v1, v2, M)
+    cdef double[:, ::1] A = V0_
+    cdef double[:, ::1] B = V1_
+    cdef double[:, ::1] C = V2_
+    cdef double[:, ::1] N = N_
+    W = np.zeros(M, np.int32)
+    cdef int[:] WV = W
+    cdef int w
+    cdef bint ap = bool(apart)
+    cdef _Sink out = _Sink(M)
+    cdef Contact c
+    for i in range(M):
+        _clear(&c)
+        out.put(i, &c, tri.tablet_triangle(&s, &X[i, 0], &RR[i, 0], &A[i, 0], &B[i, 0],
+                                           &C[i, 0], &N[i, 0], &c, &w, ap))
+        WV[i] = w
+    out.o["where"] = W
+    return out.o
+
+
+def tablet_sdf(shape, x, q, points):
+    """Signed distance (negative inside) of world points (M,3) to the tablet at x, q
+    (one pose or M), and the nearest surface points: returns (sdf (M,), surf (M,3))."""
+    cdef TabletShape s = _shape(shape)
+    R = quat_to_matrix(q)
+    cdef Py_ssize_t M = max(R.shape[0], _rows(x, points)), i
+    if R.shape[0] != M:
+        R = np.array(np.broadcast_to(R, (M, 9)), order="C")
+    cdef double[:, ::1] RR = R
+    cdef double[:, ::1] X = _vec(x, M)
+    cdef double[:, ::1] Q = _vec(points, M)
+    D = np.zeros(M)
+    S = np.zeros((M, 3))
+    cdef double[::1] DV = D
+    cdef double[:, ::1] SV = S
+    for i in range(M):
+        DV[i] = tri.tablet_sdf(&s, &X[i, 0], &RR[i, 0], &Q[i, 0], &SV[i, 0])
+    return D, S

@@ -6,7 +6,7 @@
 
 # Features of a tablet (docs/physics.md §1-2).  A sphere is a single FEAT_SPHERE, a capsule
 # a single FEAT_CAPSULE (its contacts are PAIR_PATCH_PATCH unless a tablet rim is
-# involved); walls are FEAT_PLANE or FEAT_DRUM.
+# involved); walls are FEAT_PLANE, FEAT_DRUM or FEAT_TRIANGLE (one triangle of a mesh).
 cdef enum:
     FEAT_TOP_CAP = 0      # cap sphere centred at (0,0,-Z), radius R2 (flat face if flat)
     FEAT_BAND = 1         # band sphere centred at the body centre, radius R1
@@ -17,6 +17,17 @@ cdef enum:
     FEAT_PLANE = 6
     FEAT_DRUM = 7
     FEAT_CAPSULE = 8      # a capsule (spherocylinder): segment body z in [-l, l] plus ball r
+    FEAT_TRIANGLE = 9     # a mesh-wall triangle (_triangle.pxd)
+
+# Which part of a triangle a particle touches (_triangle.pxd, its `where` output).
+cdef enum:
+    TRI_FACE = 0
+    TRI_EDGE0 = 1         # v0-v1
+    TRI_EDGE1 = 2         # v1-v2
+    TRI_EDGE2 = 3         # v2-v0
+    TRI_VERT0 = 4
+    TRI_VERT1 = 5
+    TRI_VERT2 = 6
 
 # Feature-pair classes counted per frame (HDF5 /contacts/counts columns).
 cdef enum:
