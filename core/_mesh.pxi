@@ -60,12 +60,38 @@ cdef inline int _tri_shared(Engine self, int a, int b) noexcept nogil:
             + _tri_has_vertex(self, b, self.tri_f[a, 2]))
 
 cdef inline bint _tri_kernel(Engine self, int t, const double* x, const double* R, Contact* c,
-                             int* where) noexcept nogil:
-    """The contact table's particle-triangle kernel for triangle t (in its own frame)."""
+                             int* where, int edges) noexcept nogil:
+    """The contact table's particle-triangle kernel for triangle t (in its own frame);
+    a tablet searches only the boundary edges in ``edges`` (tablet_triangle)."""
     cdef const double* v = &self.tri_v[t, 0]
     if self.mesh_kernel == KERNEL_TABLET_TRIANGLE:
-        return tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0)
+        return tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0, edges)
     return sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0)
+
+cdef inline int _tri_edges_wanted(Engine self, int t, const int* ct, const int* cw, int m) noexcept nogil:
+    """The boundary edges of triangle t a kept contact can lie on: its active edges and
+    the edges at its active corners, less those that a face contact of this step's
+    (ct[:m], cw[:m]) holds (the face carries them, see the head of this file)."""
+    cdef int e, b, v0, v1, mask = 0
+    cdef bint held
+    for e in range(3):
+        if (self.tri_feat[t] >> e) & 1:
+            mask |= 1 << e
+        if (self.tri_feat[t] >> (3 + e)) & 1:
+            mask |= (1 << e) | (1 << ((e + 2) % 3))      # the two edges at corner e
+    for e in range(3):
+        if not (mask >> e) & 1:
+            continue
+        v0 = self.tri_f[t, e]
+        v1 = self.tri_f[t, (e + 1) % 3]
+        held = 0
+        for b in range(m):
+            if cw[b] == TRI_FACE and _tri_has_vertex(self, ct[b], v0) and _tri_has_vertex(self, ct[b], v1):
+                held = 1
+                break
+        if held:
+            mask &= ~(1 << e)
+    return mask
 
 cdef inline bint _tri_reach(Engine self, int t, const double* x, double reach) noexcept nogil:
     """Whether a ball of radius reach at x (the triangle's frame) may touch triangle t:
@@ -186,6 +212,10 @@ cdef void _mesh_walls(Engine self, int i, int tid) noexcept nogil:
     cdef double c = self.mesh_cos, sn = self.mesh_sin
     cdef bint turned = 0, touching
     cdef Contact* cp
+    cdef int pend[MESH_MAXC]
+    cdef int npend = 0, edges, wh
+    # pass 1: the faces (a tablet's boundary search waits for pass 2, which knows the
+    # faces that hold the edges)
     for k in range(k0, k1):
         t = self.mt_list[k]
         if self.mesh_turns[self.tri_mesh[t]]:
@@ -193,15 +223,35 @@ cdef void _mesh_walls(Engine self, int i, int tid) noexcept nogil:
                 _ry(c, -sn, &self.pos[i, 0], xd)
                 _ry_matrix(c, -sn, &self.rot[i, 0], Rd)
                 turned = 1
-            touching = _tri_kernel(self, t, xd, Rd, &cs[m], &cw[m])
+            touching = _tri_kernel(self, t, xd, Rd, &cs[m], &cw[m], 0)
         else:
-            touching = _tri_kernel(self, t, &self.pos[i, 0], &self.rot[i, 0], &cs[m], &cw[m])
+            touching = _tri_kernel(self, t, &self.pos[i, 0], &self.rot[i, 0], &cs[m], &cw[m], 0)
         if touching:
             ct[m] = t
             keep[m] = 1
             m += 1
             if m == MESH_MAXC:
                 break
+        elif cw[m] == TRI_BOUNDARY and npend < MESH_MAXC:
+            pend[npend] = t
+            npend += 1
+    # pass 2: a tablet's boundary, only on the edges a kept contact can lie on
+    for k in range(npend):
+        if m == MESH_MAXC:
+            break
+        t = pend[k]
+        edges = _tri_edges_wanted(self, t, ct, cw, m)
+        if edges == 0:
+            continue
+        if self.mesh_turns[self.tri_mesh[t]]:
+            touching = _tri_kernel(self, t, xd, Rd, &cs[m], &wh, edges | TRI_SKIP_FACE)
+        else:
+            touching = _tri_kernel(self, t, &self.pos[i, 0], &self.rot[i, 0], &cs[m], &wh, edges | TRI_SKIP_FACE)
+        if touching:
+            cw[m] = wh
+            ct[m] = t
+            keep[m] = 1
+            m += 1
     # the feature rule: inactive edges and corners, then face over edge over corner
     for a in range(m):
         w = cw[a]; t = ct[a]

@@ -445,9 +445,15 @@ cdef inline double _tr_seg_min(const TabletShape* s, const double* A, const doub
 cdef inline bint tablet_triangle(const TabletShape* s, const double* x, const double* R,
                                  const double* v0, const double* v1, const double* v2,
                                  const double* nrm, Contact* c, int* where,
-                                 bint apart=0) noexcept nogil:
+                                 bint apart=0, int edges=TRI_ALL_EDGES) noexcept nogil:
     """Tablet (centre x, body->world R) against the two-sided triangle v0 v1 v2 of unit
-    normal nrm.  where = TRI_FACE / TRI_EDGE* / TRI_VERT*."""
+    normal nrm.  where = TRI_FACE / TRI_EDGE* / TRI_VERT*.
+
+    ``edges`` lets a mesh wall search less: bit k (k = 0, 1, 2) searches edge k of the
+    boundary (a vertex is found as an end of a searched edge), and TRI_SKIP_FACE skips
+    the face test (the caller found the face does not hold the support point).  With no
+    edge bit, a plane reached outside the face returns 0 with where = TRI_BOUNDARY:
+    the caller decides which edges matter (core/_mesh.pxi)."""
     cdef double a[3]
     cdef double nw[3]
     cdef double n[3]
@@ -480,7 +486,7 @@ cdef inline bint tablet_triangle(const TabletShape* s, const double* x, const do
     fe = _tb_feat(s, ca)
     _tb_offset(s, a, n, ca, fe, p)     # flat face parallel to the plane: its centre
     P[0] = x[0] + p[0]; P[1] = x[1] + p[1]; P[2] = x[2] + p[2]
-    if _tr_inside(v0, v1, v2, nrm, P):
+    if not (edges & TRI_SKIP_FACE) and _tr_inside(v0, v1, v2, nrm, P):
         c.normal[0] = n[0]; c.normal[1] = n[1]; c.normal[2] = n[2]
         c.point[0] = x[0] + p[0] + 0.5 * depth * nw[0]
         c.point[1] = x[1] + p[1] + 0.5 * depth * nw[1]
@@ -496,6 +502,9 @@ cdef inline bint tablet_triangle(const TabletShape* s, const double* x, const do
     # the centre than bounding_radius lies outside the tablet (sdf >= that distance -
     # bounding_radius): skipped when this bound cannot beat the least sdf so far, or,
     # without `apart`, when it cannot be an overlap.
+    if not (edges & TRI_ALL_EDGES):
+        where[0] = TRI_BOUNDARY
+        return 0
     best = 1e300                        # least sdf of the edges searched
     nbest[0] = 0.0; nbest[1] = 0.0; nbest[2] = 1.0
     thr = 1e300 if apart else 0.0       # skip an edge whose bound is >= thr
@@ -513,7 +522,9 @@ cdef inline bint tablet_triangle(const TabletShape* s, const double* x, const do
         for i in range(3):
             qb[i] = ub[i] + t * D[i]
         lb = sqrt(qb[0] * qb[0] + qb[1] * qb[1] + qb[2] * qb[2]) - s.bounding_radius
-        if lb >= thr:
+        if not (edges >> k) & 1:
+            pass
+        elif lb >= thr:
             if lb < bound:
                 bound = lb
         else:
@@ -530,9 +541,9 @@ cdef inline bint tablet_triangle(const TabletShape* s, const double* x, const do
                 if f < thr:
                     thr = f
         ub[0] = ub1[0]; ub[1] = ub1[1]; ub[2] = ub1[2]
-    if best > bound:
-        # (only without `apart`) no edge searched overlaps and a skipped one may be
-        # nearer: its bound, >= 0, bounds -gap from above
+    if kb < 0 or best > bound:
+        # (only without `apart`, or with edges left out) no edge searched overlaps and a
+        # skipped one may be nearer: its bound, >= 0, bounds -gap from above
         c.depth = -bound
         where[0] = -1
         return 0

@@ -28,6 +28,13 @@ cdef enum:
     TRI_VERT0 = 4
     TRI_VERT1 = 5
     TRI_VERT2 = 6
+    TRI_BOUNDARY = -2     # the plane is reached outside the face; the edges not searched
+
+# tablet_triangle's `edges` argument: bits 0-2 search edges 0-2; TRI_SKIP_FACE skips the
+# face test (core/_mesh.pxi searches only the edges a mesh contact can be kept on)
+cdef enum:
+    TRI_ALL_EDGES = 7
+    TRI_SKIP_FACE = 8
 
 # Feature-pair classes counted per frame (HDF5 /contacts/counts columns).
 cdef enum:
