@@ -174,6 +174,12 @@ def main(args) -> int:
             mix = analyze_mixing(args.file, None if cell_mm is None else cell_mm * 1e-3, drum=drum)
         except MixingAnalysisError as e:
             print(f"pancoat analyze: no mixing analysis: {e}", file=sys.stderr)
+    imp = None
+    from pancoat.core.impacts import ImpactAnalysisError, analyze_impacts
+    try:
+        imp = analyze_impacts(args.file, window=drum.window if drum is not None and drum.steady else None)
+    except ImpactAnalysisError as e:
+        print(f"pancoat analyze: no impact spectrum: {e}", file=sys.stderr)
     if _has_coating(args.file):
         from pancoat.core.coating_analysis import CoatingAnalysisError, analyze_coating
         try:
@@ -188,6 +194,9 @@ def main(args) -> int:
     if args.plot and mix is not None:
         from pancoat.mixing_plots import mixing_plot
         paths.append(mixing_plot(mix, args.plot))
+    if args.plot and imp is not None and any(k.impacts for k in imp.kinds):
+        from pancoat.impact_plots import impact_plot
+        paths.append(impact_plot(imp, args.plot))
     if args.plot and coat is not None:
         from pancoat.coating_plots import coating_plots
         paths += coating_plots(coat, args.plot)
@@ -195,6 +204,8 @@ def main(args) -> int:
         d = drum.to_dict() if drum is not None else {}
         if mix is not None:
             d["mixing"] = mix.to_dict()
+        if imp is not None:
+            d["impacts"] = imp.to_dict()
         if coat is not None:
             d["coating"] = coat.to_dict()
         d["plots"] = paths
@@ -205,6 +216,9 @@ def main(args) -> int:
             print(summary(drum))
         if mix is not None:
             print(mixing_summary(mix))
+        if imp is not None:
+            from pancoat.core.impacts import summary as impact_summary
+            print(impact_summary(imp))
         if coat is not None:
             print(coating_summary(coat))
         for p in paths:

@@ -26,6 +26,8 @@ UNITS = {
     "coating.cov_sqrt_t": "s^1/2", "coating.weight_gain_final": "%", "coating.film_thickness_final_um": "um",
     "mixing.t90_axial": "s", "mixing.t90_side": "s", "mixing.axial_dispersion": "m^2/s",
     "mixing.axial_dispersion_err": "m^2/s",
+    **{f"impacts.{k}.{q}": u for k in ("particle-particle", "walls") for q, u in
+       (("median", "J"), ("p90", "J"), ("rate", "1/s"))},
 }
 #: columns of a row that are not outputs
 FIXED = ("case", "status", "exit_code", "error")
@@ -97,6 +99,16 @@ def case_outputs(path, analyse: bool = True) -> tuple[dict, str]:
         else:
             for key in MIXING_SCALARS:
                 out[f"mixing.{key}"] = mix.get(key)
+        try:
+            from pancoat.core.impacts import analyze_impacts
+            imp = analyze_impacts(str(path), window=drum.window if drum.steady else None)
+        except Exception as e:      # older files have no impact counts
+            note = (note + "; " if note else "") + f"no impact spectrum: {e}"
+        else:
+            for k in imp.kinds:     # impacts.<kind>.median, .p90, .rate: kinds are "walls", "mesh: LABEL"
+                for key, value in (("median", k.median_energy), ("p90", k.p90_energy),
+                                   ("rate", k.rate_per_particle)):
+                    out[f"impacts.{k.kind}.{key}"] = value if math.isfinite(value) else None
     if analyse and scene.sprays and out["particles"] > 0:
         try:
             from pancoat.core.coating_analysis import analyze_coating

@@ -49,7 +49,25 @@ cdef inline double _normal_force(Engine self, const Contact* c, double v_approac
     if self.normal_law.model == NORMAL_WALTON_BRAUN:
         k_normal[0] = self.normal_law.k1
         return walton_braun_force(c.depth, dmax, &self.normal_law)
+    # Hertz keeps no normal history; delta_max still marks the contact live, so that its
+    # tangential history is cleared once it parts and its start counts as an impact
+    if c.depth > dmax[0]:
+        dmax[0] = c.depth
     return hertz_force(c.depth, v_approach, r_star, m_star, &self.normal_law, k_normal)
+
+cdef inline void _impact(Engine self, int tid, int kind, double m_star, double v_approach) noexcept nogil:
+    """Count a contact's start in the impact-energy spectrum of its kind (0 particle-
+    particle, 1 the analytic walls, 2 + m mesh wall m): E = m* v_n^2 / 2 at the first
+    touch, in IMPACT_BINS_PER_DECADE bins per decade from 10^IMPACT_LOG10_LO J."""
+    cdef double e = 0.5 * m_star * v_approach * v_approach
+    cdef int b = 0
+    if e > 0.0:
+        b = <int>floor((log10(e) - IMPACT_LOG10_LO) * IMPACT_BINS_PER_DECADE)
+        if b < 0:
+            b = 0
+        elif b >= IMPACT_BINS:
+            b = IMPACT_BINS - 1
+    self.impacts_t[tid, kind * IMPACT_BINS + b] += 1
 
 cdef inline bint _apart_by_bounds(Engine self, int i, int j, Contact* c) noexcept nogil:
     """The bounding-sphere test of pair (i, j): 1 with c.depth = minus the bounding
@@ -138,6 +156,8 @@ cdef inline void _pair_force(Engine self, int k, int tid, int i, int j, const Co
     _velocity_at(self, j, rb, vb)
     vrel[0] = vb[0] - va[0]; vrel[1] = vb[1] - va[1]; vrel[2] = vb[2] - va[2]
     vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+    if self.h_dmax[k] == 0.0 and not self.clump:
+        _impact(self, tid, 0, 1.0 / (self.inv_mass[i] + self.inv_mass[j]), vn)
     fn = _normal_force(self, c, vn, r_star, m_star, &self.h_dmax[k], &kn)
     walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.pair_tangent,
                       &self.h_T[k, 0], &self.h_tstar[k], &self.h_dir[k])
@@ -270,6 +290,8 @@ cdef inline void _wall_force(Engine self, int h, int w, int tid, int i, const Co
         vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
     vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
     vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+    if self.w_dmax[h, w] == 0.0 and not self.clump:
+        _impact(self, tid, 1, self.mass[i], vn)
     fn = _normal_force(self, c, vn, r_star, self.mass[i], &self.w_dmax[h, w], &kn)
     walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.wall_tangent,
                       &self.w_T[h, w, 0], &self.w_tstar[h, w], &self.w_dir[h, w])

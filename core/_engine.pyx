@@ -10,7 +10,7 @@ stages through the contact table's kernels, core/contact/table.py; the overlap g
 State is structure-of-arrays numpy memory owned by the Python `Simulation`.
 """
 cimport cython
-from libc.math cimport sqrt, fabs, cos, sin, floor
+from libc.math cimport sqrt, fabs, cos, sin, floor, log10
 from libc.stdlib cimport malloc, free, calloc
 from libc.string cimport memset
 from cython.parallel cimport prange, threadid, parallel
@@ -136,6 +136,17 @@ cdef enum:
 cdef enum:
     RENORM_EVERY = 64    # steps between quaternion renormalisations (a power of two)
 
+# The impact-energy spectrum (Engine.impacts): contact starts counted by kind and by the
+# energy m* v_n^2 / 2 of the first touch, in bins of a quarter decade from 1e-14 J (the
+# first bin also takes anything below, the last anything above 1e-2 J).
+cdef enum:
+    IMPACT_BINS = 48
+    IMPACT_BINS_PER_DECADE = 4
+cdef double IMPACT_LOG10_LO = -14.0
+#: the spectrum's bin edges [J] and its kinds (then one per mesh wall)
+IMPACT_EDGES = tuple(10.0 ** (-14.0 + k / 4.0) for k in range(49))
+IMPACT_KINDS = ("particle-particle", "walls")
+
 # Status codes of advance() (Python ints too: the Python layer turns them into messages).
 cpdef enum:
     STATUS_OK = 0
@@ -172,6 +183,7 @@ CARRIED_STATE = (
     "mt_start", "mt_list", "mt_count", "mesh_angle_built",  # triangles in reach
     "l_on", "l_hint", "lw_on",                              # liquid bridges
     "counts_t", "lq_diss_t", "pair_evals", "liquid_stage_runs",  # read-outs and tallies
+    "impacts_t",                                            # the impact-energy spectrum so far
 )
 #: the engine's views of Simulation.state arrays, by state key: the Simulation saves them
 STATE_VIEWS = {"pos": "position", "vel": "velocity", "omb": "omega_body", "omw": "omega_world",
@@ -361,6 +373,7 @@ cdef class Engine:
     cdef signed char[:, ::1] w_dir
     # --- per-thread reductions
     cdef long long[:, ::1] counts_t
+    cdef long long[:, ::1] impacts_t         # (nthreads, (2 + MAXMESH) x IMPACT_BINS), summed since the start
     # the per-thread tallies are rows of THREAD_PAD entries ([tid, 0]): side by side, two
     # threads' entries would share a cache line, which then moves between the cores at
     # every contact (false sharing)
@@ -460,6 +473,7 @@ cdef class Engine:
         self.liquid_capacity = 0
         if self.liquid_on:
             self._init_liquid(p["liquid"])
+        self.impacts_t = np.zeros((1, (2 + MAXMESH) * IMPACT_BINS), dtype=np.int64)
         self.set_threads(self.nthreads)
         nw = max(self.nwalls, 1)
         nb = max(self.bp_n, 1)     # wall history per body, or per member for clumps
@@ -610,6 +624,9 @@ cdef class Engine:
         self.nthreads = max(1, nthreads)
         self.ft_extra = np.zeros((max(self.nthreads - 1, 1), max(self.n, 1), 6))
         self.counts_t = np.zeros((self.nthreads, THREAD_PAD), dtype=np.int64)
+        keep = np.asarray(self.impacts_t).sum(axis=0)     # (__init__ makes it first)
+        self.impacts_t = np.zeros((self.nthreads, (2 + MAXMESH) * IMPACT_BINS), dtype=np.int64)
+        np.asarray(self.impacts_t)[0] = keep
         self.maxdepth_t = np.zeros((self.nthreads, THREAD_PAD))
         self.maxdisp_t = np.zeros((self.nthreads, THREAD_PAD))
         self.bad_t = np.full((self.nthreads, 2 * THREAD_PAD), -1, dtype=np.int32)
@@ -835,6 +852,7 @@ cdef class Engine:
                  mt_start=np.array(self.mt_start), mt_list=np.array(self.mt_list[:self.mt_count]),
                  mt_count=int(self.mt_count), mesh_angle_built=float(self.mesh_angle_built),
                  counts_t=np.asarray(self.counts()).copy(),
+                 impacts_t=np.asarray(self.impacts_t).sum(axis=0),
                  lq_diss_t=np.array(self.lq_diss_t[:, 0]) if self.liquid_on else np.zeros(0),
                  l_on=np.array(self.l_on[:m]) if self.liquid_on else np.zeros(0, np.int8),
                  l_hint=np.array(self.l_hint[:m]) if self.liquid_on else empty3,
@@ -911,6 +929,10 @@ cdef class Engine:
         counts = np.asarray(self.counts_t)
         counts[...] = 0
         counts[0, :NCOUNT] = d["counts_t"]
+        imp = np.asarray(self.impacts_t)
+        imp[...] = 0
+        if "impacts_t" in d and np.shape(d["impacts_t"]) == imp.shape[1:]:
+            imp[0] = d["impacts_t"]
         if self.liquid_on:
             self.liquid_stage_runs = d["liquid_stage_runs"]
             np.asarray(self.l_on)[:m] = d["l_on"] if len(d["l_on"]) == m else 0
@@ -967,6 +989,13 @@ cdef class Engine:
         return set_
 
     # ------------------------------------------------------------------ read-outs
+    def impacts(self):
+        """Contact starts so far by kind and impact energy: (2 + nmesh, IMPACT_BINS)
+        counts, rows IMPACT_KINDS then one per mesh wall, columns between IMPACT_EDGES
+        (clumps: none, as a body's touch starts several member contacts)."""
+        a = np.asarray(self.impacts_t).sum(axis=0).reshape(2 + MAXMESH, IMPACT_BINS)
+        return a[:2 + self.nmesh].copy()
+
     def counts(self):
         """Active contacts of the last step per COUNT_COLUMNS entry."""
         return np.asarray(self.counts_t)[:, :NCOUNT].sum(axis=0)
@@ -1050,3 +1079,6 @@ include "_contacts.pxi"
 include "_bridges.pxi"
 include "_integration.pxi"
 include "_mesh.pxi"
+
+#: contact slots per body against mesh walls (_mesh.pxi)
+MESH_SLOT_COUNT = MESH_SLOTS

@@ -184,10 +184,14 @@ cdef inline void _mesh_force(Engine self, int i, int s, int m, int tid, const Co
         vw[0] = 0.0; vw[1] = 0.0; vw[2] = 0.0
     vrel[0] = vw[0] - vp[0]; vrel[1] = vw[1] - vp[1]; vrel[2] = vw[2] - vp[2]
     vn = -(vrel[0] * c.normal[0] + vrel[1] * c.normal[1] + vrel[2] * c.normal[2])
+    if self.ms_dmax[i, s] == 0.0:
+        _impact(self, tid, 2 + m, self.mass[i], vn)
     if law.model == NORMAL_WALTON_BRAUN:
         kn = law.k1
         fn = walton_braun_force(c.depth, &self.ms_dmax[i, s], law)
     else:
+        if c.depth > self.ms_dmax[i, s]:
+            self.ms_dmax[i, s] = c.depth     # the live mark (_normal_force)
         fn = hertz_force(c.depth, vn, self.sphere_radius, self.mass[i], law, &kn)
     walton_tangential(c.normal, vrel, self.dt, fn, kn, &self.mesh_tangent[m],
                       &self.ms_T[i, s, 0], &self.ms_tstar[i, s], &self.ms_dir[i, s])

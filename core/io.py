@@ -43,6 +43,8 @@ import time as _time
 import h5py
 import numpy as np
 
+from ._engine import IMPACT_EDGES
+
 SCHEMA_VERSION = 1
 #: per-particle frame fields and their widths (scene [output].fields picks among them)
 FIELD_WIDTH = {"position": 3, "orientation": 4, "velocity": 3, "angular_velocity": 3}
@@ -104,6 +106,15 @@ class RunWriter:
         self.counts = c.create_dataset("counts", shape=(0, k), maxshape=(None, k), dtype="i8",
                                        chunks=(256, max(k, 1)))
         c.attrs["pairs"] = np.array(sim.count_columns, dtype=h5py.string_dtype())
+        # contact starts so far by kind and impact energy (Engine.impacts), cumulative
+        kinds = sim.impact_kinds
+        self.impacts = c.create_dataset("impacts", shape=(0, len(kinds), len(IMPACT_EDGES) - 1),
+                                        maxshape=(None, len(kinds), len(IMPACT_EDGES) - 1), dtype="i8",
+                                        chunks=(16, len(kinds), len(IMPACT_EDGES) - 1),
+                                        compression="gzip", compression_opts=4)
+        self.impacts.attrs["kinds"] = np.array(kinds, dtype=h5py.string_dtype())
+        self.impacts.attrs["edges"] = np.asarray(IMPACT_EDGES)
+        self.impacts.attrs["energy"] = "m* v_n^2 / 2 at a contact's first touch [J]; cumulative counts"
         e = f.create_group("energy")
         self.e_time = _series(e, "time")
         self.kinetic = _series(e, "kinetic")
@@ -128,9 +139,10 @@ class RunWriter:
         self.time, self.drum_angle = fr["time"], fr["drum_angle"]
         self.framed = {name: fr[name] for name in self.fields}
         self.counts = c["counts"]
+        self.impacts = c["impacts"] if "impacts" in c else None
         self.e_time, self.kinetic, self.potential = e["time"], e["kinetic"], e["potential"]
         for ds in (self.time, self.drum_angle, self.e_time, self.kinetic, self.potential, self.counts,
-                   *self.framed.values()):
+                   *([self.impacts] if self.impacts is not None else []), *self.framed.values()):
             if ds.shape[0] < frames:
                 f.close()
                 raise ValueError(f"{path}: {ds.name} holds {ds.shape[0]} frames, fewer than {frames}")
@@ -168,6 +180,9 @@ class RunWriter:
         for ds in self.framed.values():
             ds.resize((i + 1,) + ds.shape[1:])
         self.counts.resize((i + 1, self.counts.shape[1]))
+        if self.impacts is not None:
+            self.impacts.resize((i + 1,) + self.impacts.shape[1:])
+            self.impacts[i] = frame["impacts"]
         self.time[i] = frame["time"]
         for name, ds in self.framed.items():
             ds[i] = frame[name]
