@@ -36,7 +36,23 @@ PARTICLES = {
 }
 
 
-def drum_scene(shape: str, count: int) -> str:
+#: --walls: what bounds the drum
+WALLS = ("analytic", "mesh", "baffles")
+#: the 60-gon of the peer decks (benchmarks/peers/gen_geometry.py), in pancoat's frame
+MESH_DRUM = "drum60_d290_w105.stl"
+
+
+def _walls_text(walls: str) -> str:
+    if walls == "mesh":
+        from importlib.resources import files
+        path = files("pancoat.resources") / "scenes" / MESH_DRUM
+        return f'walls = "mesh"\n[[mesh]]\nfile = "{os.fspath(path)}"\n'
+    if walls == "baffles":
+        return "[drum.baffles]\ncount = 4\nheight = 0.02\nthickness = 0.004\n"
+    return ""
+
+
+def drum_scene(shape: str, count: int, walls: str = "analytic") -> str:
     part = PARTICLES[shape]
     return f"""
 gravity = [0, 0, -9.81]
@@ -59,7 +75,7 @@ diameter = 0.29
 width = 0.105
 speed_rpm = 6.0
 settle_time = 0.0   # prepare() settles and spins itself
-"""
+""" + _walls_text(walls)
 
 
 #: --spray: two flat-fan guns 8 cm above the bed, a quarter of the width from each end
@@ -85,8 +101,8 @@ def spray_scene(count: int, start: float) -> str:
 
 
 def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr,
-            threads: int | None = None, text: str | None = None) -> Simulation:
-    sim = Simulation(load_scene(text or drum_scene(shape, count)))
+            threads: int | None = None, text: str | None = None, walls: str = "analytic") -> Simulation:
+    sim = Simulation(load_scene(text or drum_scene(shape, count, walls)))
     omega = sim.engine.omega
     t0 = time.perf_counter()
     # untimed: every core by default (timing sets its own)
@@ -95,7 +111,7 @@ def prepare(shape: str, count: int, settle: float, spin: float, log=sys.stderr,
     sim.run(int(round(settle / DT)))
     sim.engine.omega = omega
     sim.run(int(round(spin / DT)))
-    print(f"  {shape}s: prepared ({settle:g} s settle + {spin:g} s rotation) in "
+    print(f"  {shape}s{'' if walls == 'analytic' else ', ' + walls}: prepared ({settle:g} s settle + {spin:g} s rotation) in "
           f"{time.perf_counter() - t0:.1f} s wall", file=log)
     return sim
 
@@ -196,6 +212,36 @@ def spray_main(args, threads) -> int:
     return 0
 
 
+def walls_main(args, threads, shapes, walls) -> int:
+    """--walls: each shape in each drum; the cost of a particle-step against the first."""
+    print(f"pancoat bench --walls {','.join(walls)}: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, "
+          f"dt = {DT:g} s, {args.steps} timed steps per case; cpus here: {os.cpu_count()}; core built for "
+          f"{_engine.INSTRUCTION_SET}{', profile-guided' if _engine.PGO == 'use' else ''}", file=sys.stderr)
+    results = {}
+    for shape in shapes:
+        for w in walls:
+            sim = prepare(shape, args.count, args.settle, args.spin, walls=w)
+            results[(shape, w)] = [time_steps(sim, args.steps, t) for t in threads]
+            results[(shape, w)][0]["triangles"] = int(sim.engine.ntri)
+    print(f"\n{'case':<8} {'walls':<9} {'triangles':>9} {'threads':>7} {'particle-steps/s':>17} "
+          f"{f'{CHUNKS} chunks: min - max':>21} {'wall contacts':>13} {'cost':>6}")
+    for shape in shapes:
+        for w in walls:
+            for k, r in enumerate(results[(shape, w)]):
+                base = results[(shape, walls[0])][k]["particle_steps_per_second"]
+                lo, hi = min(r["chunk_particle_steps_per_second"]), max(r["chunk_particle_steps_per_second"])
+                pw = sum(c for c, name in zip(r["contacts"], r["columns"]) if name.startswith("particle-wall"))
+                print(f"{shape:<8} {w:<9} {results[(shape, w)][0]['triangles']:>9d} {r['threads']:>7} "
+                      f"{r['particle_steps_per_second']:17.3e} {lo:10.3e} - {hi:<9.3e} {pw:>13d} "
+                      f"{base / r['particle_steps_per_second']:5.2f}x")
+    print(f"\ncost: wall time per particle-step against the {walls[0]} drum's, same shape and thread count "
+          "(the chunks' spread is this machine's scatter)")
+    if getattr(args, "json", None):
+        with open(args.json, "w") as f:
+            json.dump({f"{s}/{w}": r for (s, w), r in results.items()}, f, indent=1)
+    return 0
+
+
 def ratio_line(sphere: dict, tablet: dict) -> str:
     """The tablet/sphere cost ratio taken apart: how much of it is the tablets' bed
     holding more contacts (it does not dilate as the spheres' does) and how much is each
@@ -216,6 +262,13 @@ def main(args) -> int:
         print(f"pancoat bench: --shapes {','.join(unknown)}: unknown case (the cases are "
               f"{', '.join(PARTICLES)})", file=sys.stderr)
         return EXIT_INPUT
+    walls = [w for w in str(getattr(args, "walls", "analytic")).split(",") if w]
+    bad = [w for w in walls if w not in WALLS]
+    if bad or not walls:
+        print(f"pancoat bench: --walls {','.join(bad)}: unknown (the walls are {', '.join(WALLS)})", file=sys.stderr)
+        return EXIT_INPUT
+    if walls != ["analytic"]:
+        return walls_main(args, threads, shapes, walls)
     print(f"pancoat bench: {args.count} particles, 29 cm x 10.5 cm drum, 6 rpm, dt = {DT:g} s, "
           f"{args.steps} timed steps per case; cpus here: {os.cpu_count()}; core built for "
           f"{_engine.INSTRUCTION_SET}{', profile-guided' if _engine.PGO == 'use' else ''}", file=sys.stderr)

@@ -2,7 +2,9 @@
 
 Exit status: 0 when dt is within every interaction's stability limit (or --force is
 given), 2 when it is not (one line on stderr naming run.dt, the limit and what to do)
-or the scene is invalid.
+or the scene is invalid.  ``--walls-stl FILE`` also writes the scene's mesh walls (its
+[[mesh]] files as placed, and the generated baffles) into one STL file, in the scene
+frame at drum angle 0.
 """
 from __future__ import annotations
 
@@ -20,6 +22,22 @@ def main(args) -> int:
     except SceneError as e:
         print(str(e), file=sys.stderr)
         return EXIT_INPUT
+    if getattr(args, "walls_stl", None):
+        from pancoat.core import mesh
+        walls = mesh.scene_meshes(scene)
+        if not walls:
+            print("pancoat check: --walls-stl: the scene has no mesh walls ([[mesh]], drum.baffles)", file=sys.stderr)
+            return EXIT_INPUT
+        tri = walls[0].triangles
+        for w in walls[1:]:
+            tri = tri.joined(w.triangles)
+        try:
+            mesh.write_stl(args.walls_stl, tri, name="pancoat walls: " + ", ".join(w.label for w in walls))
+        except OSError as e:
+            print(f"pancoat check: --walls-stl {args.walls_stl}: {e.strerror or e}", file=sys.stderr)
+            return EXIT_INPUT
+        print(f"walls: {len(tri.faces)} triangles ({', '.join(w.label for w in walls)}) written to "
+              f"{args.walls_stl}", file=sys.stderr)
     if args.json:
         json.dump(chk.to_dict(), sys.stdout, indent=1)
         print()

@@ -252,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key (repeatable)")
     c.add_argument("--force", action="store_true", help="report an unstable dt but exit 0")
     c.add_argument("--json", action="store_true", help="the report as JSON on stdout")
+    c.add_argument("--walls-stl", metavar="FILE", help="also write the scene's mesh walls (meshes as placed, "
+                   "generated baffles) to one STL file, scene frame at drum angle 0")
     c.set_defaults(func=cmd_check)
     cv = sub.add_parser("convergence", help="error of the key outputs against a fine reference, vs wall time")
     cv.add_argument("scene", help="scene file (TOML)")
@@ -307,6 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--spray", action="store_true",
                    help="time the tablets with two spray guns at the auto settings: steps with and without "
                         "the casts, back to back on the same bed (the spray's share of the step time)")
+    b.add_argument("--walls", default="analytic",
+                   help="which walls bound the drum, comma-separated: analytic (the cylinder and end planes), "
+                        "mesh (the 240-triangle 60-gon of the peer decks), baffles (analytic, with four 2 cm "
+                        "plate baffles); with more than one, each case's cost against the first")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("analyze", help="drum analysis of a run: angle of repose, surface velocity, steady state, "
                                        "mixing")

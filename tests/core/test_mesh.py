@@ -199,3 +199,16 @@ def test_point_triangle_distance_against_sampling():
     brute = np.min(np.linalg.norm(p[:, None, :] - s[None, :, :], axis=2), axis=1)
     d = mesh.point_triangle_distance(p, tri)
     assert np.all(d <= brute + 1e-12) and np.max(brute - d) < 5e-3
+
+
+def test_check_writes_the_walls_as_stl(tmp_path):
+    text = scene_toml(particles=TABLET_8MM, drum=DRUM) + "[drum.baffles]\ncount = 3\nheight = 0.01\n"
+    (tmp_path / "s.toml").write_text(text)
+    out = tmp_path / "walls.stl"
+    r = pancoat("check", str(tmp_path / "s.toml"), "--walls-stl", str(out))
+    assert r.returncode == 0, r.stderr
+    back = mesh.read_stl(str(out))
+    assert len(back.faces) == 36
+    np.testing.assert_allclose(back.corners, mesh.scene_meshes(load_scene(text))[0].triangles.corners, atol=1e-8)
+    r = pancoat("check", str(scene_with(tmp_path, "x.stl")), "--walls-stl", str(out))
+    assert r.returncode == 2 and "x.stl" in r.stderr and "no such file" in r.stderr
