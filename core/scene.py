@@ -1628,6 +1628,9 @@ def _check_sprays(v, path):
         if v["coating"] is not None:
             raise _err("coating", _ABSENT, "needs at least one [[spray]] nozzle")
         return
+    if v["mesh"] or (drum is not None and drum.baffles is not None):
+        raise _err("spray[0]", _ABSENT, "sprays with mesh walls ([[mesh]], drum.baffles) are not traced: "
+                   "the ray tracer does not hit triangles, so a baffle would not shadow the bed")
     if v["coating"] is None:
         v["coating"] = Coating()
     for i, sp in enumerate(sprays):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import derived, mesh, overlaps, stages
-from ._engine import COUNT_COLUMNS, Engine, STATUS_NONFINITE, STATUS_OVERLAP
+from ._engine import COUNT_COLUMNS, IMPACT_KINDS, MESH_SLOT_COUNT, Engine, STATUS_NONFINITE, STATUS_OVERLAP
 from .contact import table as contact_table
 from .scene import Scene, SceneError
 from .shapes import lever_terms
@@ -280,6 +280,8 @@ class Simulation:
         #: the mesh walls ([[mesh]], drum.baffles: core/mesh.py); () = none, and the
         #: engine then holds no triangle and runs no mesh code
         self.mesh_walls = mesh.scene_meshes(scene)
+        #: the rows of the impact-energy spectrum (Engine.impacts, HDF5 /contacts/impacts)
+        self.impact_kinds = IMPACT_KINDS + tuple(f"mesh: {w.label}" for w in self.mesh_walls)
         drum = scene.drum
         g = np.asarray(scene.gravity, float)
         self.omega = drum.omega if drum is not None else 0.0
@@ -633,7 +635,7 @@ class Simulation:
         s = self.state
         ke, pe = self.energy()
         out = dict(time=self.time, drum_angle=float(self.engine.drum_angle), counts=self.counts(),
-                   kinetic=ke, potential=pe)
+                   kinetic=ke, potential=pe, impacts=self.engine.impacts())
         for name in (self.FRAME_SOURCES if fields is None else fields):
             out[name] = s[self.FRAME_SOURCES[name]].copy()
         if self.coater is not None:
@@ -665,7 +667,15 @@ class Simulation:
         for (wall, row), name in zip(table.walls, wall_kernels):
             lines.append(f"  {s.particles.shape}-{wall.label:<14} {name:<15} {row.what}"
                          + (" (turns with the drum)" if wall.turns else ""))
-        if not table.walls:
+        if self.mesh_walls:
+            e = self.engine
+            lines.append(f"  {s.particles.shape}-{'mesh':<14} {e.mesh_kernels:<15} {table.mesh.what}")
+            for w in self.mesh_walls:
+                lines.append(f"    {w.label}: {len(w.triangles.faces)} triangles, "
+                             + ("turning with the drum" if w.turns else "fixed in the lab")
+                             + ("" if w.friction is None else f", friction {w.friction:g}")
+                             + ("" if w.restitution is None else f", restitution {w.restitution:g}"))
+        if not table.walls and not self.mesh_walls:
             lines.append("  no walls (no [floor], no [drum])")
         detail = self._stage_details()
         lines.append("stages, in step order (what the engine runs):")
@@ -686,6 +696,10 @@ class Simulation:
         if self.walls:
             lines.append(f"per-wall history: {'N x spheres' if table.pair.on == 'members' else 'N'} x "
                          f"{len(self.walls)} (delta_max, T, T*, slip sense)")
+        if self.mesh_walls:
+            lines.append(f"mesh walls: {self.engine.ntri} triangles in a grid per frame; per body its triangles "
+                         f"in reach (rebuilt with the list) and {MESH_SLOT_COUNT} contact slots (triangle, delta_max, "
+                         "T, T*, slip sense)")
         if "liquid_dashpots" in run:
             lines.append("per-pair bridge state (sized to the neighbour list): alive, gap-search hint; "
                          "per step: normal, point, c_n, c_t"
@@ -702,6 +716,10 @@ class Simulation:
                  if source not in used]
         if s.drum is None:
             left.append("drum kernels (no [drum])")
+        elif s.drum.walls == "mesh":
+            left.append('the analytic drum cylinder and end walls (drum.walls = "mesh")')
+        if not self.mesh_walls:
+            left.append("mesh walls (no [[mesh]], no drum.baffles)")
         if s.floor is None:
             left.append("floor plane (no [floor])")
         if mat.friction == 0 and mat.wall_friction == 0:

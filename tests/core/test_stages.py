@@ -90,7 +90,8 @@ def test_a_pair_without_a_kernel_is_refused_when_the_scene_loads():
 
 
 def test_every_table_row_the_engine_runs_names_an_engine_kernel():
-    rows = list(table.PARTICLE_PAIRS.values()) + list(table.WALL_PAIRS.values())
+    rows = (list(table.PARTICLE_PAIRS.values()) + list(table.WALL_PAIRS.values())
+            + list(table.MESH_PAIRS.values()))
     named = {k.name for k in rows if k.name}
     assert named == set(_engine.KERNELS)
     for k in rows:
