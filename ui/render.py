@@ -21,6 +21,14 @@ where it reaches the bed: at the nearest particle inside the pattern, else at th
 The particles can be coloured by their coating mass instead of their speed, as a share of
 the frame's mean (``colour_by="coating"``).
 
+A scene's mesh walls (core/mesh.py ``scene_meshes``: its ``[[mesh]]`` files and the
+baffles of ``[drum.baffles]``) are drawn as semi-transparent surfaces, one actor a wall;
+a wall that moves with the drum is stored at drum angle 0 and its actor is turned about
++y by the drum angle (a point p at angle 0 is then at (c x + s z, y, -s x + c z), c, s =
+cos, sin of the angle: VTK's RotateY), a lab wall stays where it is.  With ``drum.walls =
+"mesh"`` the meshes are the pan: the analytic cylinder, its rims and end wall are not
+drawn (its radius and width still frame the view).
+
 Without a display (no DISPLAY or WAYLAND_DISPLAY) VTK >= 9.4 is told to use its EGL
 render window (Mesa's software EGL needs no X server); set VTK_DEFAULT_OPENGL_WINDOW
 to choose another (``vtkOSOpenGLRenderWindow`` for OSMesa).
@@ -80,6 +88,8 @@ class DrumView:
     drum: bool = True                 # False: no drum is drawn; the radius only frames the view
     floor: tuple | None = None        # (point, normal) of a [floor] plane to draw
     nozzles: tuple = ()               # NozzleGlyph of each [[spray]] gun
+    meshes: tuple = ()                # MeshGlyph of each mesh wall (baffles, [[mesh]] files)
+    cylinder: bool = True             # False (drum.walls = "mesh"): the meshes are the pan
 
     @classmethod
     def for_geometry(cls, geometry, drum_radius: float, drum_width: float, **kw) -> "DrumView":
@@ -96,15 +106,45 @@ class DrumView:
     def for_scene(cls, scene) -> "DrumView":
         """From a Scene; a scene without a drum gets a frame around its bodies."""
         nozzles = nozzle_glyphs(scene)
+        meshes = mesh_glyphs(scene)
         if scene.drum is not None:
             return cls.for_geometry(scene.particles.geometry, scene.drum.radius, scene.drum.width,
-                                    nozzles=nozzles)
+                                    nozzles=nozzles, meshes=meshes, cylinder=scene.drum.walls != "mesh")
         pts = np.array([b.position for b in scene.bodies]) if scene.bodies else np.zeros((1, 3))
         rb = scene.particles.geometry.bounding_radius
         r = float(np.max(np.hypot(pts[:, 0], pts[:, 2]))) + 4 * rb
         w = float(np.ptp(pts[:, 1])) + 4 * rb
+        if meshes:                                    # lab walls: frame them too
+            v = np.vstack([m.triangles.vertices for m in meshes])
+            r = max(r, float(np.max(np.hypot(v[:, 0], v[:, 2]))))
+            w = max(w, 2.0 * float(np.max(np.abs(v[:, 1]))))
         floor = None if scene.floor is None else (tuple(scene.floor.point), tuple(scene.floor.normal))
-        return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor, nozzles=nozzles)
+        return cls.for_geometry(scene.particles.geometry, r, w, drum=False, floor=floor, nozzles=nozzles,
+                                meshes=meshes)
+
+
+@dataclass(frozen=True)
+class MeshGlyph:
+    """A mesh wall as drawn: its label, its triangles (core.mesh.Triangles, compared by
+    content) in the scene frame (at drum angle 0 for a wall that turns), whether it turns
+    with the drum, and its part: "baffles" (of [drum.baffles]), "pan" (a [[mesh]] that
+    bounds the bed, drum.walls = "mesh") or "wall" (any other [[mesh]])."""
+
+    label: str
+    triangles: object
+    turns: bool
+    kind: str = "wall"
+
+
+def mesh_glyphs(scene) -> tuple:
+    """The scene's mesh walls (``pancoat.core.mesh.scene_meshes``: each [[mesh]], then the
+    baffles) as MeshGlyphs; () without [[mesh]] or [drum.baffles]."""
+    from pancoat.core import mesh
+    pan = scene.drum is not None and scene.drum.walls == "mesh"
+    files = len(scene.meshes)
+    return tuple(MeshGlyph(w.label, w.triangles, bool(w.turns),
+                           "baffles" if k >= files else "pan" if pan and w.turns else "wall")
+                 for k, w in enumerate(mesh.scene_meshes(scene)))
 
 
 @dataclass(frozen=True)
@@ -268,6 +308,7 @@ class DrumRenderer:
         win.AddRenderer(ren)
         win.SetSize(int(size[0]), int(size[1]))
         self._build_drum()
+        self._build_meshes()
         self._build_particles()
         self._build_nozzles()
         self._build_annotations()
@@ -300,7 +341,7 @@ class DrumRenderer:
         self.surface_actor.VisibilityOff()
         if self.view.floor is not None:
             self._build_floor()
-        if not self.view.drum:
+        if not (self.view.drum and self.view.cylinder):
             return
         R, W = self.view.drum_radius, self.view.drum_width
         plate = vtkDiskSource()
@@ -340,6 +381,56 @@ class DrumRenderer:
             r = self._actor(ring, (0.85, 0.88, 0.92))
             r.GetProperty().SetLineWidth(width)
             r.GetProperty().LightingOff()
+
+    #: colour, surface opacity and outline colour of each kind of mesh wall
+    MESH_STYLE = {"baffles": ((0.78, 0.82, 0.90), 0.45, (0.92, 0.94, 0.98)),
+                  "wall": ((0.80, 0.70, 0.50), 0.35, (0.95, 0.85, 0.65)),
+                  "pan": ((0.60, 0.65, 0.70), 0.14, (0.85, 0.88, 0.92))}
+
+    def _build_meshes(self):
+        """Each mesh wall: its triangles as a surface and its sharp edges (the outline of a
+        baffle, the rims of a pan) as lines; ``mesh_actors`` holds (MeshGlyph, surface,
+        outline) and the actors of a turning wall are turned in :meth:`render`."""
+        from vtkmodules.vtkFiltersCore import vtkFeatureEdges
+        self.mesh_actors = []
+        for g in self.view.meshes:
+            t = g.triangles
+            poly = vtkPolyData()
+            pts = vtkPoints()
+            pts.SetData(numpy_to_vtk(np.ascontiguousarray(t.vertices, dtype=np.float64), deep=True))
+            poly.SetPoints(pts)
+            cells = vtkCellArray()
+            faces = np.ascontiguousarray(t.faces, dtype=np.int64)
+            cells.SetData(numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True),
+                          numpy_to_vtkIdTypeArray(faces.reshape(-1), deep=True))
+            poly.SetPolys(cells)
+            colour, opacity, line = self.MESH_STYLE.get(g.kind, self.MESH_STYLE["wall"])
+            surface = self._poly_actor(poly, colour)
+            surface.GetMapper().ScalarVisibilityOff()
+            surface.GetProperty().SetOpacity(opacity)
+            surface.GetProperty().SetSpecular(0.2)
+            edges = vtkFeatureEdges()
+            edges.SetInputData(poly)
+            edges.BoundaryEdgesOn()
+            edges.FeatureEdgesOn()
+            edges.SetFeatureAngle(30.0)
+            edges.NonManifoldEdgesOn()
+            edges.ManifoldEdgesOff()
+            edges.ColoringOff()
+            outline = self._actor(edges, line)
+            outline.GetMapper().ScalarVisibilityOff()
+            outline.GetProperty().SetLineWidth(1.5)
+            outline.GetProperty().LightingOff()
+            outline.GetProperty().SetOpacity(0.9)
+            self.mesh_actors.append((g, surface, outline))
+
+    def _turn_meshes(self, drum_angle: float) -> None:
+        """Turn the walls that move with the drum by ``drum_angle`` [rad] about +y."""
+        for g, *actors in self.mesh_actors:
+            if g.turns:
+                for a in actors:
+                    a.SetOrientation(0.0, 0.0, 0.0)
+                    a.RotateY(math.degrees(drum_angle))
 
     def _build_particles(self):
         self.points = vtkPolyData()
@@ -506,7 +597,8 @@ class DrumRenderer:
         speed : (N,) array [m/s]
             Colours the particles.
         drum_angle : float [rad]
-            How far the drum has turned about +y (turns the end-wall marks).
+            How far the drum has turned about +y (turns the end-wall marks and the mesh
+            walls that move with the drum).
         speed_range : (vmin, vmax), optional
             The colour scale; default 0 to the frame's largest speed.
         surface : ((x0, z0), (x1, z1)), optional
@@ -574,6 +666,7 @@ class DrumRenderer:
         for m in self.marks:
             m.SetOrientation(0.0, 0.0, 0.0)
             m.RotateY(math.degrees(drum_angle))
+        self._turn_meshes(drum_angle)
         if surface is not None:
             (x0, z0), (x1, z1) = surface
             y = self.view.drum_width / 2
