@@ -268,6 +268,17 @@ class SceneForm(QWidget):
         self.fill_info.setWordWrap(True)
         f.addRow(self.fill_info)
 
+        from pancoat.ui.mesh_group import BafflesGroup, MeshGroup   # they build on Number / AutoNumber
+        self.baffles = BafflesGroup(defaults=self._new_baffles)
+        self.baffles.changed.connect(self._edited)
+        lay.addWidget(self.baffles)
+        self.meshes = MeshGroup()
+        self.meshes.changed.connect(self._edited)
+        self.meshes.fieldsChanged.connect(self._mesh_fields_changed)
+        lay.addWidget(self.meshes)
+        self.fields.update(self.baffles.fields())
+        self._mesh_fields_changed()
+
         g, f = self._group(lay, "Material")
         self.density = self._add(f, "material.density", "density", Number("g/cm³", 3, 0, 100, 0.05), "")
         self.friction = self._add(f, "material.friction", "friction μ", Number("", 3, 0, 10, 0.05),
@@ -332,6 +343,9 @@ class SceneForm(QWidget):
         for sp in raw.get("spray") or []:       # the form's text is read from the working directory
             if isinstance(sp, dict) and isinstance(sp.get("profile"), str):
                 sp["profile"] = str((Path(path).parent / sp["profile"]).resolve())
+        for m in raw.get("mesh") or []:
+            if isinstance(m, dict) and isinstance(m.get("file"), str) and m["file"]:
+                m["file"] = str((Path(path).parent / Path(m["file"]).expanduser()).resolve())
         self.load_raw(raw, Path(path).stem)
 
     def load_scene_text(self, text: str, name: str) -> None:
@@ -353,6 +367,11 @@ class SceneForm(QWidget):
             self._set(self.drum_w, d.get("width", 0.105))
             self._set(self.rpm, d.get("speed_rpm", 0.0))
             self.settle.set_value(d.get("settle_time", "auto"))
+            baffles = d.get("baffles")
+            self.baffles.load(baffles if isinstance(baffles, dict) else None)
+            self.baffles.setEnabled(raw.get("drum") is not None)
+            meshes = raw.get("mesh")
+            self.meshes.load(meshes if isinstance(meshes, list) else [], d.get("walls", "analytic"))
             bodies = raw.get("body") or []
             if "fill_fraction" in d:
                 self.fill_mode.setCurrentIndex(0)
@@ -404,6 +423,21 @@ class SceneForm(QWidget):
         for key in [k for k in self.fields if k == "spray" or k.startswith("spray[")]:
             del self.fields[key]
         self.fields.update(self.spray.fields())
+
+    def _mesh_fields_changed(self):
+        """Meshes were loaded or removed: their ``mesh[i].key`` widgets replace the old ones."""
+        for key in [k for k in self.fields if k in ("mesh", "drum.walls") or k.startswith("mesh[")]:
+            del self.fields[key]
+        self.fields.update(self.meshes.fields())
+
+    def load_mesh(self, path, units: str = "m", moves_with: str = "drum"):
+        """Add an STL file as a [[mesh]] wall (what the Mesh walls group's "Load mesh…" calls)."""
+        return self.meshes.load_mesh(path, units, moves_with)
+
+    def _new_baffles(self) -> dict:
+        """Baffles first switched on: four 3 mm plates, 15 % of the drum radius high, along the
+        whole width."""
+        return {"count": 4, "height": round(0.15 * self.drum_d.si() / 2, 3), "thickness": 0.003}
 
     def _new_nozzle(self, index: int) -> dict:
         """An added nozzle: a fan (35 x 8 deg) 40 % of the drum radius above the bed, 40 g/min
@@ -459,7 +493,21 @@ class SceneForm(QWidget):
                      settle_time=self.settle.value())
             if by_fill and not bodies:
                 d["fill_fraction"] = self.fill.si()
+            d.pop("baffles", None)
+            baffles = self.baffles.raw()
+            if baffles is not None:
+                d["baffles"] = baffles
+            walls = self.meshes.walls_value()
+            if walls is None:
+                d.pop("walls", None)          # no mesh: the analytic drum (walls = "mesh" needs one)
+            else:
+                d["walls"] = walls
             raw["drum"] = d
+        meshes = self.meshes.raw()
+        if meshes:
+            raw["mesh"] = meshes
+        else:
+            raw.pop("mesh", None)
         m = dict(raw.get("material", {}))
         m.update(density=self.density.si(), friction=self.friction.value(),
                  wall_friction=self.wall_friction.value(), restitution=self.restitution.value(),
@@ -496,6 +544,7 @@ class SceneForm(QWidget):
         for key, w in self.fields.items():
             w.setStyleSheet("")
             w.setToolTip(w.property("tip") or "")
+        self.meshes.show_error(None)
         try:
             scene = load_scene(self.toml_text())
         except SceneError as e:
@@ -525,6 +574,7 @@ class SceneForm(QWidget):
             text += "  (this key is not on the form: edit the scene file)"
         self.error_label.setText("⚠ " + text)
         self.error_label.setVisible(True)
+        self.meshes.show_error(e)           # a mesh's fault also at its entry
 
     def _update_info(self, scene) -> None:
         if scene is None:
@@ -551,6 +601,8 @@ class SceneForm(QWidget):
         self.liquid_info.setText("dry: no liquid code runs" if scene.liquid is None
                                  else _liquid_note(scene.liquid, geom.volume))
         self.spray.update_info(scene)
+        self.baffles.update_info(scene)
+        self.meshes.update_info(scene)
 
 
 def shape_note(geom, density: float) -> str:
