@@ -371,7 +371,8 @@ class SceneForm(QWidget):
             self.baffles.load(baffles if isinstance(baffles, dict) else None)
             self.baffles.setEnabled(raw.get("drum") is not None)
             meshes = raw.get("mesh")
-            self.meshes.load(meshes if isinstance(meshes, list) else [], d.get("walls", "analytic"))
+            self.meshes.load(meshes if isinstance(meshes, list) else [], d.get("walls", "analytic"),
+                             has_drum=raw.get("drum") is not None)
             bodies = raw.get("body") or []
             if "fill_fraction" in d:
                 self.fill_mode.setCurrentIndex(0)

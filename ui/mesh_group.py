@@ -260,6 +260,7 @@ class MeshGroup(QGroupBox):
     def __init__(self):
         super().__init__("Mesh walls")
         self.meshes: list[MeshEditor] = []
+        self.has_drum = True
         lay = QVBoxLayout(self)
         self.note = QLabel("Triangle-mesh walls from STL files: a pan from CAD, or fixed walls in the lab.")
         self.note.setWordWrap(True)
@@ -326,12 +327,13 @@ class MeshGroup(QGroupBox):
     def _renumber(self):
         for i, ed in enumerate(self.meshes):
             ed.setTitle(f"{os.path.basename(ed.path) or 'mesh'}  (mesh[{i}])")
-        self.walls_row.setVisible(bool(self.meshes))
+        self.walls_row.setVisible(bool(self.meshes) and self.has_drum)
         self.fieldsChanged.emit()
         self.changed.emit()
 
-    def load(self, tables, walls: str = "analytic") -> None:
-        """Show a scene's raw [[mesh]] tables and its drum.walls."""
+    def load(self, tables, walls: str = "analytic", has_drum: bool = True) -> None:
+        """Show a scene's raw [[mesh]] tables and its drum.walls (no choice without a [drum])."""
+        self.has_drum = bool(has_drum)
         for ed in list(self.meshes):
             self.meshes.remove(ed)
             self.list.removeWidget(ed)
@@ -349,7 +351,7 @@ class MeshGroup(QGroupBox):
 
     def walls_value(self) -> str | None:
         """drum.walls: "analytic" or "mesh" while a mesh is loaded; None (not written) without."""
-        return self.walls.currentData() if self.meshes else None
+        return self.walls.currentData() if self.meshes and self.has_drum else None
 
     def fields(self) -> dict:
         """Scene key path -> widget: ``mesh[i].key``, ``mesh[i]`` for the entry, ``mesh`` for
