@@ -157,12 +157,12 @@ class BafflesGroup(QGroupBox):
             self.info.setText("no baffles")
             return
         from pancoat.core import mesh
-        tri = next((w.triangles for w in mesh.scene_meshes(scene) if w.label == f"{b.count} baffles"), None)
+        tri = mesh.scene_meshes(scene)[-1].triangles      # each [[mesh]], then the baffles
         gap = 2.0 * math.pi * (drum.radius - b.height) / b.count - b.thickness
         length = drum.width if b.length is None else b.length
         self.info.setText(f"{b.count} {b.profile} baffles, {b.height * 1e3:.3g} mm high, {length * 1e3:.4g} mm "
                           f"long; {gap * 1e3:.3g} mm apart at their tips"
-                          + ("" if tri is None else f"; {len(tri.faces)} triangles"))
+                          + f"; {len(tri.faces)} triangles")
 
 
 class MeshEditor(QGroupBox):
