@@ -269,7 +269,7 @@ class SceneForm(QWidget):
         f.addRow(self.fill_info)
 
         from pancoat.ui.mesh_group import BafflesGroup, MeshGroup   # they build on Number / AutoNumber
-        self.baffles = BafflesGroup(defaults=self._new_baffles)
+        self.baffles = BafflesGroup(defaults=self._new_baffles, width=self.drum_w.si)
         self.baffles.changed.connect(self._edited)
         lay.addWidget(self.baffles)
         self.meshes = MeshGroup()

@@ -53,13 +53,16 @@ class BafflesGroup(QGroupBox):
     ----------
     defaults : callable, optional
         () -> a raw table (SI) shown the first time the group is checked with nothing loaded.
+    width : callable, optional
+        () -> the drum's width [m], shown as the length of full-width baffles.
     """
 
     changed = Signal()
 
-    def __init__(self, defaults=None):
+    def __init__(self, defaults=None, width=None):
         super().__init__("Baffles")
         self.defaults = defaults or (lambda: {})
+        self.width = width or (lambda: 0.0)
         self.table: dict = {}
         self._shown = False           # holds a table (loaded, or the defaults once checked)
         self.setCheckable(True)
@@ -112,6 +115,7 @@ class BafflesGroup(QGroupBox):
         self.count.setValue(int(t.get("count", 4)))
         self.height.set_si(t.get("height", 0.01))
         self.thickness.set_si(t.get("thickness", 0.003))
+        self.length.number.set_si(t.get("length") or self.width())    # full width: the width, shown
         self.length.set_value("auto" if t.get("length") is None else t["length"])
         self.axial_offset.set_si(t.get("axial_offset", 0.0))
         self.phase.setValue(float(t.get("phase_deg", 0.0)))

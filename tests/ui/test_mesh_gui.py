@@ -40,6 +40,7 @@ def test_the_baffles_group_writes_drum_baffles_in_si_and_marks_errors_at_their_f
     f.revalidate()
     assert f.error is None, f.error
     assert f.scene.drum.baffles == Baffles(count=4, height=pytest.approx(0.009), thickness=0.003)
+    assert g.length.value() == "auto" and g.length.number.si() == pytest.approx(0.03)   # full width, shown
     g.count.setValue(3)
     g.height.setValue(12.0)                         # mm
     g.thickness.setValue(4.0)                       # mm
