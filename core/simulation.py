@@ -711,7 +711,8 @@ class Simulation:
             lines.append(f"coating state: hits per particle (N), per region (N x 3), per map bin "
                          f"(N x {self.coater.layout.n_bins}), per gun ({len(self.coater.nozzles)} x "
                          f"{len(self.coater.nozzle_counts[0])}); spray-zone passes two ways (rays, geometric)")
-        used = {table.pair.source} | {row.source for _, row in table.walls}
+        used = ({table.pair.source} | {row.source for _, row in table.walls}
+                | ({table.mesh.source} if table.mesh is not None else set()))
         left += [f"{label} ({source} kernels)" for source, label in contact_table.KERNEL_FILES.items()
                  if source not in used]
         if s.drum is None:

@@ -4,6 +4,7 @@
 
 CASE (default: pancoat-spheres-1 liggghts-spheres-1 yade-spheres-1):
   pancoat-spheres-T  pancoat-tablets-T   pancoat on T threads (the exact tablets: pancoat only)
+  pancoat-spheresmesh-T                  pancoat's spheres in the peers' 240-triangle drum mesh
   liggghts-spheres-R                     LIGGGHTS on R MPI ranks (R > 1 through mpirun)
   yade-spheres-T                         Yade on T OpenMP threads (-jT)
 
@@ -48,10 +49,10 @@ DEFAULT_CASES = ("pancoat-spheres-1", "liggghts-spheres-1", "yade-spheres-1")
 
 def parse_case(case: str) -> tuple[str, str, int]:
     """("pancoat" | "liggghts" | "yade", "spheres" | "tablets", threads or ranks)."""
-    m = re.fullmatch(r"(pancoat|liggghts|yade)-(spheres|tablets)-(\d+)", case)
-    if not m or int(m.group(3)) < 1 or (m.group(2) == "tablets" and m.group(1) != "pancoat"):
-        raise ValueError(f"{case!r}: not a case (pancoat-spheres-T, pancoat-tablets-T, "
-                         f"liggghts-spheres-R, yade-spheres-T)")
+    m = re.fullmatch(r"(pancoat|liggghts|yade)-(spheres|tablets|spheresmesh)-(\d+)", case)
+    if not m or int(m.group(3)) < 1 or (m.group(2) != "spheres" and m.group(1) != "pancoat"):
+        raise ValueError(f"{case!r}: not a case (pancoat-spheres-T, pancoat-spheresmesh-T, "
+                         f"pancoat-tablets-T, liggghts-spheres-R, yade-spheres-T)")
     return m.group(1), m.group(2), int(m.group(3))
 
 
@@ -76,10 +77,11 @@ def run_pancoat(shape: str, threads: int, steps: int, prep_threads: int | None =
     from pancoat.core import _engine
     from pancoat.core.scene import load_scene
     from pancoat.core.simulation import Simulation
-    kind = "sphere" if shape == "spheres" else "tablet"
-    prepared = bench.prepare(kind, 1500, SETTLE, SPIN, threads=prep_threads)  # at bench.DT
+    kind = "tablet" if shape == "tablets" else "sphere"
+    walls = "mesh" if shape == "spheresmesh" else "analytic"     # the peers' 60-gon, or the exact drum
+    prepared = bench.prepare(kind, 1500, SETTLE, SPIN, threads=prep_threads, walls=walls)  # at bench.DT
     assert bench.DT == DT_PREP, "pancoat bench's step changed: update DT_PREP"
-    text = bench.drum_scene(kind, 1500)
+    text = bench.drum_scene(kind, 1500, walls)
     timed_text = text.replace(f"dt = {bench.DT!r}", f"dt = {DT!r}")
     assert timed_text != text, "drum_scene's dt line changed"
     sim = Simulation(load_scene(timed_text))

@@ -114,12 +114,30 @@ def test_open_surfaces_are_valid(tmp_path):
     assert len(s.meshes[0].triangles.faces) == 32 and s.meshes[0].friction == 0.2
 
 
-def test_bad_mesh_exits_2_with_one_line(tmp_path):
-    write_ascii(tmp_path / "big.stl", box((-10, -10, -40), (10, 10, -30)).corners)
-    r = pancoat("check", str(scene_with(tmp_path, "big.stl")))
-    assert r.returncode == 2, r.stderr
-    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(err) == 1 and "mesh[0].file" in err[0] and "big.stl" in err[0] and "outside the drum" in err[0]
+def bad_files(tmp_path):
+    """One file per fault the loader refuses, and the words its message must hold."""
+    b = box((-0.01, -0.01, -0.04), (0.01, 0.01, -0.03)).corners
+    (tmp_path / "empty.stl").write_bytes(b"")
+    (tmp_path / "junk.stl").write_text("this is not an STL file\n")
+    write_ascii(tmp_path / "degenerate.stl", np.concatenate([b, [[b[0, 0], b[0, 0], b[0, 1]]]]))
+    write_ascii(tmp_path / "duplicate.stl", np.concatenate([b, b[3:4]]))
+    flipped = b.copy()
+    flipped[5] = flipped[5][::-1]
+    write_ascii(tmp_path / "flipped.stl", flipped)
+    write_ascii(tmp_path / "big.stl", b * 1000.0)
+    return {"empty.stl": ("no triangles", "not a readable"), "junk.stl": ("not a readable", "no triangles"),
+            "missing.stl": ("no such file",), "degenerate.stl": ("degenerate",),
+            "duplicate.stl": ("duplicates",), "flipped.stl": ("inconsistent normals",),
+            "big.stl": ("outside the drum",)}
+
+
+def test_each_bad_mesh_exits_2_with_one_line_naming_the_file_and_the_fault(tmp_path):
+    for name, words in bad_files(tmp_path).items():
+        r = pancoat("check", str(scene_with(tmp_path, name)))
+        assert r.returncode == 2, (name, r.stderr)
+        err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(err) == 1 and "mesh[0].file" in err[0] and name in err[0], err
+        assert any(w in err[0] for w in words), err
 
 
 def test_baffles_are_closed_consistent_prisms_inside_the_drum(tmp_path):

@@ -140,3 +140,16 @@ def test_a_restart_from_a_checkpoint_state_is_bit_identical_with_meshes():
     b.run(2000)
     assert np.array_equal(a.state["position"], b.state["position"])
     assert np.array_equal(a.state["velocity"], b.state["velocity"])
+
+
+def test_explain_shows_the_mesh_walls_only_when_the_scene_has_them():
+    base = ("[run]\nduration = 0.1\n[drum]\ndiameter = 0.08\nwidth = 0.03\nspeed_rpm = 30\n"
+            "fill_fraction = 0.2\n" + SPHERE)
+    plain = Simulation(load_scene(base))
+    baffled = Simulation(load_scene(base + "[drum.baffles]\ncount = 3\nheight = 0.01\n"))
+    assert plain.engine.ntri == 0 and plain.engine.mesh_kernels is None
+    text = plain.explain()
+    assert "sphere_triangle" not in text and "mesh walls (no [[mesh]], no drum.baffles)" in text
+    text = baffled.explain()
+    assert "sphere-mesh" in text and "3 baffles: 36 triangles, turning with the drum" in text
+    assert "_triangle.pxd" not in text.split("not run:")[1]
