@@ -175,11 +175,12 @@ def main(args) -> int:
         except MixingAnalysisError as e:
             print(f"pancoat analyze: no mixing analysis: {e}", file=sys.stderr)
     imp = None
-    from pancoat.core.impacts import ImpactAnalysisError, analyze_impacts
-    try:
-        imp = analyze_impacts(args.file, window=drum.window if drum is not None and drum.steady else None)
-    except ImpactAnalysisError as e:
-        print(f"pancoat analyze: no impact spectrum: {e}", file=sys.stderr)
+    if drum is not None:
+        from pancoat.core.impacts import ImpactAnalysisError, analyze_impacts
+        try:
+            imp = analyze_impacts(args.file, window=drum.window if drum.steady else None)
+        except ImpactAnalysisError as e:
+            print(f"pancoat analyze: no impact spectrum: {e}", file=sys.stderr)
     if _has_coating(args.file):
         from pancoat.core.coating_analysis import CoatingAnalysisError, analyze_coating
         try:
