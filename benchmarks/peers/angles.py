@@ -53,7 +53,7 @@ def angles_of(frames):
     out = []
     for t, pos, vel in frames:
         s = surface_frame(pos, vel, R_DRUM, D, width=W_DRUM, omega=1.0)
-        out.append((t, s.angle if s.ok else float("nan")))
+        out.append((t, s.angle_deg if s.ok else float("nan")))
     return out
 
 

@@ -47,6 +47,7 @@
 # reports one.
 from libc.math cimport sqrt, fabs
 from pancoat.core.contact._types cimport *
+from pancoat.core.contact._sphere cimport sphere_plane
 from pancoat.core.contact._tablet cimport (_tb_dot, _tb_unit, _tb_h, _tb_feat,
                                            _tb_feat_radius, _tb_offset, _tb_pair_class)
 
@@ -131,29 +132,19 @@ cdef inline bint sphere_triangle(double r, const double* x, const double* v0,
     cdef const double* a
     cdef const double* b
     cdef int k, kb
+    cdef bint touching
     h = nrm[0] * (x[0] - v0[0]) + nrm[1] * (x[1] - v0[1]) + nrm[2] * (x[2] - v0[2])
     sg = 1.0 if h >= 0.0 else -1.0
     nw[0] = sg * nrm[0]; nw[1] = sg * nrm[1]; nw[2] = sg * nrm[2]
-    # the plane: sphere_plane's expressions with p0 = v0 (the same bits)
-    h = nw[0] * (x[0] - v0[0]) + nw[1] * (x[1] - v0[1]) + nw[2] * (x[2] - v0[2])
-    depth = r - h
-    c.depth = depth
-    if depth <= 0.0 and not apart:
+    # the plane: sphere_plane through p0 = v0 (so a flat mesh gives what a plane gives)
+    touching = sphere_plane(r, x, v0, nw, c, apart)
+    if c.depth <= 0.0 and not apart:
         where[0] = -1
         return 0
     if _tr_inside(v0, v1, v2, nrm, x):       # the support point x - r nw projects as x
-        t = r - 0.5 * depth
-        c.normal[0] = -nw[0]; c.normal[1] = -nw[1]; c.normal[2] = -nw[2]
-        c.point[0] = x[0] - t * nw[0]
-        c.point[1] = x[1] - t * nw[1]
-        c.point[2] = x[2] - t * nw[2]
-        c.radius_a = r
-        c.radius_b = 1e300
-        c.feature_a = FEAT_SPHERE
         c.feature_b = FEAT_TRIANGLE
-        c.pair_class = PAIR_PATCH_PATCH
         where[0] = TRI_FACE
-        return depth > 0.0
+        return touching
     # boundary: the nearest point of each edge segment to the centre (sdf = |q - x| - r)
     best = 1e300
     kb = 0
