@@ -125,7 +125,8 @@ def test_cancel_stops_at_the_next_chunk(qtbot, window, tmp_path):
     win.tabs.setCurrentWidget(tab)
     tab.dt_edit.setText("1e-7")                              # and a 2.5e-8 s reference: ~0.5 M steps
     qtbot.mouseClick(tab.run_btn, Qt.LeftButton)
-    qtbot.waitUntil(lambda: tab.progress_label.text().startswith("run 2"), timeout=10000)
+    # (a precondition, not a speed claim: on a busy 2-core CI machine run 1 took over 10 s)
+    qtbot.waitUntil(lambda: tab.progress_label.text().startswith("run 2"), timeout=60000)
     worker, thread = tab.worker, tab.thread
     qtbot.mouseClick(tab.cancel_btn, Qt.LeftButton)
     assert tab.state == "cancelling" and not tab.cancel_btn.isEnabled()
