@@ -38,7 +38,7 @@ PARTICLES = {
 
 #: --walls: what bounds the drum
 WALLS = ("analytic", "mesh", "baffles")
-#: the 60-gon of the peer decks (benchmarks/peers/gen_geometry.py), in pancoat's frame
+#: the 240-triangle 60-gon the LIGGGHTS and Yade decks of this drum use, in pancoat's frame (axis y)
 MESH_DRUM = "drum60_d290_w105.stl"
 
 
