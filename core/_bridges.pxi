@@ -24,6 +24,16 @@ cdef inline void _bridge_setup(Engine self, int tid, int ia, int ib, int wall, c
         # the attraction takes energy while the surfaces part (separation speed > 0)
         self.lq_diss_t[tid, 0] += fc * _separation_speed(self, ia, ib, g.normal, g.point, wall) * self.dt
 
+cdef inline void _wall_velocity(Engine self, int wall, const double* p, double* v) noexcept nogil:
+    """Velocity at p of bridge wall `wall`: analytic wall w < nwalls, or mesh wall
+    wall - nwalls; one that turns with the drum moves at omega e_y x p."""
+    cdef bint turns = (self.wall_moves[wall] if wall < self.nwalls
+                       else self.mesh_turns[wall - self.nwalls])
+    if turns:
+        v[0] = self.omega * p[2]; v[1] = 0.0; v[2] = -self.omega * p[0]
+    else:
+        v[0] = 0.0; v[1] = 0.0; v[2] = 0.0
+
 cdef inline double _separation_speed(Engine self, int ia, int ib, const double* n, const double* p,
                                      int wall) noexcept nogil:
     """(v_B - v_A) . n at p; a wall B (ib < 0) moves with the drum when it turns."""
@@ -32,10 +42,8 @@ cdef inline double _separation_speed(Engine self, int ia, int ib, const double* 
     _surface_velocity(self, ia, p, va)
     if ib >= 0:
         _surface_velocity(self, ib, p, vb)
-    elif self.wall_moves[wall]:
-        vb[0] = self.omega * p[2]; vb[1] = 0.0; vb[2] = -self.omega * p[0]
     else:
-        vb[0] = 0.0; vb[1] = 0.0; vb[2] = 0.0
+        _wall_velocity(self, wall, p, vb)
     return (vb[0] - va[0]) * n[0] + (vb[1] - va[1]) * n[1] + (vb[2] - va[2]) * n[2]
 
 cdef void _pair_liquid(Engine self, int k, int tid, int touching, Contact* c) noexcept nogil:
@@ -162,10 +170,7 @@ cdef void _dashpot(Engine self, int tid, int ia, int ib, int wall, const double*
         kb = <double>self.lq_k[ib]
         _point_kinematics(self, ib, p, vb, ab, rb)
     else:
-        if self.wall_moves[wall]:
-            vb[0] = self.omega * p[2]; vb[1] = 0.0; vb[2] = -self.omega * p[0]
-        else:
-            vb[0] = 0.0; vb[1] = 0.0; vb[2] = 0.0
+        _wall_velocity(self, wall, p, vb)
         ab[0] = 0.0; ab[1] = 0.0; ab[2] = 0.0     # a wall turning steadily: no tangential acceleration
         # (rb is read only for a second body; set for GCC, which after inlining
         # _response cannot see that its reads and this branch exclude each other)
@@ -249,6 +254,10 @@ cdef void _liquid_dashpots(Engine self) noexcept nogil:
                 if self.lw_on[i, w] and (self.lw_geo[i, w, 6] > 0.0 or self.lw_geo[i, w, 7] > 0.0):
                     self.lq_k[i] += 1
                     live += 1
+            for w in range(self.nmesh):
+                if self.lm_on[i, w] and (self.lm_geo[i, w, 6] > 0.0 or self.lm_geo[i, w, 7] > 0.0):
+                    self.lq_k[i] += 1
+                    live += 1
     self.liquid_stage_runs += 1
     if live == 0:
         return
@@ -262,6 +271,10 @@ cdef void _liquid_dashpots(Engine self) noexcept nogil:
                 if self.lw_on[kp - npairs, w] and (self.lw_geo[kp - npairs, w, 6] > 0.0
                                                   or self.lw_geo[kp - npairs, w, 7] > 0.0):
                     _dashpot(self, threadid(), kp - npairs, -1, w, &self.lw_geo[kp - npairs, w, 0])
+            for w in range(self.nmesh):
+                if self.lm_on[kp - npairs, w] and (self.lm_geo[kp - npairs, w, 6] > 0.0
+                                                  or self.lm_geo[kp - npairs, w, 7] > 0.0):
+                    _dashpot(self, threadid(), kp - npairs, -1, self.nwalls + w, &self.lm_geo[kp - npairs, w, 0])
     for ip in prange(n, num_threads=nth, schedule="static"):
         for t in range(nth):
             for m in range(6):

@@ -344,7 +344,7 @@ cdef void _walls_wet(Engine self, int i, int tid) noexcept nogil:
             _wall_liquid(self, i, w, tid, touching, &c)
         _wall_response(self, i, w, tid, touching, &c, r_star)
     if self.ntri:
-        _mesh_walls_if(self, i, tid)      # (dry: the scene refuses wet_walls with mesh walls)
+        _mesh_walls_if(self, i, tid)      # (with their bridges when liquid_walls: _mesh_liquid)
 
 # ------------------------------------------------------------------ clumps
 # Multi-sphere tablets (clump): every member is a sphere of radius sphere_radius

@@ -181,7 +181,7 @@ CARRIED_STATE = (
     "w_dmax", "w_tstar", "w_T", "w_dir", "wall_near",      # wall history, walls in reach
     "ms_tri", "ms_dmax", "ms_tstar", "ms_T", "ms_dir",      # mesh contacts' history
     "mt_start", "mt_list", "mt_count", "mesh_angle_built",  # triangles in reach
-    "l_on", "l_hint", "lw_on",                              # liquid bridges
+    "l_on", "l_hint", "lw_on", "lm_on",                     # liquid bridges
     "counts_t", "lq_diss_t", "pair_evals", "liquid_stage_runs",  # read-outs and tallies
     "impacts_t",                                            # the impact-energy spectrum so far
 )
@@ -212,7 +212,7 @@ NOT_CARRIED = {
     **{k: _ALIAS for k in ("bp_pos", "bp_built", "bp_fixed")},
     **{k: _SPARE for k in ("old_i", "old_j", "o_dmax", "o_tstar", "o_T", "o_hint", "o_cert",
                            "o_plb", "o_dir", "lo_on", "lo_hint")},
-    **{k: _SCRATCH for k in ("active", "touched", "cbuf_store", "cbuf", "l_geo", "lw_geo", "lq_k")},
+    **{k: _SCRATCH for k in ("active", "touched", "cbuf_store", "cbuf", "l_geo", "lw_geo", "lm_geo", "lq_k")},
     **{k: _TALLY for k in ("vmax2_t", "wmax2_t", "evals_t", "maxdepth_t", "maxdisp_t", "bad_t")},
     "ft_extra": "the other threads' forces, folded into ft and zeroed within the step",
     "lq_ft": "the dashpots' forces per thread, folded into ft and zeroed within the step",
@@ -394,6 +394,8 @@ cdef class Engine:
     cdef double[:, ::1] l_geo                # this step: normal(3), point(3), c_n, c_t
     cdef signed char[:, ::1] lw_on           # wall bridges (N, nwalls)
     cdef double[:, :, ::1] lw_geo
+    cdef signed char[:, ::1] lm_on           # mesh-wall bridges (N, nmesh): one per body and mesh wall
+    cdef double[:, :, ::1] lm_geo
     cdef double[:, :, ::1] lq_ft             # dashpot forces per thread (nthreads, N, 6)
     cdef int[::1] lq_k                       # bridges per particle (mass split)
     cdef double[:, ::1] lq_diss_t            # energy taken by bridges, per thread [J]
@@ -481,6 +483,9 @@ cdef class Engine:
         self.w_T = np.zeros((nb, nw, 3)); self.w_dir = np.zeros((nb, nw), dtype=np.int8)
         self.wall_near = np.zeros(max(self.n, 1), dtype=np.uint8)
         self._init_meshes(p.get("meshes"))
+        nm = max(self.nmesh, 1) if self.liquid_walls else 1
+        self.lm_on = np.zeros((max(self.n, 1) if self.liquid_walls else 1, nm), np.int8)
+        self.lm_geo = np.zeros((max(self.n, 1) if self.liquid_walls else 1, nm, 8))
         self._allocate_pairs(max(16, int(p.get("pairs_per_particle", 8)) * self.bp_n))
         self.step = 0
         self.pair_evals = 0
@@ -727,7 +732,8 @@ cdef class Engine:
         if not self.liquid_on:
             return 0, 0
         pp = int(np.count_nonzero(np.asarray(self.l_on[:self.npairs])))
-        pw = int(np.count_nonzero(np.asarray(self.lw_on))) if self.liquid_walls else 0
+        pw = (int(np.count_nonzero(np.asarray(self.lw_on))) + int(np.count_nonzero(np.asarray(self.lm_on)))
+              if self.liquid_walls else 0)
         return pp, pw
 
     @property
@@ -856,7 +862,8 @@ cdef class Engine:
                  lq_diss_t=np.array(self.lq_diss_t[:, 0]) if self.liquid_on else np.zeros(0),
                  l_on=np.array(self.l_on[:m]) if self.liquid_on else np.zeros(0, np.int8),
                  l_hint=np.array(self.l_hint[:m]) if self.liquid_on else empty3,
-                 lw_on=np.array(self.lw_on) if self.liquid_on else np.zeros((0, max(self.nwalls, 1)), np.int8))
+                 lw_on=np.array(self.lw_on) if self.liquid_on else np.zeros((0, max(self.nwalls, 1)), np.int8),
+                 lm_on=np.array(self.lm_on))
         return d
 
     def set_state(self, dict d):
@@ -939,6 +946,8 @@ cdef class Engine:
             np.asarray(self.l_hint)[:m] = d["l_hint"] if len(d["l_hint"]) == m else 0.0
             lw = np.asarray(self.lw_on)
             lw[...] = d["lw_on"] if np.shape(d["lw_on"]) == lw.shape else 0
+            lm = np.asarray(self.lm_on)
+            lm[...] = d["lm_on"] if np.shape(d.get("lm_on")) == lm.shape else 0
             # (per thread, as each thread sums its own; from another thread count, the total)
             diss, saved = np.asarray(self.lq_diss_t), np.asarray(d["lq_diss_t"], float)
             diss[...] = 0.0

@@ -68,6 +68,16 @@ cdef inline bint _tri_kernel(Engine self, int t, const double* x, const double* 
         return tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0, edges)
     return sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0)
 
+cdef inline void _tri_gap(Engine self, int t, const double* x, const double* R, Contact* c,
+                          int* where) noexcept nogil:
+    """The particle-triangle kernel with apart = 1 and every edge: the whole contact, with
+    depth = -gap exactly, also when apart (the mesh bridges, _mesh_liquid)."""
+    cdef const double* v = &self.tri_v[t, 0]
+    if self.mesh_kernel == KERNEL_TABLET_TRIANGLE:
+        tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 1, TRI_ALL_EDGES)
+    else:
+        sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 1)
+
 cdef inline int _tri_edges_wanted(Engine self, int t, const int* ct, const int* cw, int m) noexcept nogil:
     """The boundary edges of triangle t a kept contact can lie on: its active edges and
     the edges at its active corners, less those that a face contact of this step's
@@ -119,7 +129,8 @@ cdef int _near_triangles(Engine self) noexcept nogil:
     cdef int lo[3]
     cdef int hi[3]
     cdef double xl[3]
-    cdef double reach = self.bound_radius + self.skin
+    # (a wetted mesh lists the triangles a bridge can reach too: its rupture gap more)
+    cdef double reach = self.bound_radius + self.skin + (self.liquid_reach if self.liquid_walls else 0.0)
     cdef double c = cos(self.drum_angle), s = sin(self.drum_angle)
     for i in range(self.n):
         self.mt_start[i] = total
@@ -333,13 +344,79 @@ cdef void _mesh_walls(Engine self, int i, int tid) noexcept nogil:
             self.maxdepth_t[tid, 0] = cp.depth
         self.counts_t[tid, 3 + (1 if cp.pair_class != PAIR_PATCH_PATCH else 0)] += 1
         _mesh_force(self, i, slot[a], self.tri_mesh[t], tid, cp)
+    if PANCOAT_LIQUID and self.liquid_walls:
+        _mesh_liquid(self, i, tid, cs, ct, cw, slot, m)
+
+cdef void _mesh_liquid(Engine self, int i, int tid, const Contact* cs, const int* ct, const int* cw,
+                       const int* slot, int m) noexcept nogil:
+    """Body i's bridge with each mesh wall (liquid.wet_walls = true): one per body and
+    mesh wall, as one per analytic wall.  It forms where the body touches that mesh, at
+    its deepest kept face contact (else its deepest kept contact: an edge or corner is
+    a rim, R* = 0, core/_liquid.pxd); apart, its gap is the least over the mesh's
+    listed triangles (each kernel with apart = 1: depth = -gap exactly), and it breaks
+    beyond the rupture gap.  cs[:m] are this step's contacts in the lab frame, those
+    with slot >= 0 kept (_mesh_walls)."""
+    cdef int mm, a, best, k, t, wh, tb
+    cdef double gap, g_best
+    cdef Contact g
+    cdef Contact gb
+    cdef double xd[3]
+    cdef double Rd[9]
+    cdef double q[3]
+    cdef bint turned = 0
+    for mm in range(self.nmesh):
+        best = -1
+        for a in range(m):
+            if slot[a] < 0 or self.tri_mesh[ct[a]] != mm:
+                continue
+            if (best < 0 or (cw[a] == TRI_FACE and cw[best] != TRI_FACE)
+                    or ((cw[a] == TRI_FACE) == (cw[best] == TRI_FACE) and cs[a].depth > cs[best].depth)):
+                best = a
+        if best >= 0:
+            self.lm_on[i, mm] = 1
+            _bridge_setup(self, tid, i, -1, self.nwalls + mm, &cs[best], 0.0, &self.lm_geo[i, mm, 0])
+            continue
+        if not self.lm_on[i, mm]:
+            continue
+        g_best = 1e300
+        tb = -1
+        for k in range(self.mt_start[i], self.mt_start[i + 1]):
+            t = self.mt_list[k]
+            if self.tri_mesh[t] != mm:
+                continue
+            if self.mesh_turns[mm]:
+                if not turned:
+                    _ry(self.mesh_cos, -self.mesh_sin, &self.pos[i, 0], xd)
+                    _ry_matrix(self.mesh_cos, -self.mesh_sin, &self.rot[i, 0], Rd)
+                    turned = 1
+                _tri_gap(self, t, xd, Rd, &g, &wh)
+            else:
+                _tri_gap(self, t, &self.pos[i, 0], &self.rot[i, 0], &g, &wh)
+            if -g.depth < g_best:
+                g_best = -g.depth
+                gb = g
+                tb = t
+        gap = g_best
+        if tb < 0 or not bridge_alive(1, 0, gap, &self.liquid):
+            self.lm_on[i, mm] = 0
+            continue
+        if self.mesh_turns[mm]:
+            _ry(self.mesh_cos, self.mesh_sin, gb.normal, q)
+            gb.normal[0] = q[0]; gb.normal[1] = q[1]; gb.normal[2] = q[2]
+            _ry(self.mesh_cos, self.mesh_sin, gb.point, q)
+            gb.point[0] = q[0]; gb.point[1] = q[1]; gb.point[2] = q[2]
+        _bridge_setup(self, tid, i, -1, self.nwalls + mm, &gb, gap, &self.lm_geo[i, mm, 0])
 
 cdef inline void _mesh_walls_if(Engine self, int i, int tid) noexcept nogil:
-    """_mesh_walls for a body with triangles listed; a body with none clears its slots."""
+    """_mesh_walls for a body with triangles listed; a body with none clears its slots
+    (and its mesh bridges: no triangle lies within the rupture gap)."""
     cdef int s
     if self.mt_start[i] == self.mt_start[i + 1]:
         for s in range(MESH_SLOTS):
             if self.ms_tri[i, s] >= 0:
                 _clear_mesh_slot(self, i, s)
+        if self.liquid_walls:
+            for s in range(self.nmesh):
+                self.lm_on[i, s] = 0
         return
     _mesh_walls(self, i, tid)

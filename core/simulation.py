@@ -147,7 +147,8 @@ def liquid_stiffness(scene: Scene) -> LiquidStiffness | None:
     fixed_partner = any(b.fixed for b in scene.bodies)
     cands = [(r if flat else r / 2.0, m if fixed_partner or _body_count(scene) < 2 else m / 2.0,
               f"{feature}-{feature}")]
-    if liq.wet_walls and (scene.floor is not None or scene.drum is not None):
+    if liq.wet_walls and (scene.floor is not None or scene.drum is not None
+                          or contact_table.has_meshes(scene.meshes, scene.drum)):
         cands.append((r, m, f"{feature}-wall"))
     best = None
     for r_star, m_eff, where in cands:
@@ -703,7 +704,9 @@ class Simulation:
         if "liquid_dashpots" in run:
             lines.append("per-pair bridge state (sized to the neighbour list): alive, gap-search hint; "
                          "per step: normal, point, c_n, c_t"
-                         + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else ""))
+                         + (f"; per-wall bridges N x {len(self.walls)}" if s.liquid.wet_walls else "")
+                         + (f"; per-mesh-wall bridges N x {self.engine.nmesh}"
+                            if s.liquid.wet_walls and self.engine.ntri else ""))
         left = [] if "liquid_dashpots" in run else ["liquid bridges (no [liquid] table)"]
         if self.coater is None:
             left.append("spray ray casting and coating state (no [[spray]])")

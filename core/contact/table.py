@@ -163,9 +163,6 @@ def resolve(shape: str, walls: tuple, *, liquid: bool = False, wet_walls: bool =
             raise ContactTableError("particles.shape", f'particles.shape = "{shape}": no kernel for {shape} '
                                     f'against mesh walls ([[mesh]], drum.baffles); the contact table has '
                                     f'them for {" and ".join(MESH_PAIRS)}')
-        if liquid and wet_walls:
-            raise ContactTableError("liquid.wet_walls", "liquid.wet_walls = true: mesh walls ([[mesh]], "
-                                    "drum.baffles) form no liquid bridges; set wet_walls = false")
     return ContactTable(shape, pair, tuple(rows), mesh)
 
 

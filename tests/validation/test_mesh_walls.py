@@ -125,13 +125,76 @@ def test_sphere_rolling_across_a_fold_gains_no_energy_and_its_force_is_continuou
     assert np.max(energies) <= e0 + 0.5 * m * 9.81 * rest
 
 
-def test_a_restart_from_a_checkpoint_state_is_bit_identical_with_meshes():
+WET = ("[liquid]\nviscosity = 0.1\nsurface_tension = 0.02\nbridge_volume_ratio = 1e-3\n"
+       "wet_walls = true\n")
+
+
+def test_a_wet_tablet_on_many_triangles_follows_the_wet_analytic_floor(tmp_path):
+    """liquid.wet_walls on a mesh: a tablet dropped at a slant onto a tilted floor of
+    2 mm triangles, bouncing and sliding across shared edges with its bridge (formed on
+    touch, alive apart, its gap from the triangles' exact kernels), follows the same
+    tablet on the analytic [floor] with the same bridge."""
+    rot = mesh.rotation_matrix((0.3, 1.0, 0.0), 7.0)
+    mesh.write_stl(str(tmp_path / "floor.stl"), grid(0.12, 60, rot))
+    c = mesh.read_stl(str(tmp_path / "floor.stl")).corners[0]
+    n = np.cross(c[1] - c[0], c[2] - c[0]); n /= np.linalg.norm(n)
+    p = np.array([-0.02, 0.004, 0.0])
+    x0 = p - ((p - c[0]) @ n) * n + n * 0.0028               # 0.25 mm above the plane
+    vel = np.array([0.25, 0.05, 0.0]); vel -= (vel @ n) * n; vel -= 0.15 * n
+    axis = np.cross([0, 0, 1.0], n); angle = math.degrees(math.asin(np.linalg.norm(axis))) + 3.0
+    body = (f"[[body]]\nposition = [{float(x0[0])!r}, {float(x0[1])!r}, {float(x0[2])!r}]\n"
+            f"velocity = [{float(vel[0])!r}, {float(vel[1])!r}, {float(vel[2])!r}]\n"
+            f"angular_velocity = [0.0, 0.0, 20.0]\n"
+            f"orientation = {{axis = [{float(axis[0])!r}, {float(axis[1])!r}, {float(axis[2])!r}], angle_deg = {float(angle)!r}}}\n")
+    head = ("[run]\nduration = 0.08\ndt = 2e-6\n[material]\nfriction = 0.3\nwall_friction = 0.3\n"
+            + TABLET + WET)
+    plane = (f"[floor]\npoint = [{float(c[0][0])!r}, {float(c[0][1])!r}, {float(c[0][2])!r}]\n"
+             f"normal = [{float(n[0])!r}, {float(n[1])!r}, {float(n[2])!r}]\n")
+    mfile = (tmp_path / "floor.stl").as_posix()
+    a_sim, a = run_positions(head + plane + body, 40_000, 1_000)
+    b_sim, b = run_positions(head + body + f'[[mesh]]\nfile = "{mfile}"\nmoves_with = "lab"\n', 40_000, 1_000)
+    height = (a - c[0]) @ n
+    assert height.max() - height.min() > 1e-3                     # it bounced, its bridge apart
+    assert np.linalg.norm(a[-1] - a[0]) > 0.005                  # across triangles of 2 mm
+    assert a_sim.engine.bridge_dissipation > 0.0
+    # (the file's float32 corners tilt each triangle's normal from n in the last bits)
+    assert b_sim.engine.bridge_dissipation == pytest.approx(a_sim.engine.bridge_dissipation, rel=1e-3)
+    assert b_sim.engine.bridge_count() == a_sim.engine.bridge_count() == (0, 1)
+    assert np.max(np.linalg.norm(a - b, axis=1)) < 1e-6
+
+
+def test_a_wet_mesh_bridge_lives_apart_and_breaks_at_the_rupture_gap(tmp_path):
+    """A sphere pulled off a wetted mesh floor: the bridge outlives the touch, and
+    breaks when the gap passes the rupture distance, as on the analytic floor."""
+    def run(walls):
+        text = ("gravity = [0.0, 0.0, 0.0]\n[run]\nduration = 0.05\ndt = 1e-6\n" + SPHERE + WET
+                + "[[body]]\nposition = [0.0011, 0.0007, 0.002999]\nvelocity = [0.01, 0.0, 0.1]\n" + walls)
+        sim = Simulation(load_scene(text))
+        seen = []
+        for _ in range(100):
+            sim.run(200)
+            seen.append((sim.state["position"][0, 2] - 0.003, sim.engine.bridge_count()[1]))
+        return np.array(seen)
+    tri = mesh.Triangles(np.array([[-0.01, -0.01, 0.0], [0.01, -0.01, 0.0], [0.01, 0.01, 0.0],
+                                   [-0.01, 0.01, 0.0]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    mesh.write_stl(str(tmp_path / "sq.stl"), tri)
+    m = run(f'[[mesh]]\nfile = "{(tmp_path / "sq.stl").as_posix()}"\nmoves_with = "lab"\n')
+    a = run("[floor]\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\n")
+    assert np.array_equal(a[:, 1], m[:, 1])
+    assert np.max(np.abs(a[:, 0] - m[:, 0])) < 1e-9
+    alive_apart = (m[:, 1] == 1) & (m[:, 0] > 1e-5)
+    assert alive_apart.any()
+
+
+@pytest.mark.parametrize("wet", [False, True])
+def test_a_restart_from_a_checkpoint_state_is_bit_identical_with_meshes(wet):
     text = ("[run]\nduration = 0.3\n[drum]\ndiameter = 0.08\nwidth = 0.03\nspeed_rpm = 30\n"
-            "fill_fraction = 0.25\n[drum.baffles]\ncount = 3\nheight = 0.01\n" + SPHERE)
+            "fill_fraction = 0.25\n[drum.baffles]\ncount = 3\nheight = 0.01\n" + SPHERE + (WET if wet else ""))
     a = Simulation(load_scene(text))
     a.run(a.settle_steps + 4000)
     st, sim_state = a.engine.get_state(), {k: v.copy() for k, v in a.state.items()}
     assert a.engine.ntri == 36 and np.count_nonzero(st["ms_tri"] >= 0) > 0
+    assert not wet or np.count_nonzero(st["lm_on"]) > 0
     a.run(2000)
     b = Simulation(load_scene(text))
     for k, v in sim_state.items():
