@@ -148,7 +148,12 @@ omp = _openmp_flags()
 arch = _arch_flags()
 variant, variant_macros = _variant()
 pgo_compile, pgo_link = _pgo_flags() if variant is None else ([], [])
-compile_args = ["-O3", "-fno-math-errno", "-Wno-unused-function"] + arch + omp
+#: PANCOAT_OPT: the optimisation level (-O3 unless set; a test that builds a variant only
+#: to check what it leaves out takes -O1, which compiles several times faster)
+opt = os.environ.get("PANCOAT_OPT", "").strip() or "-O3"
+if opt not in ("-O0", "-O1", "-O2", "-O3"):
+    sys.exit(f"setup.py: PANCOAT_OPT={opt!r}: allowed are -O0, -O1, -O2, -O3")
+compile_args = [opt, "-fno-math-errno", "-Wno-unused-function"] + arch + omp
 if os.environ.get("PANCOAT_PROFILE_BUILD"):
     compile_args.append("-g")
 

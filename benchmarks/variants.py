@@ -55,10 +55,11 @@ def build_core():
     return mod
 
 
-def variant_engine(variant: str, log=sys.stderr):
-    """((path, module), Engine class) of the engine built with PANCOAT_VARIANT=variant."""
+def variant_engine(variant: str, log=sys.stderr, opt: str = "-O3"):
+    """((path, module), Engine class) of the engine built with PANCOAT_VARIANT=variant
+    (at -O3, as the product, unless ``opt`` says otherwise: only for behaviour tests)."""
     bc = build_core()
-    path, module = bc.build_variant(variant, log=log)
+    path, module = bc.build_variant(variant, log=log, opt=opt)
     return (path, module), bc.load_engine_class(path, module)
 
 

@@ -234,13 +234,14 @@ def variant_arch(arch_flags: str) -> str:
     return march[0] if march else "portable"
 
 
-def build_variant(variant: str, log=sys.stderr) -> tuple[str, str]:
+def build_variant(variant: str, log=sys.stderr, opt: str = "-O3") -> tuple[str, str]:
     """(path of the .so, module name) of the engine built with setup.py's
     PANCOAT_VARIANT=``variant`` (e.g. "noguard", "noliquid", "plain"), plain, for the
     installed engine's instruction set, so it differs from a plain build of the product
     by the options left out alone.  Built on first use (about a minute) under
     build/variants/<name>/<key>/ and kept there, keyed by the sources and flags; the
-    source tree is never written."""
+    source tree is never written.  ``opt``: the optimisation level (setup.py's
+    PANCOAT_OPT); anything but -O3 is for checking behaviour, not for timing."""
     from pancoat.core import _engine
     names = sorted({v.strip() for v in variant.split(",") if v.strip()})
     if not names:
@@ -248,8 +249,8 @@ def build_variant(variant: str, log=sys.stderr) -> tuple[str, str]:
     name = "_".join(names)
     module = f"pancoat.core._engine_{name}"
     env = {k: v for k, v in os.environ.items() if k not in ("PANCOAT_PGO", "PANCOAT_ONLY")}
-    env.update(PANCOAT_VARIANT=",".join(names), PANCOAT_ARCH=variant_arch(_engine.ARCH_FLAGS))
-    key = hashlib.sha256(f"{_key(_gcc_version() or '')}|{name}|{env['PANCOAT_ARCH']}".encode()).hexdigest()[:12]
+    env.update(PANCOAT_VARIANT=",".join(names), PANCOAT_ARCH=variant_arch(_engine.ARCH_FLAGS), PANCOAT_OPT=opt)
+    key = hashlib.sha256(f"{_key(_gcc_version() or '')}|{name}|{env['PANCOAT_ARCH']}|{opt}".encode()).hexdigest()[:12]
     out = os.path.join(ROOT, "build", "variants", name, key)
     found = glob.glob(os.path.join(out, "pancoat", "core", f"_engine_{name}.*.so"))
     if found:

@@ -4,8 +4,8 @@
 
     python packaging/wheel_smoke.py [--dist DIR] [--keep] [--venv DIR]
 
-1. ``python -m build``: the sdist, then the wheel built *from the unpacked sdist* in an
-   isolated environment, so a file the sdist forgets breaks the build here.
+1. ``python -m build``: the sdist, then the wheel built *from the unpacked sdist*, so a
+   file the sdist forgets breaks the build here.
 2. The sdist holds the Cython sources (.pyx/.pxd) and setup.py; the wheel holds the
    compiled core (the .so extension modules) and no test or build leftovers.
 3. A fresh venv (no access to this tree) installs the wheel from ``dist/``; from an
@@ -162,7 +162,9 @@ def main(argv=None) -> int:
             os.remove(old)
         # a wheel travels: built for any x86-64 (setup.py's PANCOAT_ARCH), checked below,
         # and plain (the profile-guided layout is make's, for this machine's own build)
-        run([sys.executable, "-m", "build", "--outdir", args.dist, ROOT],
+        # (--no-isolation: the build requirements are those make setup installed from
+        # pyproject.toml's build-system table, so no second download of them)
+        run([sys.executable, "-m", "build", "--no-isolation", "--outdir", args.dist, ROOT],
             env={**{k: v for k, v in os.environ.items() if k != "PANCOAT_PGO"}, "PANCOAT_ARCH": "portable"})
         sdists = glob.glob(os.path.join(args.dist, "pancoat-*.tar.gz"))
         wheels = glob.glob(os.path.join(args.dist, "pancoat-*.whl"))

@@ -55,13 +55,14 @@ settle_time = 0.0
 """
 
 
-@pytest.mark.slow      # the variant's first build, about a minute; then from build/variants/
+@pytest.mark.slow      # the variant's first build (-O1: about 20 s); then from build/variants/
 @pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler")
 def test_a_build_without_guard_and_liquid_lets_an_overlap_through_and_refuses_liquid():
     from pancoat.core import _engine
     from pancoat.core.scene import load_scene
     from pancoat.core.simulation import Simulation
-    (path, module), cls = variants.variant_engine("noguard,noliquid")
+    # (what the options leave out does not depend on the optimisation: -O1 builds faster)
+    (path, module), cls = variants.variant_engine("noguard,noliquid", opt="-O1")
     assert module == "pancoat.core._engine_noguard_noliquid"
     product = Simulation(load_scene(OVERLAPPING))
     lean = variants.twin(product, cls)
