@@ -285,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--frames", metavar="A:B", help="the frames A to B-1 (Python slice bounds; A alone: one frame)")
     ex.add_argument("--quiet", action="store_true", help="no progress line or summary")
     ex.set_defaults(func=cmd_export)
+    from pancoat.material_cmd import add_parser as add_material
+    add_material(sub)
     v = sub.add_parser("validate", help="reproduce the dissertation's validation cases")
     v.add_argument("case", choices=["collisions", "liquid", "sticking", "multisphere", "restart"])
     v.add_argument("--json", action="store_true")

@@ -145,3 +145,38 @@ def shape_plot(st, path: str) -> None:
                 f"{os.path.basename(st.scene)}: multi-sphere tablets vs the exact tablet "
                 f"(dt = {st.dt:.3g} s)",
                 wall_line=(st.reference.wall_seconds, "exact tablet wall time"))
+
+
+def indentation_plot(result, depth, load, path: str) -> None:
+    """The indentation curve (``pancoat material indentation --plot``): the measured
+    points, Eq. 3.1 as fitted over its range, the tangent at the peak (slope S) and the
+    depths h_0, h_c, h_m."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from pancoat.core.material_tests import unloading_curve
+
+    r = result
+    h = np.asarray(depth) * 1e6
+    p = np.asarray(load) * 1e3
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    ax.plot(h, p, ".", ms=3, color="0.4", label="measured")
+    hh = np.linspace(r.final_depth.value, r.max_depth, 200)
+    ax.plot(hh * 1e6, unloading_curve(r, hh) * 1e3, color="C3", lw=1.5,
+            label=f"Eq. 3.1 fit, n = {r.exponent.value:.3f}")
+    ht = r.max_depth - r.max_load / r.stiffness.value
+    ax.plot([ht * 1e6, r.max_depth * 1e6], [0.0, r.max_load * 1e3], "--", color="C0", lw=1,
+            label=f"tangent, S = {r.stiffness.value * 1e-3:.4g} N/mm")
+    for x, name in ((r.final_depth.value, "h_0"), (r.contact_depth, "h_c"), (r.max_depth, "h_m")):
+        ax.axvline(x * 1e6, color="0.6", lw=0.8, ls=":")
+        ax.annotate(name, (x * 1e6, 0.02 * r.max_load * 1e3), xytext=(3, 0), textcoords="offset points",
+                    fontsize=8, color="0.3")
+    ax.set_xlabel("depth [um]")
+    ax.set_ylabel("load [mN]")
+    ax.set_title(f"Oliver-Pharr: E = {r.youngs_modulus.value * 1e-9:.4g} ± {r.youngs_modulus.sd * 1e-9:.2g} GPa, "
+                 f"H = {r.hardness.value * 1e-6:.4g} ± {r.hardness.sd * 1e-6:.2g} MPa", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
