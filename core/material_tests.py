@@ -26,7 +26,6 @@ takes material.restitution = e (k2 = k1 / e^2).
 """
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 

@@ -97,9 +97,10 @@ def test_a_curve_without_an_unloading_branch_is_refused():
     k = int(np.argmax(p))
     with pytest.raises(mt.MaterialTestError, match="unloading"):
         mt.oliver_pharr(h[:k + 2], p[:k + 2])
+    rising = h.copy()
+    rising[k + 1:] = h[k] + 1e-9 * np.arange(1, len(h) - k)    # deeper after the peak: not unloading
     with pytest.raises(mt.MaterialTestError, match="order measured"):
-        mt.oliver_pharr(np.concatenate([h[:k + 1], h[k + 1:][::-1] * 0 + h[k] * 0.99 + np.arange(len(h) - k - 1) * 1e-9]),
-                        p)
+        mt.oliver_pharr(rising, p)
 
 
 def test_drop_restitution_from_heights_and_speeds():
