@@ -60,23 +60,14 @@ cdef inline int _tri_shared(Engine self, int a, int b) noexcept nogil:
             + _tri_has_vertex(self, b, self.tri_f[a, 2]))
 
 cdef inline bint _tri_kernel(Engine self, int t, const double* x, const double* R, Contact* c,
-                             int* where, int edges) noexcept nogil:
+                             int* where, int edges, bint apart=0) noexcept nogil:
     """The contact table's particle-triangle kernel for triangle t (in its own frame);
-    a tablet searches only the boundary edges in ``edges`` (tablet_triangle)."""
+    a tablet searches only the boundary edges in ``edges`` (tablet_triangle).  apart = 1
+    fills the contact also when apart, depth = -gap exactly (the mesh bridges)."""
     cdef const double* v = &self.tri_v[t, 0]
     if self.mesh_kernel == KERNEL_TABLET_TRIANGLE:
-        return tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0, edges)
-    return sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 0)
-
-cdef inline void _tri_gap(Engine self, int t, const double* x, const double* R, Contact* c,
-                          int* where) noexcept nogil:
-    """The particle-triangle kernel with apart = 1 and every edge: the whole contact, with
-    depth = -gap exactly, also when apart (the mesh bridges, _mesh_liquid)."""
-    cdef const double* v = &self.tri_v[t, 0]
-    if self.mesh_kernel == KERNEL_TABLET_TRIANGLE:
-        tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 1, TRI_ALL_EDGES)
-    else:
-        sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, 1)
+        return tablet_triangle(&self.tshape, x, R, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, apart, edges)
+    return sphere_triangle(self.sphere_radius, x, v, v + 3, v + 6, &self.tri_n[t, 0], c, where, apart)
 
 cdef inline int _tri_edges_wanted(Engine self, int t, const int* ct, const int* cw, int m) noexcept nogil:
     """The boundary edges of triangle t a kept contact can lie on: its active edges and
@@ -389,9 +380,9 @@ cdef void _mesh_liquid(Engine self, int i, int tid, const Contact* cs, const int
                     _ry(self.mesh_cos, -self.mesh_sin, &self.pos[i, 0], xd)
                     _ry_matrix(self.mesh_cos, -self.mesh_sin, &self.rot[i, 0], Rd)
                     turned = 1
-                _tri_gap(self, t, xd, Rd, &g, &wh)
+                _tri_kernel(self, t, xd, Rd, &g, &wh, TRI_ALL_EDGES, 1)
             else:
-                _tri_gap(self, t, &self.pos[i, 0], &self.rot[i, 0], &g, &wh)
+                _tri_kernel(self, t, &self.pos[i, 0], &self.rot[i, 0], &g, &wh, TRI_ALL_EDGES, 1)
             if -g.depth < g_best:
                 g_best = -g.depth
                 gb = g

@@ -173,6 +173,15 @@ def contact_area(h_c: float, indenter: str, diameter: float) -> float:
     return math.pi * (2.0 * r * h - h * h)
 
 
+def _residual_and_jacobian(h, p, p_max, h_m, h0, n):
+    """Residuals of Eq. 3.1 and their model's derivatives in (h_0, n):
+    dP/dh_0 = P n (1/(h_m - h_0) - 1/(h - h_0)), dP/dn = P ln u."""
+    u = (h - h0) / (h_m - h0)
+    model = p_max * u ** n
+    jac = np.column_stack([model * n * (1.0 / (h_m - h0) - 1.0 / (h - h0)), model * np.log(u)])
+    return p - model, jac
+
+
 def _fit_unloading(h, p, p_max, h_m):
     """Gauss-Newton on Eq. 3.1 in (h_0, n); returns h_0, n, their covariance, rms."""
     # start: n = 1.5, h_0 from the lowest fitted point on that curve
@@ -182,12 +191,7 @@ def _fit_unloading(h, p, p_max, h_m):
     h0 = min(h0, h.min() - 1e-6 * span)
     lam = 1e-3
     for _ in range(200):
-        u = (h - h0) / (h_m - h0)
-        model = p_max * u ** n
-        r = p - model
-        lu = np.log(u)
-        # dP/dh0 = P n (1/(h_m-h0) - 1/(h-h0)), dP/dn = P ln u
-        jac = np.column_stack([model * n * (1.0 / (h_m - h0) - 1.0 / (h - h0)), model * lu])
+        r, jac = _residual_and_jacobian(h, p, p_max, h_m, h0, n)
         jtj = jac.T @ jac
         g = jac.T @ r
         step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj)), g)
@@ -204,10 +208,7 @@ def _fit_unloading(h, p, p_max, h_m):
             lam *= 10.0
             if lam > 1e12:
                 break
-    u = (h - h0) / (h_m - h0)
-    model = p_max * u ** n
-    r = p - model
-    jac = np.column_stack([model * n * (1.0 / (h_m - h0) - 1.0 / (h - h0)), model * np.log(u)])
+    r, jac = _residual_and_jacobian(h, p, p_max, h_m, h0, n)
     dof = max(len(h) - 2, 1)
     s2 = float(r @ r) / dof
     cov = s2 * np.linalg.inv(jac.T @ jac)
